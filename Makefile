@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml
 	$(PIP) install --quiet --upgrade pip
 	# CPU build of torch first: a bare `torch` requirement can pull a multi-GB CUDA build.
 	$(PIP) install --quiet torch==2.13.0
-	$(PIP) install --quiet -e ".[rl,train,bench,dev]"
+	$(PIP) install --quiet -e ".[plot,rl,train,bench,dev]"
 	rm -f $(VENV)/.installed-*
 	touch $@
 
@@ -31,7 +31,7 @@ $(RLLIB_STAMP): pyproject.toml
 	$(PYTHON) -m venv $(RLLIB_VENV)
 	$(RLLIB_PY) -m pip install --quiet --upgrade pip
 	$(RLLIB_PY) -m pip install --quiet torch==2.13.0
-	$(RLLIB_PY) -m pip install --quiet -e ".[rl,train,dev,rllib,torchrl]"
+	$(RLLIB_PY) -m pip install --quiet -e ".[plot,rl,train,dev,rllib,torchrl]"
 	rm -f $(RLLIB_VENV)/.installed-*
 	touch $@
 

@@ -41,7 +41,7 @@ from cplx_marl.affine import (
     barycentric_formation,
     stress_formation,
 )
-from cplx_marl.compare_laws import BANDWIDTH  # default gain of the relative laws (docstring)
+from cplx_marl.affine.laws import BANDWIDTH  # default gain of the relative laws (docstring)
 from cplx_marl.errors import FormationError
 
 from .config import ConfigError

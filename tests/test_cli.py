@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cplx_marl.cli import main
+from cplx_marl.studies.cli import main
 
 
 def test_simulate_paper_2d_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from cplx_marl import Formation
-from cplx_marl.compare_laws import PAPER_GRAPH, PAPER_R, AffineManeuver, main
+from cplx_marl.studies.cli import main as cli_main
+from cplx_marl.studies.compare_laws import PAPER_GRAPH, PAPER_R, AffineManeuver
 
 
 def test_affine_maneuver_matches_core_maneuver():
@@ -20,7 +21,7 @@ def test_affine_maneuver_matches_core_maneuver():
 
 
 def test_quick_report(tmp_path):
-    assert main(["--out", str(tmp_path), "--quick"]) == 0
+    assert cli_main(["compare-laws", "--out", str(tmp_path), "--quick"]) == 0
     text = (tmp_path / "report.md").read_text()
     for section in ("## Edges and messages per step",
                     "## Which configurations each method rejects, and why",

@@ -13,15 +13,21 @@ from cplx_marl.orientation import (
     PAPER_Q,
     OrientationStage,
     OrientationTargets,
-    default_stages,
-    format_table,
-    main,
     plane_rotation,
     plane_usability,
-    random_configuration,
     run_orientation,
+)
+from cplx_marl.studies.cli import main as cli_main
+from cplx_marl.studies.orientation_drift import (
+    default_stages,
+    format_table,
+    random_configuration,
     switching_drift_table,
 )
+
+
+def main(argv):
+    return cli_main(["orientation", *argv])
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cplx_marl import FollowerController, FormationError, load_scenario, plotting, simulate
+from cplx_marl import FollowerController, FormationError, load_scenario, simulate
+from cplx_marl.studies import plotting
 from cplx_marl import dynamics as dyn
 from cplx_marl.simulate import EXPLICIT_STABILITY, step_channel, time_grid
 

@@ -45,6 +45,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from .arguments import output_file
+
 THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
@@ -423,13 +425,33 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     return ap
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``cplx-marl bench``; returns the exit code."""
-    args = build_parser().parse_args(argv)
+def register(sub) -> argparse.ArgumentParser:
+    """Add the ``bench`` sub-command to ``sub`` (an argparse sub-parser action)."""
+    p = sub.add_parser("bench", help="env throughput beside MPE2 and VMAS, large formations, "
+                       "PPO throughput", description=__doc__.splitlines()[0])
+    build_parser(p)
+    p.set_defaults(func=command)
+    return p
+
+
+def _argv(args: argparse.Namespace) -> list[str]:
+    """The options of parsed ``bench`` arguments, to run the bench again in a child process."""
+    out = ["--quick"] if args.quick else []
+    if args.seconds is not None:
+        out += ["--seconds", repr(args.seconds)]
+    if args.json is not None:
+        out += ["--json", str(args.json)]
+    return out
+
+
+def command(args: argparse.Namespace) -> int:
+    """Run the bench for parsed arguments; returns the exit code."""
+    if args.json is not None:
+        output_file(args.json, "--json")  # before the bench, not after it
     if any(os.environ.get(v) != "1" for v in THREAD_VARS):
+        # One thread each, set before numpy and torch start their pools: a child process.
         env = {**os.environ, **dict.fromkeys(THREAD_VARS, "1")}
-        cmd = [sys.executable, "-m", "cplx_marl.training.bench",
-               *(sys.argv[1:] if argv is None else argv)]
+        cmd = [sys.executable, "-m", "cplx_marl.training.bench", *_argv(args)]
         return subprocess.call(cmd, env=env)
     import warnings
 
@@ -438,6 +460,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.json is not None:
         args.json.write_text(json.dumps(res, indent=2, default=str))
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m cplx_marl.training.bench``; returns the exit code."""
+    return command(build_parser().parse_args(argv))
 
 
 if __name__ == "__main__":

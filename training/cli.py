@@ -1,12 +1,11 @@
 r"""Sub-commands ``train``, ``evaluate`` and ``compare`` of ``cplx-marl``.
 
-``cplx_marl/cli.py`` adds them with::
-
-    from cplx_marl.training.cli import add_compare_parser, add_evaluate_parser, add_train_parser
-    add_train_parser(sub); add_evaluate_parser(sub); add_compare_parser(sub)
-
+The root parser (:mod:`cplx_marl.studies.cli`) calls :func:`register`, which adds the three
+with :func:`add_train_parser`, :func:`add_evaluate_parser` and :func:`add_compare_parser`.
 Each builder registers ``func`` (``args -> exit code``) with ``set_defaults``. Torch, SB3 and
 gymnasium are imported only when a command runs, so ``cplx-marl simulate`` stays light.
+Arguments that name files are checked (:mod:`.arguments`) before any work starts; a bad one
+is an :class:`~.arguments.ArgumentError` naming the option.
 """
 
 from __future__ import annotations
@@ -14,11 +13,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import sys
 import typing
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+from .arguments import ArgumentError, input_file, model_zip, output_dir, output_file
 
 _TRAIN_FIELDS_SKIPPED = ("env", "runtime_env")
 
@@ -43,7 +43,7 @@ def _parse_sets(items: Sequence[str] | None) -> dict[str, Any]:
     for item in items or []:
         key, sep, value = item.partition("=")
         if not sep or not key:
-            raise SystemExit(f"cplx-marl: error: --set expects key=value, got {item!r}")
+            raise ArgumentError(f"--set expects key=value, got {item!r}")
         head, _, sub = key.partition(".")
         if sub:
             out.setdefault(head, {})[sub] = _parse_value(value)
@@ -72,7 +72,7 @@ def _field_help(cls) -> dict[str, str]:
 def add_train_parser(sub) -> argparse.ArgumentParser:
     """``cplx-marl train [--config FILE] [--FIELD VALUE ...] [--set ENV_ARG=VALUE ...]``."""
     from .config import TrainConfig
-    from .rllib import RLlibConfig
+    from .rllib_config import RLlibConfig
 
     p = sub.add_parser("train", help="train a leader, commander or follower policy (SB3 or "
                        "RLlib)", description="Train with stable-baselines3 (default) or Ray "
@@ -110,17 +110,16 @@ def config_from_args(args: argparse.Namespace):
     """The :class:`TrainConfig` (``--backend rllib``: :class:`RLlibConfig`) of parsed
     ``train`` arguments (TOML, then options)."""
     from .config import TrainConfig
-    from .rllib import RLlibConfig
+    from .rllib_config import RLlibConfig
 
     cls = RLlibConfig if getattr(args, "backend", "sb3") == "rllib" else TrainConfig
     data: dict[str, Any] = {}
     if args.config:
-        data = cls.from_toml(args.config).to_dict()
+        data = cls.from_toml(input_file(args.config, "--config")).to_dict()
     for f in dataclasses.fields(RLlibConfig):
         if f.name not in {g.name for g in dataclasses.fields(cls)}:
             if getattr(args, f.name, None) is not None:
-                raise SystemExit(f"cplx-marl: error: --{f.name.replace('_', '-')} needs "
-                                 "--backend rllib")
+                raise ArgumentError(f"--{f.name.replace('_', '-')} needs --backend rllib")
             continue
         value = getattr(args, f.name, None)
         if value is not None:
@@ -132,8 +131,32 @@ def config_from_args(args: argparse.Namespace):
     return cls.from_dict(data)
 
 
+def _check_train_args(args: argparse.Namespace, cfg) -> None:
+    """What the config's own validation cannot see: installs, devices, files and folders."""
+    import importlib.util
+    import warnings
+
+    if args.backend == "rllib" and importlib.util.find_spec("ray") is None:
+        raise ArgumentError("--backend rllib needs Ray RLlib, which is not installed here: "
+                            "pip install 'cplx-marl[rllib]' (in its own venv, see the README)")
+    if args.backend == "sb3" and cfg.resume is not None:
+        model_zip(cfg.resume, "--resume")
+    output_dir(cfg.output_dir, "--output-dir")
+    device = str(cfg.device)
+    if device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            warnings.warn(f"--device {device}: no CUDA device on this machine; torch will "
+                          "fail or fall back: use --device cpu", UserWarning, stacklevel=2)
+        elif ":" in device and int(device.split(":")[1]) >= torch.cuda.device_count():
+            raise ArgumentError(f"--device {device}: this machine has "
+                                f"{torch.cuda.device_count()} CUDA device(s)")
+
+
 def _train(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
+    _check_train_args(args, cfg)
     if args.backend == "rllib":
         from .rllib import train_rllib as main
     else:
@@ -142,14 +165,6 @@ def _train(args: argparse.Namespace) -> int:
     result = main(cfg)
     print(json.dumps(dataclasses.asdict(result), indent=2))
     return 0
-
-
-def train_main(argv: Sequence[str] | None = None) -> int:
-    """``python -m cplx_marl.training.train``: the ``train`` sub-command alone."""
-    parser = argparse.ArgumentParser(prog="cplx-marl")
-    add_train_parser(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["train", *(sys.argv[1:] if argv is None else argv)])
-    return args.func(args)
 
 
 # ------------------------------------------------------------------------ evaluate
@@ -181,12 +196,16 @@ def _evaluate(args: argparse.Namespace) -> int:
     from .evaluate import evaluate_many, to_json, to_markdown
 
     if args.episodes < 1:
-        raise SystemExit("cplx-marl: error: --episodes must be >= 1")
+        raise ArgumentError(f"--episodes must be >= 1, got {args.episodes}")
     env_kwargs = None
     if args.task or args.group:
         if not (args.task and args.group):
-            raise SystemExit("cplx-marl: error: give both --task and --group")
+            raise ArgumentError("--task and --group go together: give both")
         env_kwargs = {"task": args.task, **GROUP_ENV[args.group]}
+    if args.json:
+        output_file(args.json, "--json")  # before the evaluation, not after it
+    for name in args.policies:
+        _check_policy_argument(name, best=not args.final)
     rows = evaluate_many(args.policies, env_kwargs, args.episodes, args.seed,
                          _parse_sets(args.env_set), best=not args.final)
     print(to_markdown(rows))
@@ -194,6 +213,28 @@ def _evaluate(args: argparse.Namespace) -> int:
         Path(args.json).write_text(to_json(rows, episodes=args.episodes, seed=args.seed,
                                            overrides=_parse_sets(args.env_set)) + "\n")
     return 0
+
+
+def _check_policy_argument(name: str, best: bool) -> None:
+    """A baseline name, an RLlib run, or an SB3 run folder / model file that loads."""
+    from .policies import BASELINES, find_model, is_baseline
+
+    if is_baseline(name):
+        return
+    p = Path(name)
+    if not p.exists() and not p.with_suffix(".zip").exists():
+        raise ArgumentError(f"policy {name!r}: no such run folder or model file, and not a "
+                            f"baseline name ({', '.join(BASELINES)})")
+    if (p / "config.json").is_file() or (p / "rllib_checkpoint.json").is_file():
+        from .rllib_runs import is_rllib_run
+
+        if is_rllib_run(p):
+            return
+    try:
+        model, _, _ = find_model(p, best)
+    except FileNotFoundError as exc:
+        raise ArgumentError(f"policy {name!r}: {exc}") from None
+    model_zip(model, f"policy {name!r}:")
 
 
 # ------------------------------------------------------------------------ compare
@@ -215,6 +256,16 @@ def add_compare_parser(sub) -> argparse.ArgumentParser:
 def _compare(args: argparse.Namespace) -> int:
     from .compare import main as compare_main
 
+    if args.episodes < 1:
+        raise ArgumentError(f"--episodes must be >= 1, got {args.episodes}")
+    output_dir(args.out, "--out")
     path = compare_main(args.models, args.out, episodes=args.episodes, seed=args.seed)
     print(f"wrote {path}")
     return 0
+
+
+def register(sub) -> None:
+    """Add ``train``, ``evaluate`` and ``compare`` to ``sub`` (an argparse sub-parser action)."""
+    add_train_parser(sub)
+    add_evaluate_parser(sub)
+    add_compare_parser(sub)

@@ -154,7 +154,7 @@ def evaluate_source(source: str | LoadedRun, env_kwargs: dict[str, Any], episode
 def resolve_sources(names: Sequence[str], best: bool = True) -> dict[str, str | LoadedRun]:
     """``{label: baseline name or LoadedRun}`` for command-line policy arguments (SB3 runs,
     RLlib runs or checkpoints, baseline names)."""
-    from .rllib import is_rllib_run, load_rllib_run
+    from .rllib_runs import is_rllib_run, load_rllib_run
 
     def load(name: str):
         if is_baseline(name):

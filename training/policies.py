@@ -172,7 +172,7 @@ def find_model(path: str | Path, best: bool = True) -> tuple[Path, Path | None, 
 
 def load_run(path: str | Path, best: bool = True) -> LoadedRun:
     """Load a run folder (or a model file next to its ``config.json``)."""
-    from .train import ALGORITHMS
+    from .algorithms import ALGORITHMS
 
     model_path, norm_path, run = find_model(path, best)
     cfg_file = run / "config.json"

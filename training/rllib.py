@@ -33,116 +33,20 @@ and numpy only.
 from __future__ import annotations
 
 import csv
-import functools
 import json
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .config import TrainConfig, _err
+from .rllib_config import MAPPINGS, RLlibConfig
+from .rllib_runs import RLlibPolicy, _rllib_run_class, is_rllib_run, load_rllib_run
 
-#: Policy mappings (see :mod:`cplx_marl.envs.rllib`).
-MAPPINGS = ("shared", "group")
-
-
-@dataclass
-class RLlibConfig(TrainConfig):
-    """:class:`TrainConfig` plus the RLlib fields; ``algo`` must be ``"ppo"``.
-
-    Reused fields: ``learning_rate``, ``gamma``, ``n_epochs`` (PPO epochs), ``batch_size``
-    (minibatch), ``ent_coef``, ``net_arch`` and ``n_steps`` (env steps per sub-env per
-    iteration: the train batch is ``n_steps * sub-envs`` env steps). ``num_envs`` is the
-    default of ``num_envs_per_env_runner``. Checkpoint and evaluation frequencies are in env
-    steps and take effect at the end of the iteration that crosses them.
-    """
-
-    policy_mapping: str = "shared"
-    """``"shared"``: one policy for all agents (their spaces must be equal); ``"group"``: one
-    policy per agent group (``leader``, ``commander``, ``follower``)."""
-    with_followers: bool = False
-    """With ``group`` ``"leader"`` or ``"commander"``: the followers are learning agents too
-    (``followers="agents"``), so ``policy_mapping="group"`` trains leaders and followers."""
-    num_env_runners: int = 0
-    """Remote EnvRunner actors (0: sample in the driver process)."""
-    num_envs_per_env_runner: int | None = None
-    """Formations per EnvRunner (gymnasium sync vector env); default ``num_envs``."""
-    num_learners: int = 0
-    """Remote Learner actors (0: learn in the driver process)."""
-    address: str | None = None
-    """Ray cluster to connect to (``"auto"``, ``"ray://host:10001"``, ``"host:6379"``); default
-    the ``RAY_ADDRESS`` environment variable, else a new local instance."""
-    num_cpus: int | None = None
-    """CPUs of a new local Ray instance (default: all of the machine's)."""
-    ship_project: bool = True
-    """On a cluster: ship this project to the workers as a wheel in the ``runtime_env``."""
-    runtime_env: dict[str, Any] = field(default_factory=dict)
-    """Extra ``runtime_env`` entries (``pip``, ``env_vars``, ...) merged into the job's."""
-    normalize_obs: bool = False
-    """Not supported by the RLlib backend (must stay false)."""
-    normalize_reward: bool = False
-    """Not supported by the RLlib backend (must stay false)."""
-    progress_bar: bool = False
-    """Not used by the RLlib backend."""
-    n_steps: int = 200
-    """Env steps per sub-env per iteration (see the class docstring)."""
-
-    def validate(self) -> None:
-        """:meth:`TrainConfig.validate`, then the RLlib fields (``resume`` is a folder here)."""
-        resume, self.resume = self.resume, None  # TrainConfig checks for an SB3 .zip file
-        try:
-            super().validate()
-        finally:
-            self.resume = resume
-        if self.algo != "ppo":
-            raise _err("algo", f"the rllib backend trains 'ppo' only, got {self.algo!r}")
-        if self.sharing != "shared":
-            raise _err("sharing", "the rllib backend has no 'joint' leader policy; use "
-                       "policy_mapping 'shared' or 'group'")
-        if self.policy_mapping not in MAPPINGS:
-            raise _err("policy_mapping", f"must be one of {', '.join(map(repr, MAPPINGS))}, "
-                       f"got {self.policy_mapping!r}")
-        if self.with_followers and self.group == "follower":
-            raise _err("with_followers", "group 'follower' already trains the followers")
-        if self.policy_mapping == "shared" and self.with_followers:
-            raise _err("policy_mapping", "'shared' needs equal spaces, but leaders and "
-                       "followers differ (with_followers=True): use 'group'")
-        for name in ("normalize_obs", "normalize_reward"):
-            if getattr(self, name):
-                raise _err(name, "not supported by the rllib backend; set it to false")
-        for name, low in (("num_env_runners", 0), ("num_learners", 0)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < low:
-                raise _err(name, f"must be an integer >= {low}, got {value!r}")
-        for name in ("num_envs_per_env_runner", "num_cpus"):
-            value = getattr(self, name)
-            if value is not None and (isinstance(value, bool) or not isinstance(value, int)
-                                      or value < 1):
-                raise _err(name, f"must be an integer >= 1, got {value!r}")
-        if not isinstance(self.runtime_env, dict):
-            raise _err("runtime_env", f"must be a table, got {type(self.runtime_env).__name__}")
-        if self.resume is not None and not Path(self.resume, "rllib_checkpoint.json").is_file():
-            raise _err("resume", f"{self.resume!r} is not an RLlib checkpoint folder "
-                       "(no rllib_checkpoint.json)")
-
-    def env_kwargs(self) -> dict[str, Any]:
-        """:meth:`TrainConfig.env_kwargs`, with ``followers="agents"`` if ``with_followers``."""
-        kw = super().env_kwargs()
-        return {**kw, "followers": "agents"} if self.with_followers else kw
-
-    @property
-    def envs_per_runner(self) -> int:
-        """``num_envs_per_env_runner``, default ``num_envs``."""
-        return self.num_envs_per_env_runner or self.num_envs
-
-    @property
-    def train_batch_size(self) -> int:
-        """Env steps per iteration: ``n_steps * envs_per_runner * max(num_env_runners, 1)``."""
-        return self.n_steps * self.envs_per_runner * max(self.num_env_runners, 1)
-
+__all__ = ["MAPPINGS", "RLlibConfig", "RLlibPolicy", "RLlibResult", "is_rllib_run",
+           "load_rllib_run", "train_rllib"]
 
 @dataclass
 class RLlibResult:
@@ -368,33 +272,6 @@ def _evaluate_now(cfg: RLlibConfig, algo, run_dir: Path, steps: int, wall: float
 
 
 # ---------------------------------------------------------------------------- evaluation
-class RLlibPolicy:
-    """An RLlib ``RLModule`` with SB3's ``predict`` call shape, for one agent's observation.
-
-    Parameters
-    ----------
-    module : ray.rllib.core.rl_module.RLModule
-        A torch module of the policy (from a checkpoint or a live algorithm).
-    """
-
-    def __init__(self, module) -> None:
-        self.module = module
-        self._dist = module.get_inference_action_dist_cls()
-
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        """``(action, None)``: the distribution's mode (or a sample), clipped to [-1, 1]."""
-        import torch
-
-        obs = torch.as_tensor(np.asarray(observation, dtype=np.float32)[None])
-        with torch.no_grad():
-            out = self.module.forward_inference({"obs": obs})
-            dist = self._dist.from_logits(out["action_dist_inputs"])
-            if deterministic:
-                dist = dist.to_deterministic()
-            action = dist.sample()[0].numpy()
-        return np.clip(action, -1.0, 1.0).astype(np.float32), None
-
-
 def _policies_of(algo, cfg: RLlibConfig) -> dict[str, RLlibPolicy]:
     from cplx_marl.envs.rllib import policy_ids
 
@@ -402,68 +279,7 @@ def _policies_of(algo, cfg: RLlibConfig) -> dict[str, RLlibPolicy]:
             for pid in policy_ids(cfg.env_kwargs(), cfg.policy_mapping)}
 
 
-@functools.cache
-def _rllib_run_class() -> type:
-    from .policies import LoadedRun, ObservationTap
-
-    @dataclass
-    class RLlibRun(LoadedRun):
-        """A trained RLlib run: ``policy`` maps policy id -> :class:`RLlibPolicy`."""
-
-        def policies(self, tap: ObservationTap) -> dict[str, object]:
-            """``{agent: policy}`` by the run's policy mapping, for the agents under ``tap``."""
-            from cplx_marl.envs.rllib import mapping_fn
-
-            fn = mapping_fn(self.config.policy_mapping)
-            return {a: self.policy[fn(a)] for a in tap.unwrapped.possible_agents
-                    if fn(a) in self.policy}
-
-    RLlibRun.__module__, RLlibRun.__qualname__ = __name__, "RLlibRun"
-    return RLlibRun
-
-
 def __getattr__(name: str):
     if name == "RLlibRun":  # a LoadedRun subclass, built when first asked for
         return _rllib_run_class()
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def is_rllib_run(path: str | Path) -> bool:
-    """Whether ``path`` is an RLlib run folder (``config.json`` says ``backend = "rllib"``)
-    or an RLlib checkpoint folder inside one."""
-    p = Path(path)
-    if (p / "rllib_checkpoint.json").is_file():
-        p = p.parent.parent if p.parent.name == "checkpoints" else p.parent
-    cfg = p / "config.json"
-    return cfg.is_file() and json.loads(cfg.read_text()).get("backend") == "rllib"
-
-
-def load_rllib_run(path: str | Path, best: bool = True):
-    """Load an RLlib run folder (``best_checkpoint/`` if ``best``, else ``checkpoint/``) or a
-    checkpoint folder of one as an :class:`RLlibRun`; no Ray instance needed."""
-    from ray.rllib.core import (
-        COMPONENT_LEARNER,
-        COMPONENT_LEARNER_GROUP,
-        COMPONENT_RL_MODULE,
-    )
-    from ray.rllib.core.rl_module import RLModule
-
-    p = Path(path)
-    if (p / "rllib_checkpoint.json").is_file():
-        ckpt = p
-        run = p.parent.parent if p.parent.name == "checkpoints" else p.parent
-    else:
-        run = p
-        names = (["best_checkpoint"] if best else []) + ["checkpoint"]
-        ckpt = next((p / n for n in names if (p / n / "rllib_checkpoint.json").is_file()), None)
-        if ckpt is None:
-            raise FileNotFoundError(f"{p}: no RLlib checkpoint/ or best_checkpoint/ in this "
-                                    "run folder")
-    data = json.loads((run / "config.json").read_text())
-    data.pop("backend", None)
-    data["resume"] = None
-    cfg = RLlibConfig.from_dict(data)
-    modules = ckpt / COMPONENT_LEARNER_GROUP / COMPONENT_LEARNER / COMPONENT_RL_MODULE
-    policy = {m.name: RLlibPolicy(RLModule.from_checkpoint(m))
-              for m in sorted(modules.iterdir()) if m.is_dir()}
-    return _rllib_run_class()(policy=policy, config=cfg, path=ckpt)

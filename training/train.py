@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import json
 import re
-import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -39,12 +38,12 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.utils import set_random_seed
 
+from .algorithms import ALGORITHMS
 from .callbacks import SeededEvalCallback
 from .config import TrainConfig
 from .envs import make_train_env
 
 #: SB3 algorithm classes by ``TrainConfig.algo``.
-ALGORITHMS = {"ppo": PPO, "sac": SAC, "td3": TD3}
 
 
 @dataclass
@@ -166,8 +165,3 @@ def main(cfg: TrainConfig) -> RunResult:
     (run_dir / "result.json").write_text(json.dumps(asdict(result), indent=2) + "\n")
     return result
 
-
-if __name__ == "__main__":
-    from .cli import train_main
-
-    sys.exit(train_main())

@@ -59,6 +59,11 @@ from ..graph import as_index
 AFFINE_LAWS = ("feedforward", "relative")
 #: Steppers of :class:`AffineFollowerController`.
 AFFINE_INTEGRATORS = ("exact", "euler")
+#: Bandwidth (fastest linear mode, 1/s) to which the relative-position laws' gains are
+#: normalised when they are compared with the complex Laplacian: k = BANDWIDTH / max|eig|.
+BANDWIDTH = 10.0
+#: Gain of the velocity-feed-forward laws in those comparisons (alpha_1 of eq. ff1).
+K_FF = 2.0
 #: Default largest accepted condition number of L_ff.
 MAX_CONDITION = 1e10
 #: Relative tolerance for affine (in)dependence tests, scaled by the configuration size.

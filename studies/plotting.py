@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import FormationError
-from .simulate import Trajectory
+from cplx_marl.errors import FormationError
+from cplx_marl.simulate import Trajectory
 
 LEADER = "tab:blue"
 FOLLOWER = "tab:red"

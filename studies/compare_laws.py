@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import dynamics as dyn
-from .affine import (
+from cplx_marl import dynamics as dyn
+from cplx_marl.affine import (
     AffineFollowerController,
     BarycentricFormation,
     StressFormation,
@@ -44,15 +44,12 @@ from .affine import (
     complex_graph,
     stress_graph,
 )
-from .affine.laws import config_scale
-from .errors import FormationError
-from .formation import AxisFormation, Formation
-from .maneuver import Maneuver, Segment, smoothstep
+from cplx_marl.affine.laws import BANDWIDTH, K_FF, config_scale
+from cplx_marl.errors import FormationError
+from cplx_marl.formation import AxisFormation, Formation
+from cplx_marl.maneuver import Maneuver, Segment, smoothstep
+from cplx_marl.training.arguments import output_dir
 
-#: Bandwidth of the relative-position laws (their fastest linear mode), 1/s.
-BANDWIDTH = 10.0
-#: Gain of the velocity-feed-forward laws (alpha_1 of ff1).
-K_FF = 2.0
 #: Settling tolerance, relative to the formation size R.
 SETTLE_TOL = 0.02
 
@@ -857,16 +854,20 @@ def _wins(res: dict, sh: dict, built: list[Built]) -> list[str]:
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Command line: ``compare-laws --out DIR [--quick]``."""
-    ap = argparse.ArgumentParser(prog="cplx-marl compare-laws", description=__doc__.split("\n")[0])
+def register(sub) -> argparse.ArgumentParser:
+    """Add the ``compare-laws`` sub-command to ``sub`` (an argparse sub-parser action)."""
+    ap = sub.add_parser("compare-laws", help="complex vs real-Laplacian (barycentric, stress) "
+                        "followers: report with tables and plots",
+                        description=__doc__.split("\n")[0])
     ap.add_argument("--out", default="results/compare-laws", help="output directory")
     ap.add_argument("--quick", action="store_true", help="small formations, coarse dt (< 60 s)")
-    args = ap.parse_args(argv)
-    path = run(Path(args.out), quick=args.quick)
+    ap.set_defaults(func=command)
+    return ap
+
+
+def command(args: argparse.Namespace) -> int:
+    """``cplx-marl compare-laws --out DIR [--quick]``: returns the exit code."""
+    out = output_dir(args.out, "--out")  # before the study, not after it
+    path = run(out, quick=args.quick)
     print(f"wrote {path}")
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

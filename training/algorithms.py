@@ -1,0 +1,11 @@
+"""The stable-baselines3 algorithms ``cplx-marl train --algo`` accepts, by name.
+
+Its own module so that loading a run (:mod:`.policies`) and training (:mod:`.train`) both
+read it without importing each other.
+"""
+
+from __future__ import annotations
+
+from stable_baselines3 import PPO, SAC, TD3
+
+ALGORITHMS = {"ppo": PPO, "sac": SAC, "td3": TD3}
