@@ -55,8 +55,14 @@ def leader_follower_group_map(agents: Sequence[str]) -> dict[str, list[str]]:
 
 def make_torchrl_env(group_map: str | Mapping[str, list[str]] = "default",
                      return_state: bool = True, seed: int | None = None,
-                     device: Any = "cpu", **env_kwargs: Any):
-    """A ``torchrl.envs.PettingZooWrapper`` over ``formation_maneuver_v0.parallel_env``.
+                     device: Any = "cpu", num_envs: int | None = None, **env_kwargs: Any):
+    """A TorchRL env of ``formation_maneuver_v0``: serial wrapper or native batched env.
+
+    With ``num_envs=None`` a ``torchrl.envs.PettingZooWrapper`` over
+    ``formation_maneuver_v0.parallel_env``; with ``num_envs=B`` a
+    :class:`~cplx_marl.envs.torchrl_batched.FormationTorchRLEnv` stepping B formations of
+    the batched engine at once (``batch_size (B,)``, the same keys with a leading B, partial
+    resets by ``"_reset"``; formation b seeded with ``seed + b``).
 
     Parameters
     ----------
@@ -70,22 +76,44 @@ def make_torchrl_env(group_map: str | Mapping[str, list[str]] = "default",
         Seed of the first reset.
     device
         Torch device of the TensorDicts.
+    num_envs : int, optional
+        Number of formations of the batched env (an integer >= 1); None: the serial wrapper.
     **env_kwargs
         ``formation_maneuver_v0`` arguments.
     """
+    if num_envs is not None:
+        return _make_batched(group_map, return_state, seed, device, num_envs, env_kwargs)
     from torchrl.envs import PettingZooWrapper
 
     from .formation_maneuver_v0 import parallel_env
 
     env = parallel_env(**env_kwargs)
-    if group_map == "default":
-        groups = None
-    elif group_map == "leader_follower":
-        groups = leader_follower_group_map(env.possible_agents)
-    elif isinstance(group_map, Mapping):
-        groups = {g: list(names) for g, names in group_map.items()}
-    else:
-        raise ValueError(f"group_map must be one of {', '.join(map(repr, GROUP_MAPS))} or a "
-                         f"mapping group -> agents, got {group_map!r}")
+    groups = _resolve_group_map(group_map, env.possible_agents)
     return PettingZooWrapper(env=env, return_state=return_state, group_map=groups,
                              categorical_actions=False, seed=seed, device=device)
+
+
+def _resolve_group_map(group_map: str | Mapping[str, list[str]],
+                       agents: Sequence[str]) -> dict[str, list[str]] | None:
+    """TorchRL's group map for ``group_map``; None is TorchRL's default (by name prefix)."""
+    if isinstance(group_map, str) and group_map == "default":
+        return None
+    if isinstance(group_map, str) and group_map == "leader_follower":
+        return leader_follower_group_map(agents)
+    if isinstance(group_map, Mapping):
+        return {g: list(names) for g, names in group_map.items()}
+    raise ValueError(f"group_map must be one of {', '.join(map(repr, GROUP_MAPS))} or a "
+                     f"mapping group -> agents, got {group_map!r}")
+
+
+def _make_batched(group_map, return_state, seed, device, num_envs, env_kwargs):
+    from .config import FormationManeuverConfig
+    from .torchrl_batched import FormationTorchRLEnv, check_num_envs
+
+    check_num_envs(num_envs)  # before building anything: the error names num_envs
+    _resolve_group_map(group_map, [])  # a bad group_map fails before the engine is built
+    env = FormationTorchRLEnv(FormationManeuverConfig.from_kwargs(**env_kwargs), num_envs,
+                              group_map, return_state=return_state, device=device)
+    if seed is not None:
+        env.set_seed(seed)
+    return env
