@@ -4,11 +4,12 @@ Sections (all on this machine, in this process unless stated):
 
 1. Env throughput. Our PettingZoo env (``parallel_env``, 3 leader + 3 follower agents), our
    batched engine (:class:`~cplx_marl.envs.batched.FormationBatch`, same 6 agents) at
-   B = 1, 64, 1024, 4096 with auto-reset, our SB3 ``VecEnv``, MPE2 ``simple_spread_v3``
-   (N = 6, continuous) and VMAS ``navigation`` (CPU, 6 agents, num_envs 1 and 1024) if
-   installed; every env gets pre-drawn random actions, so policy time is excluded. Printed:
-   env-steps/s (one formation / one MPE world advanced by one step), agent-steps/s (times
-   the agents per env) and the ratios to the anchors.
+   B = 1, 64, 1024, 4096 with auto-reset, our SB3 ``VecEnv``, MPE2 ``simple_spread_vN``
+   (the highest version the installed ``mpe2`` has; N = 6, continuous) and VMAS
+   ``navigation`` and ``simple_spread`` (CPU, 6 agents, num_envs 1 and 1024); every env gets
+   pre-drawn random actions, so policy time is excluded. Printed: the version of every
+   anchor (package and env), env-steps/s (one formation / one MPE world advanced by one
+   step), agent-steps/s (times the agents per env) and the ratios to the anchors.
 2. A bare numpy bound at B = 1024: the arithmetic of one batched step of the same config
    (velocity update, pairwise distances, e_F, tracking errors, rewards, both observation
    blocks) written as straight-line numpy on preallocated arrays, with the engine's own
@@ -25,10 +26,12 @@ Sections (all on this machine, in this process unless stated):
    truncation fixes of :func:`cplx_marl.envs.vector.supersuit_vec_env`).
 
 Run ``cplx-marl bench`` (or ``python -m cplx_marl.training.bench``); ``--quick`` for a smoke
-run. Rates are per CPU-second of this process, best of a few windows (robust to other load
-on a shared machine). BLAS and torch use one thread (on two shared cores OpenBLAS threads can
-make a small product 200x slower); the command re-executes itself with
-``OPENBLAS_NUM_THREADS=1`` if needed.
+run. The anchors are the ``[bench]`` extra (mpe2, vmas, supersuit): if one cannot be imported
+or measured the command stops with a message naming it and exit code 2 (before the run when
+it is missing); "VMAS 1024" in the ratios is ``navigation``. Rates are per CPU-second of this
+process, best of a few windows (robust to other load on a shared machine). BLAS and torch use
+one thread (on two shared cores OpenBLAS threads can make a small product 200x slower); the
+command re-executes itself with ``OPENBLAS_NUM_THREADS=1`` if needed.
 """
 
 # ruff: noqa: N803, N806  (batch size B and the paper's symbols F, E, L, p_L, e_F as in the core)
@@ -36,16 +39,83 @@ make a small product 200x slower); the command re-executes itself with
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
+import pkgutil
+import re
 import subprocess
 import sys
 import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+#: The anchor packages of the ``[bench]`` extra; a missing one is an error, not "n/a".
+ANCHOR_PACKAGES = ("mpe2", "vmas", "supersuit")
+#: The VMAS scenarios measured (6 agents each, same settings).
+VMAS_SCENARIOS = ("navigation", "simple_spread")
+EXIT_ANCHOR = 2
+
+
+class AnchorError(RuntimeError):
+    """An anchor of the ``[bench]`` extra cannot be imported or measured."""
+
+
+def _import_anchor(name: str):
+    try:
+        return importlib.import_module(name)
+    except Exception as exc:  # ImportError, or a broken install failing at import
+        raise AnchorError(f"anchor {name!r} cannot be imported ({type(exc).__name__}: {exc}); "
+                          "install the [bench] extra: pip install -e '.[bench]'") from exc
+
+
+def mpe2_simple_spread() -> str:
+    """Name of the highest ``simple_spread_vN`` module of the installed ``mpe2``."""
+    mpe2 = _import_anchor("mpe2")
+    found = {}
+    for mod in pkgutil.iter_modules(getattr(mpe2, "__path__", [])):
+        hit = re.fullmatch(r"simple_spread_v(\d+)", mod.name)
+        if hit:
+            found[int(hit.group(1))] = mod.name
+    if not found:
+        raise AnchorError(f"anchor 'mpe2' {_version('mpe2')} has no simple_spread_vN module "
+                          f"(looked in {list(getattr(mpe2, '__path__', []))})")
+    return found[max(found)]
+
+
+def _version(package: str) -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version(package)
+    except metadata.PackageNotFoundError:
+        return str(getattr(sys.modules.get(package), "__version__", "unknown"))
+
+
+def anchor_versions() -> dict[str, str]:
+    """``{package: "version (envs)"}`` of every anchor; AnchorError if one is missing."""
+    out = {}
+    for name in ANCHOR_PACKAGES:
+        _import_anchor(name)
+        out[name] = _version(name)
+    out["mpe2"] += f" ({mpe2_simple_spread()})"
+    out["vmas"] += f" ({', '.join(VMAS_SCENARIOS)})"
+    return out
+
+
+def _measure(anchor: str, fn: Callable[[], Any]) -> Any:
+    """``fn()``; any failure of an anchor's own code becomes an AnchorError naming it."""
+    try:
+        return fn()
+    except AnchorError:
+        raise
+    except Exception as exc:
+        raise AnchorError(f"anchor {anchor} cannot be measured ({type(exc).__name__}: "
+                          f"{exc})") from exc
 
 
 def _rate(fn: Callable[[], object], seconds: float, min_calls: int = 3,
@@ -143,23 +213,19 @@ def _ours_vec_env(B: int, seconds: float, infos: str) -> float:
     return _rate(lambda: venv.step(acts), seconds)
 
 
-def _mpe(seconds: float) -> float | None:
-    try:
-        from mpe2 import simple_spread_v3
-    except ImportError:
-        return None
-    env = simple_spread_v3.parallel_env(N=6, max_cycles=25, continuous_actions=True)
+def _mpe(seconds: float, name: str) -> float:
+    _import_anchor("mpe2")
+    mod = importlib.import_module(f"mpe2.{name}")
+    env = mod.parallel_env(N=6, max_cycles=25, continuous_actions=True)
     return _parallel_env_rate(env, 0.0, seconds)  # MPE2's continuous actions live in [0, 1]
 
 
-def _vmas(num_envs: int, seconds: float) -> float | None:
-    try:
-        import torch
-        import vmas
-    except ImportError:
-        return None
+def _vmas(num_envs: int, seconds: float, scenario: str = "navigation") -> float:
+    import torch
+
+    vmas = _import_anchor("vmas")
     torch.set_num_threads(1)
-    env = vmas.make_env("navigation", num_envs=num_envs, device="cpu", continuous_actions=True,
+    env = vmas.make_env(scenario, num_envs=num_envs, device="cpu", continuous_actions=True,
                         n_agents=6, seed=0)
     env.reset()
     gen = torch.Generator().manual_seed(0)
@@ -319,22 +385,22 @@ def _ppo(formations: int, n_steps: int, iterations: int) -> dict[str, float | No
     torch.set_num_threads(1)
     kw = dict(follower_law="ff1")
     out: dict[str, float | None] = {}
-    venvs = {"ours": lambda: make_sb3_vec_env("leader", formations, infos="episode", **kw)}
-    try:
-        import supersuit  # noqa: F401
-    except ImportError:
-        out["supersuit"] = None
-    else:
-        venvs["supersuit"] = lambda: supersuit_vec_env(formations, **kw)
-    for name, make in venvs.items():
+    _import_anchor("supersuit")
+    venvs = {"ours": lambda: make_sb3_vec_env("leader", formations, infos="episode", **kw),
+             "supersuit": lambda: supersuit_vec_env(formations, **kw)}
+
+    def learn(make) -> tuple[float, int]:
         venv = make()
         model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=n_steps * venv.num_envs // 4,
                     n_epochs=2, seed=0, verbose=0)
         total = iterations * n_steps * venv.num_envs
         t0 = time.process_time()
         model.learn(total)
-        out[name] = total / (time.process_time() - t0)
-        out[f"{name}_num_envs"] = venv.num_envs
+        return total / (time.process_time() - t0), venv.num_envs
+
+    out["ours"], out["ours_num_envs"] = learn(venvs["ours"])
+    out["supersuit"], out["supersuit_num_envs"] = _measure(
+        "'supersuit' (PPO through supersuit_vec_env)", lambda: learn(venvs["supersuit"]))
     return out
 
 
@@ -351,6 +417,9 @@ def run(quick: bool = False, seconds: float | None = None) -> dict:
     """Run every section; returns the measurements (and prints the tables)."""
     sec = seconds if seconds is not None else (0.3 if quick else 2.0)
     batches = (1, 64, 1024) if quick else (1, 64, 1024, 4096)
+    anchors = anchor_versions()  # fails before the run if an anchor is missing
+    spread = mpe2_simple_spread()
+    print("Anchors: " + "; ".join(f"{k} {v}" for k, v in anchors.items()))
     rows: list[tuple[str, int, int, float | None]] = []  # name, agents per env, envs, env-steps/s
     rows.append(("ours PettingZoo parallel_env (3 leaders + 3 followers)", 6, 1,
                  _ours_pettingzoo(sec, followers="agents")))
@@ -361,17 +430,19 @@ def run(quick: bool = False, seconds: float | None = None) -> dict:
     for infos in ("full", "episode"):
         rows.append((f"ours SB3 VecEnv B=1024 leader group, infos={infos}", 6, 1024,
                      1024 * _ours_vec_env(1024, sec, infos)))
-    mpe = _mpe(sec)
-    rows.append(("MPE2 simple_spread_v3 (N=6)", 6, 1, mpe))
+    mpe = _measure(f"'mpe2' ({spread})", lambda: _mpe(sec, spread))
+    rows.append((f"MPE2 {spread} (N=6)", 6, 1, mpe))
     vmas_rows = {}
-    for ne in (1, 1024):
-        r = _vmas(ne, sec)
-        vmas_rows[ne] = None if r is None else ne * r
-        rows.append((f"VMAS navigation CPU num_envs={ne} (6 agents)", 6, ne, vmas_rows[ne]))
+    for scenario in VMAS_SCENARIOS:
+        for ne in (1, 1024):
+            r = ne * _measure(f"'vmas' ({scenario}, num_envs={ne})",
+                              lambda ne=ne, scenario=scenario: _vmas(ne, sec, scenario))
+            vmas_rows[scenario, ne] = r
+            rows.append((f"VMAS {scenario} CPU num_envs={ne} (6 agents)", 6, ne, r))
     bare = 1024 * _bare_numpy(1024, sec)
     rows.append(("bare numpy loop B=1024 (same arithmetic)", 6, 1024, bare))
 
-    vmas_agent = None if vmas_rows[1024] is None else 6 * vmas_rows[1024]
+    vmas_agent = 6 * vmas_rows["navigation", 1024]
     print("\n## Env throughput (random actions, one BLAS/torch thread)\n")
     print("| env | agents | envs | env-steps/s | agent-steps/s | vs MPE2 (env-steps) | "
           "vs VMAS 1024 (agent-steps) | vs bare numpy (agent-steps) |")
@@ -409,7 +480,8 @@ def run(quick: bool = False, seconds: float | None = None) -> dict:
           f"SuperSuit path: {_fmt(ppo.get('supersuit'))} timesteps/s "
           f"({ppo.get('supersuit_num_envs', 'n/a')} sub-envs); ratio "
           f"{_ratio(ppo['ours'], ppo.get('supersuit'))}")
-    return {"throughput": table, "scaling": scaling, "memory": mem, "ppo": ppo}
+    return {"anchors": anchors, "throughput": table, "scaling": scaling, "memory": mem,
+            "ppo": ppo}
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -434,7 +506,11 @@ def main(argv: list[str] | None = None) -> int:
     import warnings
 
     warnings.filterwarnings("ignore")
-    res = run(quick=args.quick, seconds=args.seconds)
+    try:
+        res = run(quick=args.quick, seconds=args.seconds)
+    except AnchorError as exc:
+        print(f"cplx-marl bench: {exc}", file=sys.stderr)
+        return EXIT_ANCHOR
     if args.json is not None:
         args.json.write_text(json.dumps(res, indent=2, default=str))
     return 0
