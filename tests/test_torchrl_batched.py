@@ -187,3 +187,29 @@ def test_non_finite_action_is_rejected():
     td["leader", "action"][1, 2, 0] = float("nan")
     with pytest.raises(ValueError, match="formation 1, agent 'leader_2'"):
         env.step(td)
+
+
+def test_collector_with_reward_sum_resets_done_formations():
+    try:
+        from torchrl.collectors import Collector
+    except ImportError:  # torchrl < 0.12
+        from torchrl.collectors import SyncDataCollector as Collector
+    from torchrl.envs import RewardSum, TransformedEnv
+
+    base = make_torchrl_env(task="passage", followers="agents", num_envs=4, max_cycles=15,
+                            seed=0)
+    env = TransformedEnv(base, RewardSum(in_keys=base.reward_keys,
+                                         reset_keys=[(g, "_reset") for g in base.group_map]))
+    col = Collector(env, None, frames_per_batch=4 * 20, total_frames=4 * 40)
+    try:
+        batches = [b.clone() for b in col]
+    finally:
+        col.shutdown()
+    data = torch.cat(batches, dim=1)  # (4, 40): each formation's 40 steps in order
+    done = data["next", "done"][..., 0]
+    assert done.sum(1).tolist() == [2, 2, 2, 2]  # 15 and 30 steps (nothing ends a passage early)
+    t = data["next", "leader", "info", "t"][..., 0]
+    dt = base.engine.dt
+    torch.testing.assert_close(t[:, 15], torch.full((4,), dt))  # first step of episode 2
+    ret = data["next", "leader", "episode_reward"][:, 14, :, 0]
+    torch.testing.assert_close(ret, data["next", "leader", "reward"][:, :15, :, 0].sum(1))
