@@ -16,6 +16,11 @@ Example::
     check_env_specs(env)
     rollout = env.rollout(50)     # TensorDict: rollout["leaders", "observation"] is (50, 3, 9)
 
+``make_torchrl_env(..., num_envs=B)`` is the native batched env
+:class:`~cplx_marl.envs.torchrl_batched.FormationTorchRLEnv` instead: B formations of the
+batched engine stepped at once, ``batch_size (B,)``, the same keys and group maps with a
+leading B, partial resets through ``"_reset"``.
+
 TorchRL builds its per-agent ``info`` spec from the infos of the first reset and then writes
 every step's infos into it, so the keys must not change: the env's reset infos carry the
 ``reward_<term>`` keys of its step infos (with zero values), so it wraps as it is.

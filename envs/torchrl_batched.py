@@ -252,6 +252,16 @@ class FormationTorchRLEnv(EnvBase):
         if self._obs is None:  # first reset: every formation starts
             mask[:] = True
         idx = np.flatnonzero(mask)
+        if len(idx):
+            self._reset_formations(idx)
+        dmin, collide, success = eng.diagnostics()
+        diag = {"t": eng.t, "min_pairwise_distance": dmin, "collision": collide.any(axis=1)}
+        if success is not None:
+            diag["success"] = success
+        return self._output(None, None, diag)
+
+    def _reset_formations(self, idx: np.ndarray) -> None:
+        eng = self.engine
         seeds = [self._pending_seeds[b] for b in idx]
         for b in idx:
             self._pending_seeds[b] = None
@@ -268,11 +278,6 @@ class FormationTorchRLEnv(EnvBase):
                 self._state[idx] = eng.state(idx)
         self._terminated[idx] = False
         self._truncated[idx] = False
-        dmin, collide, success = eng.diagnostics()
-        diag = {"t": eng.t, "min_pairwise_distance": dmin, "collision": collide.any(axis=1)}
-        if success is not None:
-            diag["success"] = success
-        return self._output(None, None, diag)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         eng = self.engine

@@ -123,6 +123,9 @@ def test_partial_reset_resets_only_masked_formations():
     # formations 0 and 2 continue their generators: a new episode, not the seeded one
     assert not torch.equal(out["follower", "observation"][0],
                            fresh["follower", "observation"][0])
+    out["_reset"] = torch.zeros(4, 1, dtype=torch.bool)
+    env.reset(out)  # an empty mask resets nothing
+    assert env.engine.steps.tolist() == [0, 5, 0, 5]
 
 
 def test_group_reset_mask_resets_its_formation():
