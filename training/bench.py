@@ -104,6 +104,7 @@ def anchor_versions() -> dict[str, str]:
         out[name] = _version(name)
     out["mpe2"] += f" ({mpe2_simple_spread()})"
     out["vmas"] += f" ({', '.join(VMAS_SCENARIOS)})"
+    out["supersuit"] += " (pettingzoo_env_to_vec_env_v1, concat_vec_envs_v1)"
     return out
 
 
