@@ -167,6 +167,9 @@ def test_device_and_explicit_group_map():
     td = env.rollout(3)
     assert td.device == torch.device("cpu")
     assert td["west", "observation"].shape == (2, 3, 2, 9)
+    no_state = make_torchrl_env(task="track", num_envs=2, return_state=False, seed=0)
+    assert "state" not in no_state.observation_spec.keys()
+    check_env_specs(no_state, seed=0)
     with pytest.raises(ConfigError, match="mixes agent kinds"):
         make_torchrl_env(group_map={"all": ["leader_0", "leader_1", "leader_2", "follower_0",
                                             "follower_1", "follower_2"]},
