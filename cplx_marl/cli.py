@@ -3,7 +3,7 @@
 ``cplx-marl simulate SCENARIO`` runs a scenario (a shipped name such as ``paper_2d`` or a
 TOML path) with scripted leaders and analytical followers and writes the paper-style figures,
 the trajectory as ``.npz`` and, with ``--json``, a summary on stdout.
-``cplx-marl orientation`` prints how far sequential plane switching drifts (NOTES.md s. 7).
+``cplx-marl orientation`` measures plane-switching drift (docs/paper-notes.md#plane-switching).
 ``compare-laws`` (real-Laplacian baselines), ``bench`` (env throughput) and ``train``,
 ``evaluate``, ``compare`` (SB3 / RLlib training and the studies) dispatch to the modules that
 implement them, imported only when the command runs.
@@ -135,7 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(func=_simulate)
     ori = sub.add_parser(
         "orientation",
-        help="measure 3-D plane-switching drift (NOTES.md s. 7); "
+        help="measure 3-D plane-switching drift (docs/paper-notes.md#plane-switching); "
         "options: --seed, --law, --gain, --dt",
         add_help=False,
     )

@@ -19,8 +19,8 @@ the *current* leaders put them, while ``p_F* = -X p_L*``. Hence
 and a follower whose e_F is zero is still displaced by ``-X e_L`` while the leaders converge.
 With e_F(0) = 0 eq. (kh) gives the followers radius 0, yet they move; on the paper's own
 formation this lets two followers collide while the paper's certificate is positive
-(NOTES.md section 6; ``tests/test_collision.py`` reproduces it). The corrected radius adds
-the leaders' contribution through X:
+(docs/paper-notes.md#collision-radius; ``tests/test_collision.py`` reproduces it). The
+corrected radius adds the leaders' contribution through X:
 
     psi_i = rho_F + sum_{j leader} |X_ij| psi_j,      i follower,
 

@@ -114,7 +114,7 @@ def cases(quick: bool) -> list[Case]:
     coll = np.array([[0, 0], [2, 0], [4, 0], [1, 1.5], [3, 1.5], [2, 3], [1, -1.5], [3, -1.5]],
                     float)
     out = [
-        Case("paper-2d", paper, 3, "the paper's r (eq. sj1) and graph (NOTES.md s.1)",
+        Case("paper-2d", paper, 3, "the paper's r (eq. sj1) and graph (docs/paper-notes.md)",
              complex_neighbors=dict(PAPER_GRAPH), noise=True),
         Case("chevron-2d", chevron, 3, "non-convex (chevron) shape"),
         Case("grid-2d", grid, 3, "non-generic: 3x4 lattice, many collinear triples"),
@@ -779,7 +779,7 @@ def _losses(res: dict, sh: dict, built: list[Built]) -> list[str]:
             f"- On the paper's own graph the complex followers reach a "
             f"{sh['dims']['complex']}-dimensional set of configurations by moving the leaders, "
             f"the affine methods {sh['dims']['barycentric']} (rank W_fl = 2: follower 5 reads "
-            "no leader, NOTES.md s.1).")
+            "no leader, docs/paper-notes.md#shape-rank).")
     slow = []
     for name, (c, bb, ss) in res["rates"].items():
         c, bb, ss = _num(c), _num(bb), _num(ss)

@@ -18,10 +18,10 @@ Steppers (``integrator``)
 - ``"exact"``: the exact flow of the tanh leader law (``sinh e(t) = sinh e(0) exp(-t)`` per
   real component) and of ff1 (``W_f p(t) = exp(-alpha_1 t) W_f p(0)`` whatever the leaders
   do); for ff3, whose Filippov flow has no closed form, the backward-Euler step of the
-  inclusion (NOTES.md section 5), which is chattering-free at any dt and slides exactly.
+  inclusion (docs/paper-notes.md#ff3-step), which is chattering-free at any dt and slides exactly.
 - ``"rk4"`` and ``"euler"``: classical explicit schemes of the same right-hand sides. On
-  ff3 they chatter with a band of about alpha_2 * dt (NOTES.md section 5); they are offered
-  to show that, not for production runs.
+  ff3 they chatter with a band of about alpha_2 * dt (docs/paper-notes.md#explicit-schemes);
+  they are offered to show that, not for production runs.
 """
 
 from __future__ import annotations
@@ -232,7 +232,7 @@ def ff3_messages(F: _ConstraintFormation, p: np.ndarray) -> np.ndarray:
 
     ``gamma_gil = |w_gi|^2 (p_g - p_i) + conj(w_gi) w_gl (p_g - p_l)``, computed as the sender
     g would from its own relative measurements (eq. disj with the typo w_gs -> w_gl corrected,
-    NOTES.md section 2); padded slots are 0. See :func:`ff3_message_table` for the slots.
+    docs/paper-notes.md#typos); padded slots are 0. See :func:`ff3_message_table` for the slots.
     """
     tb = ff3_message_table(F)
     p_g = p[..., tb.sender]
@@ -243,7 +243,7 @@ def ff3_messages(F: _ConstraintFormation, p: np.ndarray) -> np.ndarray:
 
 
 def ff3_velocity_per_agent(F: _ConstraintFormation, p: np.ndarray, alpha_2: float) -> np.ndarray:
-    r"""eq. (ff3) computed agent by agent from relative positions and messages (NOTES.md s. 3).
+    r"""eq. (ff3) per agent from relative positions and messages (docs/paper-notes.md#ff3-messages).
 
     Follower i forms gamma_ijk from its own measurements (:func:`ff3_own_term`) and adds the
     messages gamma_gil of the followers g that read it (:func:`ff3_messages`):
@@ -294,7 +294,7 @@ def ff3_implicit_step(
     tol: float = 1e-13,
     max_iter: int = 20_000,
 ) -> np.ndarray:
-    r"""Backward Euler of the ff3 Filippov inclusion (NOTES.md section 5), chattering-free.
+    r"""Backward Euler of the ff3 Filippov inclusion (docs/paper-notes.md#ff3-step), no chattering.
 
     With ``c = D_ff p_F + D_fl p_L(t+dt)`` the step solves the strongly convex problem
 

@@ -7,7 +7,8 @@ A follower ``i`` with neighbours ``j, k`` keeps the constraint
 
 Stacking the rows gives ``W_f r = 0`` (eq. g1, entries eq. zer1) and the blocks
 ``W_f = [W_fl  W_ff]`` (eq. loi). The same formulas with real numbers give the Z-axis
-matrices ``M_f`` of the 3-D method (NOTES.md section 2: the paper never writes them out).
+matrices ``M_f`` of the 3-D method, which the paper never writes out
+(docs/paper-notes.md#real-weights-3d).
 
 State arrays are batched with the agent axis last: positions ``p`` have shape ``(..., n)``,
 leaders first, so ``p[..., :m]`` is p_L and ``p[..., m:]`` is p_F. Nothing here forms an
@@ -194,8 +195,8 @@ class _ConstraintFormation:
     def _factorise(self) -> None:
         r"""Factorise W_ff once; reject singular or ill-conditioned W_ff (Definition 2dd).
 
-        Each row of W_f may be scaled freely (NOTES.md section 2): a follower close to a
-        neighbour has a large row without being any less determined. So the test uses the
+        Each row of W_f may be scaled freely (docs/paper-notes.md#weight-conventions): a follower
+        close to a neighbour has a large row without being any less determined. So the test uses the
         row-equilibrated ``E = diag(1/|w_ij + w_ik|) W_ff`` (unit diagonal), and the LU is
         of E too; solves scale the right-hand side accordingly. Sets
         ``condition_number`` (2-norm condition number of E; in the sparse path a 1-norm
@@ -210,7 +211,7 @@ class _ConstraintFormation:
             except RuntimeError as exc:
                 raise self._error(
                     f"W_ff is exactly singular ({exc}): every follower is two-reachable but this "
-                    f"nominal {self._what} is not localizable (NOTES.md section 2)"
+                    f"nominal {self._what} is not localizable (docs/paper-notes.md#localizability)"
                 ) from None
             inv = spla.LinearOperator(
                 E.shape,
@@ -242,7 +243,7 @@ class _ConstraintFormation:
                 f"1/|w_ij + w_ik| to a unit diagonal: smallest singular value {smin:.3g}, "
                 f"2-norm condition number {cond:.3g} > max_condition = "
                 f"{self.max_condition:.3g}): the nominal {self._what} is not localizable "
-                f"although every follower is two-reachable (NOTES.md section 2). "
+                f"although every follower is two-reachable (docs/paper-notes.md#localizability). "
                 + self._blame(E, sv)
             )
         self._lu = sla.lu_factor(E, check_finite=False)
@@ -440,7 +441,8 @@ class Formation(_ConstraintFormation):
         Nominal positions r, leaders first.
     neighbors : mapping ``follower -> (j, k)``
         Each follower's two neighbours, 0-based over the whole formation; e.g. the paper's
-        simulation graph is ``{3: (1, 2), 4: (0, 1), 5: (3, 4)}`` (NOTES.md section 1).
+        simulation graph is ``{3: (1, 2), 4: (0, 1), 5: (3, 4)}``
+        (docs/paper-notes.md#simulation-graph).
     n_leaders : int
         m, the number of leaders (agents ``0..m-1``).
     sparse : bool, optional
@@ -455,8 +457,8 @@ class Formation(_ConstraintFormation):
         Condition number of ``E = diag(1/|w_ij + w_ik|) W_ff``, W_ff with each row scaled to
         a unit diagonal: the 2-norm condition number (dense path) or scipy's 1-norm estimate
         ``onenormest(E) onenormest(E^{-1})`` (sparse path). Each row of W_f may be scaled
-        freely (NOTES.md section 2), so this is the scale-free measure of how close the
-        nominal formation is to not localizable; a follower close to a neighbour inflates
+        freely (docs/paper-notes.md#weight-conventions), so this is the scale-free measure of how
+        close the nominal formation is to not localizable; a follower close to a neighbour inflates
         cond(W_ff) but not cond(E).
     smallest_singular_value : float
         sigma_min(E) (dense path; NaN in the sparse path, where it is not computed).
@@ -484,8 +486,8 @@ class AxisFormation(_ConstraintFormation):
     r"""The real 1-D constraint formation of the Z axis, ``(G, epsilon)`` (eq. loi1).
 
     The real weights are eq. (weight) with reals, ``w_ij = 1/(eps_j - eps_i)``,
-    ``w_ik = -1/(eps_k - eps_i)`` (NOTES.md section 2; the paper never writes them). Its
-    matrices are the paper's ``M_f, M_fl, M_ff``.
+    ``w_ik = -1/(eps_k - eps_i)``; the paper omits them (docs/paper-notes.md#real-weights-3d).
+    Its matrices are the paper's ``M_f, M_fl, M_ff``.
     """
 
     _dtype = np.float64

@@ -14,7 +14,7 @@ plane  complex     height    rotation angle
 =====  ==========  ========  ==============
 
 Each projection is validated on its own; with the paper's own ``[r, eps]`` the pitch and roll
-planes are not usable (NOTES.md section 7), and the error says which plane and why.
+planes are not usable (docs/paper-notes.md#plane-switching), and the error says which plane and why.
 """
 
 from __future__ import annotations

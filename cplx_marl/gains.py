@@ -1,6 +1,6 @@
 r"""Gain conditions for the relative-position follower law, eq. (ff3)/(vif23).
 
-Two bounds on the gain alpha_2 are offered (NOTES.md section 4):
+Two bounds on the gain alpha_2 are offered (docs/paper-notes.md#gain-bounds):
 
 * the paper's sufficient condition, Theorem "2df", eq. (fgh3),
   ``alpha_2 >= xi (sqrt(2) + delta) m`` (Theorem "3df" in 3-D with ``xi_u`` and
@@ -145,7 +145,7 @@ def leader_speed_bound(targets: object, t_grid: np.ndarray) -> float:
 
 def sharp_gain_bound(formation: Formation | Formation3D,
                      v_L: np.ndarray | tuple[np.ndarray, np.ndarray]) -> float:
-    r"""Sharp sliding condition: ``sup_t max_i |[W_ff^{-1} W_fl v_L(t)]_i|`` (NOTES.md s. 4).
+    r"""Sharp sliding condition ``sup_t max_i |[X v_L(t)]_i|`` (docs/paper-notes.md#gain-bounds).
 
     Parameters
     ----------
@@ -235,7 +235,7 @@ class GainReport:
     paper_bound : float
         eq. (fgh3) (Theorem "3df" in 3-D).
     sharp_bound : float
-        ``sup_t max_i |[X v_L]_i|`` along the leader law (NOTES.md section 4).
+        ``sup_t max_i |[X v_L]_i|`` along the leader law (docs/paper-notes.md#gain-bounds).
     xi : float
         ``max |[W_ff^{-1} W_fl]_ij|`` (xi_u in 3-D).
     delta : float

@@ -3,7 +3,7 @@
 Edge ``i -> j`` means agent ``i`` reads agent ``j`` (the paper's ``(i, j) in E``). A follower
 is *two-reachable* from the leader set if two vertex-disjoint paths lead to it from two
 distinct leaders (paper, Section "Notations"). This is the graph condition behind
-localizability (Assumption "lle2"); it is necessary, not sufficient (NOTES.md section 2).
+localizability (Assumption "lle2"): necessary, not sufficient (docs/paper-notes.md#localizability).
 """
 
 from __future__ import annotations

@@ -8,8 +8,8 @@ follow eq. (ti1) in plane P coordinates, ``p* = beta + h e^{i theta(t)} s_p``,
 switch their constant weights in eq. (disj1) to ``W^P_f, M^P_f`` built from the nominal q
 (eq. oliu1).
 
-What goes wrong (NOTES.md section 7)
-------------------------------------
+What goes wrong (docs/paper-notes.md#plane-switching)
+----------------------------------------------------
 The weights ``W^P, M^P`` of the nominal q encode the *projection of q* on plane P. After an
 earlier stage has rotated the formation by R (about another axis), the formation's
 projection on P is that of R q, which is in general not a similarity of q's projection.
@@ -73,7 +73,7 @@ __all__ = [
 MODES = ("nominal", "rebuild")
 ANGLE_NAMES = {"a": "yaw", "b": "pitch", "c": "roll"}
 
-#: The paper's simulation formation (eq. sj1) and graph (NOTES.md section 1), 0-based.
+#: The paper's simulation formation (eq. sj1) and graph (docs/paper-notes.md#simulation-graph).
 PAPER_Q = np.array([[1.0, 1.0, 3.5], [-2.0, 3.0, 1.1], [-2.0, -1.0, 1.2],
                     [-5.0, -1.0, 1.3], [-5.0, 3.0, 2.4], [-8.0, 1.0, 3.5]])
 PAPER_GRAPH = {3: (1, 2), 4: (0, 1), 5: (3, 4)}

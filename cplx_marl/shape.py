@@ -7,7 +7,7 @@ only if ``rank(X) = rank([X s_F])``, and that every ``s_F`` is reachable when W_
 row rank (``rank(X) = rank(W_fl)`` since W_ff is invertible).
 
 The paper's own example does not have full row rank: follower 5 (0-based) reads no leader,
-so ``rank(W_fl) = 2 < 3`` (NOTES.md section 1) and most follower shapes are out of reach.
+so ``rank(W_fl) = 2 < 3`` (docs/paper-notes.md#shape-rank): most follower shapes are out of reach.
 :func:`leader_shape_for` says so instead of returning a silently wrong least-squares answer.
 """
 

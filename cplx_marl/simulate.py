@@ -55,9 +55,10 @@ class FollowerController:
     -----
     The explicit schemes are only linearly stable for ``dt <= stability_limit()``
     (``c / lambda_max`` with ``c`` = 2 for Euler, 2.785 for RK4; ``lambda_max`` =
-    lambda_max(D_ff) for ff3, alpha_1 for ff1; NOTES.md section 5: 0.079 s for Euler on the
-    paper's z channel). Beyond it the error grows geometrically, so stepping with such a
-    dt raises a FormationError instead of returning a diverging run. ``"exact"`` has no limit.
+    lambda_max(D_ff) for ff3, alpha_1 for ff1; 0.079 s for Euler on the paper's z channel,
+    see docs/paper-notes.md#explicit-schemes). Beyond it the error grows geometrically, so
+    stepping with such a dt raises a FormationError instead of returning a diverging run.
+    ``"exact"`` has no limit.
     """
 
     formation: _ConstraintFormation

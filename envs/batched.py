@@ -92,7 +92,7 @@ class FormationBatch:
         self.dim, self.n, self.m = self.ch.dim, self.ch.n, self.ch.m
         self.n_f = self.n - self.m
         law = cfg.follower_law or sc.follower_law
-        #: The real-Laplacian follower law (issue 6) on its own graph, else None (ff1/ff3).
+        #: The real-Laplacian follower law on its own graph, else None (ff1/ff3).
         self.real_law: RealLaplacianLaw | None = None
         if law in REAL_LAPLACIAN_LAWS:
             self.real_law = RealLaplacianLaw(sc, law, cfg.follower_gain)

@@ -22,7 +22,7 @@ TASKS = ("track", "passage")
 LEADER_MODES = ("scripted", "agents")
 LEADER_ACTIONS = ("velocity", "maneuver")
 FOLLOWER_MODES = ("analytical", "agents")
-#: Real-Laplacian follower laws (issue 6; :mod:`cplx_marl.envs.follower_laws`).
+#: Real-Laplacian follower laws (barycentric and stress; :mod:`cplx_marl.envs.follower_laws`).
 REAL_LAPLACIAN_LAWS = ("barycentric_ff", "barycentric", "stress_ff", "stress")
 FOLLOWER_LAWS = ("ff1", "ff3") + REAL_LAPLACIAN_LAWS
 RENDER_MODES = ("rgb_array", "human")

@@ -54,8 +54,8 @@ Filippov inclusion), or one of the real-Laplacian baselines (next section).
 ``leaders="scripted", followers="analytical"`` is rejected: that run is ``cplx-marl
 simulate``.
 
-Real-Laplacian follower laws (issue 6)
---------------------------------------
+Real-Laplacian follower laws
+----------------------------
 To measure the paper's comparison in the same tasks, ``follower_law`` also takes the two
 real-Laplacian families of :mod:`cplx_marl.affine`, each on its own minimal graph built
 once from the scenario's nominal positions and leader set (:mod:`cplx_marl.affine.graphs`;
@@ -124,7 +124,7 @@ passage: to_start, to_gap_center, to_goal 3d    mission points minus p_i
 passage: gap_width, thickness, goal_r     3     mission constants
 ========================================  ====  ==============================================
 
-Follower, what eqs. (ff1) and (ff3) use (paper's information model, NOTES.md section 3):
+Follower, what eqs. (ff1) and (ff3) use (information model: docs/paper-notes.md#ff3-messages):
 
 =======================================  =========  ==========================================
 block                                    size       meaning

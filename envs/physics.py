@@ -5,7 +5,7 @@ The world is one complex channel (2-D) or a complex planar channel and a real he
 re-derives the control laws: scripted leaders use
 :func:`cplx_marl.dynamics.leader_exact_step` (the exact flow of eq. vi2), analytical
 followers use :class:`cplx_marl.simulate.FollowerController` with the ``"exact"``
-integrator (exact ff1, chattering-free backward-Euler ff3, NOTES.md section 5), the
+integrator (exact ff1, chattering-free backward-Euler ff3, docs/paper-notes.md#ff3-step), the
 real-Laplacian laws use :class:`cplx_marl.affine.AffineFollowerController` with its
 ``"exact"`` step (through :class:`~cplx_marl.envs.follower_laws.RealLaplacianLaw`), and agents
 move at the constant velocity their action sets over the step (``p += dt v``).

@@ -32,8 +32,9 @@ Seeding: ``seed(s)`` (SB3) or ``reset(seed=s)`` (Gymnasium) seeds formation b wi
 Why not SuperSuit: ``pettingzoo_env_to_vec_env_v1`` + ``concat_vec_envs_v1`` (supersuit
 3.11) has no ``seed`` method, which SB3 2.9 calls when a model gets a seed
 (``AttributeError: 'ConcatVecEnv' object has no attribute 'seed'``), and its infos never
-carry ``TimeLimit.truncated`` (PettingZoo issue #1126), so SB3 treats every time-out as a
-real end. :func:`supersuit_vec_env` builds that path with both fixed, for comparison.
+carry ``TimeLimit.truncated``, so SB3 treats every time-out as a real end (PettingZoo issue
+https://github.com/Farama-Foundation/PettingZoo/issues/1126). :func:`supersuit_vec_env`
+builds that path with both fixed, for comparison.
 """
 
 from __future__ import annotations
@@ -436,10 +437,10 @@ class SuperSuitFix(VecEnvWrapper):
     ``seed(s)`` is remembered and passed to the next ``reset`` (SuperSuit's
     ``ConcatVecEnv`` has no ``seed``), and ``TimeLimit.truncated`` is set in the info of
     every sub-env whose episode ended (SuperSuit keeps only ``terminal_observation``,
-    PettingZoo issue #1126): True when the episode lasted ``max_cycles`` steps and did not
-    end by success (nor by a collision under ``terminate_on_collision``). The step count is
-    kept here because SuperSuit overwrites the last step's ``t`` and ``success`` with the
-    reset's infos.
+    see https://github.com/Farama-Foundation/PettingZoo/issues/1126): True when the episode
+    lasted ``max_cycles`` steps and did not end by success (nor by a collision under
+    ``terminate_on_collision``). The step count is kept here because SuperSuit overwrites
+    the last step's ``t`` and ``success`` with the reset's infos.
     """
 
     def __init__(self, venv, max_cycles: int, terminate_on_collision: bool = False) -> None:

@@ -1,4 +1,4 @@
-"""Shared fixtures: the paper's nominal formation (eq. sj1) and its graph (NOTES.md section 1)."""
+"""Shared fixtures: paper formation (eq. sj1) and graph (docs/paper-notes.md#simulation-graph)."""
 
 from __future__ import annotations
 

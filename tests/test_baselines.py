@@ -80,7 +80,8 @@ def test_ff3_follower_baseline_is_eq_ff3_and_chatters_as_explicit_euler():
         obs, *_ = env.step({a: pols[a].predict(obs[a])[0] for a in env.agents})
         errs.append(np.abs(F.follower_error(env.x[:, 0] + 1j * env.x[:, 1])).max())
     tail = np.array(errs[len(errs) // 2:])
-    # the explicit sign law keeps e_F in a band of order alpha_2 dt = 0.08 (NOTES.md s. 5)
+    # the explicit sign law keeps e_F in a band of order alpha_2 dt = 0.08
+    # (docs/paper-notes.md#explicit-schemes)
     assert tail.max() < 0.5 and tail.max() > 1e-4
 
 

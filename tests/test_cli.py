@@ -15,7 +15,7 @@ def test_simulate_paper_2d_json(tmp_path: Path, capsys: pytest.CaptureFixture[st
     assert main(["simulate", "paper_2d", "--follower-law", "ff3", "--out", str(tmp_path),
                  "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
-    # Issue 2: all agents converge through the whole maneuver.
+    # The paper's 2-D example: all agents converge through the whole maneuver.
     assert summary["final_follower_error"] < 1e-3
     assert summary["final_leader_error"] < 1e-3
     assert summary["min_pairwise_distance"] > 0.3

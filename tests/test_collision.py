@@ -22,7 +22,7 @@ R_PAPER = np.array([1 + 1j, -2 + 3j, -2 - 1j, -5 - 1j, -5 + 3j, -8 + 1j])  # eq.
 EPS_PAPER = np.array([3.5, 1.1, 1.2, 1.3, 2.4, 3.5])
 GRAPH = {3: (1, 2), 4: (0, 1), 5: (3, 4)}
 
-# Leader offsets p_L(0) - r_L of the counterexample (NOTES.md section 6). Found numerically
+# Leader offsets p_L(0) - r_L (docs/paper-notes.md#collision-radius). Found numerically
 # (SLSQP from 300 random starts): minimise sum_j (|e_j| - 1.2)^2 subject to followers 4 and 5
 # meeting at t* = 0.1985 s. With e_F = 0 the followers sit at r_F - X e_L(t), and each real
 # component of e_L follows sinh e(t) = sinh e(0) exp(-t), so the condition is the complex

@@ -1,4 +1,4 @@
-"""Control laws and steppers: closed-loop facts of Theorems 3ll and 2df (NOTES.md 3 and 5)."""
+"""Control laws and steppers: closed-loop facts of Theorems 3ll and 2df (docs/paper-notes.md)."""
 
 from __future__ import annotations
 
@@ -92,7 +92,7 @@ FLOW_CASES = [
 
 @pytest.mark.parametrize(("e0", "dt"), FLOW_CASES)
 def test_asinh_step_is_the_flow(e0: float, dt: float) -> None:
-    """sinh(e(t)) = sinh(e(0)) exp(-t) per real component (NOTES.md section 5), vs DOP853."""
+    """sinh(e(t)) = sinh(e(0)) exp(-t) per component vs DOP853 (docs/paper-notes.md#exact-flows)."""
     got = dyn._asinh_step(np.array([e0]), dt)[0]
     assert got == pytest.approx(tanh_flow(e0, dt), rel=1e-11, abs=1e-14)
 
@@ -144,7 +144,7 @@ def test_ff3_implicit_slides_at_dt_1e_2(paper_2d: Formation, paper_r, start) -> 
 
 
 def test_ff3_explicit_euler_chatters(paper_2d: Formation, paper_r, start) -> None:
-    """Explicit Euler never settles: its band is of order alpha_2 dt (NOTES.md section 5)."""
+    """Explicit Euler never settles: a band ~ alpha_2 dt (docs/paper-notes.md#explicit-schemes)."""
     _, errs = run(paper_2d, "ff3", 140.0, "euler", start, rotating_targets(paper_r[:3]), 0.01, 400)
     assert errs[200:].min() > 0.05
 

@@ -54,7 +54,7 @@ def test_collision_flag_and_penalty():
 
 
 def test_follower_messages_sum_to_minus_zeta_as_in_core():
-    """gamma_ijk + sum of received gamma_gil = -zeta_F (NOTES.md section 3), from the obs."""
+    """gamma_ijk + received gamma_gil = -zeta_F, from the obs (docs/paper-notes.md#ff3-messages)."""
     env = fm.parallel_env(leaders="scripted", followers="agents", initial_noise=0.5)
     obs, _ = env.reset(seed=2)
     F = env.scenario.formation

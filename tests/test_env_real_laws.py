@@ -1,4 +1,4 @@
-"""The real-Laplacian follower laws (issue 6) in formation_maneuver_v0: API, tracking, errors."""
+"""The real-Laplacian follower laws in formation_maneuver_v0: API, tracking, errors."""
 
 from __future__ import annotations
 

@@ -18,7 +18,7 @@ def c(re: Fr | int, im: Fr | int) -> complex:
     return float(re) + 1j * float(im)
 
 
-# NOTES.md section 1, rows = followers 4, 5, 6 (paper numbering), columns 1..6.
+# docs/paper-notes.md#simulation-graph, rows = followers 4, 5, 6 (paper numbering), columns 1..6.
 W_F_EXACT = np.array(
     [
         [0, c(Fr(-3, 25), Fr(4, 25)), c(Fr(1, 3), 0), c(Fr(-16, 75), Fr(-4, 25)), 0, 0],
@@ -186,7 +186,8 @@ def test_two_reachability_matches_max_flow_on_cycles() -> None:
     assert not_two_reachable(nbr, 2) == [2, 3]
 
 
-# With the paper's r, exactly two two-reachable graphs give a singular W_ff (NOTES.md s. 2).
+# With the paper's r, exactly two two-reachable graphs give a singular W_ff
+# (docs/paper-notes.md#localizability).
 SINGULAR_GRAPHS = [{3: (0, 4), 4: (1, 5), 5: (2, 3)}, {3: (2, 5), 4: (0, 3), 5: (1, 4)}]
 
 
@@ -224,8 +225,9 @@ def test_condition_number_is_that_of_the_row_equilibrated_W_ff(paper_2d: Formati
 @pytest.mark.parametrize("d", [1e-4, 1e-8, 1e-10, 1e-11])
 @pytest.mark.parametrize("sparse", [False, True])
 def test_follower_close_to_a_neighbour_is_not_ill_conditioned(paper_r, paper_graph, d, sparse):
-    """Row scaling is arbitrary (NOTES.md s. 2): follower 3 near its neighbour 1 only scales
-    its row of W_ff; the formation stays localizable and its targets are unaffected."""
+    """Row scaling is arbitrary (docs/paper-notes.md#weight-conventions): follower 3 near its
+    neighbour 1 only scales its row of W_ff; the formation stays localizable and its targets
+    are unaffected."""
     r = paper_r.copy()
     r[3] = r[1] + d * (1 + 1j)
     F = Formation(r, paper_graph, 3, sparse=sparse)  # rejected before (raw cond ~ 1/d)

@@ -1,4 +1,4 @@
-"""Gain bounds of eq. (fgh3) and the sharp sliding condition (NOTES.md section 4)."""
+"""Gain bounds of eq. (fgh3) and the sharp sliding condition (docs/paper-notes.md#gain-bounds)."""
 
 from __future__ import annotations
 

@@ -21,8 +21,8 @@ from cplx_marl.maneuver import (
 
 R = np.array([1 + 1j, -2 + 3j, -2 - 1j, -5 - 1j, -5 + 3j, -8 + 1j])  # eq. (sj1)
 EPS = np.array([3.5, 1.1, 1.2, 1.3, 2.4, 3.5])
-GRAPH = {3: (1, 2), 4: (0, 1), 5: (3, 4)}  # NOTES.md section 1
-# eq. (s6), with the typo of the second entry fixed (NOTES.md section 1).
+GRAPH = {3: (1, 2), 4: (0, 1), 5: (3, 4)}  # docs/paper-notes.md#simulation-graph
+# eq. (s6), with the typo of the second entry fixed (docs/paper-notes.md#typos).
 S6 = np.array(
     [
         5 + 35j / 2,

@@ -1,4 +1,4 @@
-"""Orientation stages by plane switching (Section "pitch", NOTES.md section 7)."""
+"""Orientation stages by plane switching (Section "pitch", docs/paper-notes.md#plane-switching)."""
 
 from __future__ import annotations
 

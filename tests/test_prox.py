@@ -1,4 +1,4 @@
-"""The exact backward-Euler ff3 solver (eqs. (ff3)/(ff4), NOTES.md section 5).
+"""The exact backward-Euler ff3 solver (eqs. (ff3)/(ff4); docs/paper-notes.md#ff3-step).
 
 Problems are planted: pick the minimiser z* (a support S, exact zeros elsewhere) and a dual
 u* with ``u*_j = tau z*_j/|z*_j|`` on S and ``|u*_j| < tau`` off S, and set

@@ -42,7 +42,7 @@ def test_follower_shape_is_minus_X_s_L_and_admissible(paper):
 
 
 def test_paper_graph_is_not_full_row_rank_and_refuses_a_generic_shape(paper):
-    # NOTES.md section 1: follower 5 reads no leader, rank(W_fl) = 2 < 3.
+    # docs/paper-notes.md#shape-rank: follower 5 reads no leader, rank(W_fl) = 2 < 3.
     s_F = np.array([1 + 2j, -3 + 0.5j, 4 - 1j])
     with pytest.raises(FormationError) as err:
         leader_shape_for(paper, s_F)

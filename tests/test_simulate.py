@@ -122,8 +122,8 @@ def test_huge_runs_are_refused_before_allocating(sc2, dt) -> None:
 
 # ----------------------------------------------------------------------------- explicit limits
 def test_explicit_euler_beyond_the_z_channel_limit_raises(sc3) -> None:
-    """NOTES.md section 5: Euler is linearly stable for dt < 2/lambda_max(D_ff) = 0.079 s on
-    the paper's z channel; beyond it the run would diverge, so stepping raises."""
+    """Euler is linearly stable for dt < 2/lambda_max(D_ff) = 0.079 s on the paper's z channel
+    (docs/paper-notes.md#explicit-schemes); beyond it the run would diverge, so stepping raises."""
     z = sc3.formation.z
     ctrl = FollowerController(z, "ff3", sc3.alpha_2, "euler")
     assert ctrl.stability_limit() == pytest.approx(0.0793, abs=1e-4)

@@ -1,4 +1,4 @@
-"""Training wiring (issue 5): tiny runs per algorithm, resume, evaluation, config errors.
+"""Training wiring for the training studies: tiny runs per algorithm, resume, evaluation, errors.
 
 Budgets are a few hundred timesteps on short episodes (``max_cycles``), one torch thread.
 """

@@ -190,7 +190,8 @@ def test_supersuit_path_fails_as_documented_and_our_fix_works():
     raw.reset()
     for _ in range(4):
         _, _, dones, infos = raw.step(np.zeros((raw.num_envs, 2)))
-    assert dones.all() and "TimeLimit.truncated" not in infos[0]  # PettingZoo issue #1126
+    # no TimeLimit.truncated: https://github.com/Farama-Foundation/PettingZoo/issues/1126
+    assert dones.all() and "TimeLimit.truncated" not in infos[0]
     fixed = supersuit_vec_env(2, seed=0, max_cycles=4)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

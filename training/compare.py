@@ -1,4 +1,4 @@
-r"""``cplx-marl compare``: the two studies of issue 5 on the shipped models, as a report folder.
+r"""``cplx-marl compare``: the two training studies on the shipped models, as a report folder.
 
 Study 1 -- learned leader maneuvers on ``passage`` (followers analytical, ff1 and ff3): the
 scripted leaders (eq. vi2 on the keyframed plan), the scripted commander, the learned
