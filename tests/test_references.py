@@ -1,7 +1,7 @@
 """References a reader can follow: no private notes, no internal tracker numbers, no dead anchors.
 
-Every tracked text file is scanned. It must not cite ``NOTES.md`` (a file outside this
-repository) nor an internal tracker number (``issue 5``, ``Issue 2``, ``issue #12``); an
+Every tracked text file is scanned. It must not cite the private notes file that lived
+outside this repository (:data:`PRIVATE_NOTES_NAME`) nor an internal tracker number (``issue 5``, ``Issue 2``, ``issue #12``); an
 external tracker is cited by its URL, so a line holding a ``github.com/<owner>/<repo>/issues/``
 URL may say "issue". Every link to ``docs/<file>.md#<anchor>`` (and, in Markdown, every
 relative ``[text](<file>.md#<anchor>)`` or ``[text](#<anchor>)`` link) must name an existing
@@ -24,7 +24,9 @@ THIS = Path(__file__).resolve()
 #: Directories never scanned when git is unavailable (virtualenvs, caches, build output).
 SKIP_DIRS = {".git", "__pycache__", ".pytest_cache", ".ruff_cache", "build", "dist", "out"}
 
-PRIVATE_NOTES = re.compile(r"NOTES\.md")
+#: Spelled in two parts so that this file does not name it either.
+PRIVATE_NOTES_NAME = "NOTES" + ".md"
+PRIVATE_NOTES = re.compile(re.escape(PRIVATE_NOTES_NAME))
 INTERNAL_ISSUE = re.compile(r"\b[Ii]ssues?\s*#?\s*\d+")
 EXTERNAL_ISSUE_URL = re.compile(r"github\.com/[\w.-]+/[\w.-]+/issues/\d+")
 #: ``docs/x.md#a`` anywhere (code, TOML, Markdown), optionally behind ``./`` or ``../``.
@@ -82,8 +84,8 @@ def reference_problems(text: str) -> list[tuple[int, str]]:
     out = []
     for no, line in enumerate(text.splitlines(), 1):
         if PRIVATE_NOTES.search(line):
-            out.append((no, "cites NOTES.md, which is not in this repository; link a section "
-                            "of docs/paper-notes.md instead"))
+            out.append((no, f"cites {PRIVATE_NOTES_NAME}, which is not in this repository; "
+                            "link a section of docs/paper-notes.md instead"))
         m = INTERNAL_ISSUE.search(line)
         if m and not EXTERNAL_ISSUE_URL.search(line):
             out.append((no, f"{m.group(0)!r} is an internal tracker number; name the feature "
@@ -198,7 +200,7 @@ def test_paper_notes_is_linked_from_the_code() -> None:
 @pytest.mark.parametrize(
     ("line", "bad"),
     [
-        ("see NOTES.md section 5", True),
+        (f"see {PRIVATE_NOTES_NAME} section 5", True),
         ("# Issue 2: all agents converge", True),
         ("the real-Laplacian laws (issue 6)", True),
         ("tracked in issue #12", True),
