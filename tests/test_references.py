@@ -1,11 +1,12 @@
 """References a reader can follow: no private notes, no internal tracker numbers, no dead anchors.
 
 Every tracked text file is scanned. It must not cite the private notes file that lived
-outside this repository (:data:`PRIVATE_NOTES_NAME`) nor an internal tracker number (``issue 5``, ``Issue 2``, ``issue #12``); an
-external tracker is cited by its URL, so a line holding a ``github.com/<owner>/<repo>/issues/``
-URL may say "issue". Every link to ``docs/<file>.md#<anchor>`` (and, in Markdown, every
-relative ``[text](<file>.md#<anchor>)`` or ``[text](#<anchor>)`` link) must name an existing
-file and an anchor defined in it: an explicit ``<a id="...">`` or a heading's GitHub slug.
+outside this repository (:data:`PRIVATE_NOTES_NAME`) nor an internal tracker number
+(``issue 5``, ``Issue 2``, ``issue #12``); an external tracker is cited by its URL, so a
+line holding a ``github.com/<owner>/<repo>/issues/`` URL may say "issue". Every link to
+``docs/<file>.md#<anchor>`` (and, in Markdown, every relative ``[text](<file>.md#<anchor>)``
+or ``[text](#<anchor>)`` link) must name an existing file and an anchor defined in it: an
+explicit ``<a id="...">`` or a heading's GitHub slug.
 """
 
 from __future__ import annotations
