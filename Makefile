@@ -58,7 +58,8 @@ test-core: $(STAMP)
 
 test-rllib: $(RLLIB_STAMP)
 	OMP_NUM_THREADS=1 $(RLLIB_PY) -m pytest -q \
-		tests/test_rllib.py tests/test_torchrl.py tests/test_env_api.py
+		tests/test_rllib.py tests/test_torchrl.py tests/test_torchrl_batched.py \
+		tests/test_env_api.py tests/test_docs_snippets.py
 
 bench-rllib: $(RLLIB_STAMP)
 	$(RLLIB_PY) benchmarks/bench_rllib.py
