@@ -14,7 +14,13 @@ RLLIB_VENV  ?= .venv-rllib
 RLLIB_PY     = $(RLLIB_VENV)/bin/python
 RLLIB_STAMP  = $(RLLIB_VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 
-.PHONY: demo test test-core test-rllib install bench bench-rllib lint clean
+CORE_VENV ?= .venv-core
+# Test files that need nothing but the core (numpy, scipy) plus pytest and hypothesis.
+CORE_TESTS = tests/test_core_imports.py $(shell grep -L -E \
+	"cplx_marl\.(envs|baselines|training|studies)|gymnasium|pettingzoo|matplotlib|torch|stable_baselines3|\bray\b" \
+	tests/test_*.py)
+
+.PHONY: demo test test-core test-rllib test-no-extras install bench bench-rllib lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -51,10 +57,23 @@ demo: $(STAMP)
 
 # The whole suite in the main venv (RLlib/TorchRL tests skip there), then the RLlib and
 # TorchRL tests and the env API tests again on gymnasium 1.2 in .venv-rllib.
-test: test-core test-rllib
+test: lint test-no-extras test-core test-rllib
 
 test-core: $(STAMP)
 	$(PY) -m pytest -q
+
+# `pip install .` with no extras is a numpy/scipy control library: a fresh venv, a regular
+# (non-editable) install, and the core tests run by the venv's pytest (not `python -m
+# pytest`, which would put the source folder first on sys.path and shadow the install).
+test-no-extras:
+	rm -rf $(CORE_VENV)
+	$(PYTHON) -m venv $(CORE_VENV)
+	$(CORE_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(CORE_VENV)/bin/python -m pip install --quiet . pytest hypothesis
+	cd $(CORE_VENV) && bin/python -c "import sys, cplx_marl; assert 'site-packages' in cplx_marl.__file__; \
+		bad = {'matplotlib', 'gymnasium', 'torch'} & set(sys.modules); assert not bad, bad; \
+		cplx_marl.simulate(cplx_marl.load_scenario('paper_2d')); print('no-extras install:', cplx_marl.__file__)"
+	$(CORE_VENV)/bin/pytest -q -p no:cacheprovider $(CORE_TESTS)
 
 test-rllib: $(RLLIB_STAMP)
 	OMP_NUM_THREADS=1 $(RLLIB_PY) -m pytest -q \
@@ -68,7 +87,8 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_core.py
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check cplx_marl envs baselines training tests benchmarks examples
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
 clean:
-	rm -rf $(VENV) $(RLLIB_VENV) $(OUT) build dist *.egg-info
+	rm -rf $(VENV) $(RLLIB_VENV) $(CORE_VENV) $(OUT) build dist *.egg-info
