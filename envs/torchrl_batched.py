@@ -52,7 +52,7 @@ from torchrl.envs import EnvBase
 
 from .batched import FormationBatch, StepResult
 from .config import ConfigError, FormationManeuverConfig
-from .torchrl import _resolve_group_map
+from .torchrl_groups import _resolve_group_map
 
 __all__ = ["FormationTorchRLEnv", "check_num_envs"]
 

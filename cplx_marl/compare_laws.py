@@ -1,0 +1,8 @@
+"""Moved out of the core: ``cplx_marl.compare_laws`` is now ``cplx_marl.studies.compare_laws``.
+
+The core (``cplx_marl/``) imports only numpy and scipy, so what draws figures, writes
+reports or parses the command line lives in the top layer, ``cplx_marl.studies`` (install the
+``[plot]`` extra for matplotlib). This stub only says where it went (README, "Layout").
+"""
+
+raise ImportError("cplx_marl.compare_laws moved to cplx_marl.studies.compare_laws (README)")
