@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cplx_marl.envs.config import REAL_LAPLACIAN_LAWS
+from cplx_marl.envs.spec import ResolvedConfig
 
 from .commander import CommanderPolicy
 from .followers import (
@@ -21,68 +22,89 @@ from .leaders import LeaderTrackingPolicy, PassageLeaderPolicy, PlanCache
 
 def make_baseline_policies(env, *, follower_law: str | None = None, exact: bool = True,
                            boundary_layer: float = 0.0) -> dict[str, object]:
-    """One analytical policy per agent of a ``formation_maneuver_v0`` ParallelEnv.
+    """One analytical policy per agent of a ``formation_maneuver_v0`` configuration.
 
-    Leaders: eq. (vi2) on the observed target (``track``) or on the passage plan
-    (``passage``); commander: reference tracking; followers: eq. (ff1) or (ff3)
-    (``follower_law``, default the env's) with the env's gain, or, in an env with a
-    real-Laplacian ``follower_law``, that law (:class:`BarycentricFollowerPolicy`,
-    :class:`StressFollowerPolicy`; the follower observation carries only that law's
-    information, so ``follower_law`` must then be the env's).
+    ``env`` is a ParallelEnv (possibly wrapped), a batched engine, or the
+    :class:`~cplx_marl.envs.spec.ResolvedConfig` itself: everything is read from the resolved
+    config, so no env needs to be built. Leaders: eq. (vi2) on the observed target
+    (``track``) or on the passage plan (``passage``); commander: reference tracking;
+    followers: eq. (ff1) or (ff3) (``follower_law``, default the env's) with the env's gain,
+    or, in an env with a real-Laplacian ``follower_law``, that law
+    (:class:`BarycentricFollowerPolicy`, :class:`StressFollowerPolicy`; the follower
+    observation carries only that law's information, so ``follower_law`` must then be the
+    env's).
 
     Stateless policies (leaders in ``track``, followers) are one object shared by the agents
     of a kind, so a vector env evaluates the whole group in one vectorised ``predict``.
     """
-    env = env.unwrapped
-    law = follower_law or env.follower_law
-    om, ch = env.obs_model, env.ch
+    rc = resolved_config(env)
+    law = follower_law or rc.follower_law
+    om, ch, cfg = rc.obs_model, rc.ch, rc.config
     out: dict[str, object] = {}
-    shared = PlanCache(env.task) if env.config.task == "passage" else None
-    real = getattr(env, "real_law", None)
-    if env.follower_agents and (real is not None or law in REAL_LAPLACIAN_LAWS) \
-            and law != env.follower_law:
+    shared = PlanCache(rc.task) if cfg.task == "passage" else None
+    if rc.follower_agents and (rc.real_law is not None or law in REAL_LAPLACIAN_LAWS) \
+            and law != rc.follower_law:
         raise ValueError(
             f"make_baseline_policies: follower_law={law!r} in an env with follower_law="
-            f"{env.follower_law!r}: a follower observes only what its env's law uses, so a "
+            f"{rc.follower_law!r}: a follower observes only what its env's law uses, so a "
             f"{law!r} policy needs an env built with follower_law={law!r}")
     group: dict[str, object] = {}  # the shared stateless policy of each kind
-    for a in env.possible_agents:
+    for a in rc.possible_agents:
         kind, _, idx = a.partition("_")
         if kind == "leader":
-            if env.config.task == "track":
+            if cfg.task == "track":
                 if kind not in group:
                     group[kind] = LeaderTrackingPolicy(ch, om.layout("leader"),
-                                                       env.max_leader_speed, env.dt, exact)
+                                                       rc.max_leader_speed, rc.dt, exact)
                 out[a] = group[kind]
             else:
-                out[a] = PassageLeaderPolicy(env.task, int(idx), om.layout("leader"),
-                                             env.max_leader_speed, env.dt, exact, shared)
+                out[a] = PassageLeaderPolicy(rc.task, int(idx), om.layout("leader"),
+                                             rc.max_leader_speed, rc.dt, exact, shared)
         elif kind == "commander":
-            cfg = env.config
             out[a] = CommanderPolicy(
                 ch, om.layout("commander"),
-                (env.max_leader_speed, cfg.max_scale_rate, cfg.max_rotation_rate),
-                n_shape=env.action_space(a).shape[0] - ch.dim - 2,
-                planner=env.task if cfg.task == "passage" else None)
+                (rc.max_leader_speed, cfg.max_scale_rate, cfg.max_rotation_rate),
+                n_shape=rc.action_sizes["commander"] - ch.dim - 2,
+                planner=rc.task if cfg.task == "passage" else None)
         else:
             if kind not in group:
-                group[kind] = _follower_policy(env, law, boundary_layer)
+                group[kind] = _follower_policy(rc, law, boundary_layer)
             out[a] = group[kind]
     return out
 
 
-def _follower_policy(env, law: str, boundary_layer: float):
-    om, ch = env.obs_model, env.ch
+def resolved_config(env) -> ResolvedConfig:
+    """The :class:`~cplx_marl.envs.spec.ResolvedConfig` of an env, engine or wrapper (or
+    the object itself)."""
+    if isinstance(env, ResolvedConfig):
+        return env
+    for obj in (env, getattr(env, "unwrapped", None), getattr(env, "engine", None)):
+        rc = getattr(obj, "resolved", None)
+        if isinstance(rc, ResolvedConfig):
+            return rc
+    raise TypeError(f"expected a formation_maneuver_v0 env, engine or ResolvedConfig, got "
+                    f"{type(env).__name__}")
+
+
+def complex_gain(rc: ResolvedConfig, law: str) -> float:
+    """The gain of eq. (ff1) or (ff3) for ``law``: the env's if it runs that law, else the
+    scenario's alpha_1 / alpha_2."""
+    if rc.follower_law == law:
+        return rc.follower_gain
+    return rc.scenario.alpha_1 if law == "ff1" else rc.scenario.alpha_2
+
+
+def _follower_policy(rc: ResolvedConfig, law: str, boundary_layer: float):
+    om, ch = rc.obs_model, rc.ch
     if law in REAL_LAPLACIAN_LAWS:
         cls = BarycentricFollowerPolicy if law.startswith("barycentric") else StressFollowerPolicy
-        return cls(om.layout("follower"), env.max_follower_speed, env.follower_gain, env.dt,
-                   feedforward=env.real_law.feedforward)
-    args = (ch, om.layout("follower"), env.max_follower_speed, om.max_readers)
+        return cls(om.layout("follower"), rc.max_follower_speed, rc.follower_gain, rc.dt,
+                   feedforward=rc.real_law.feedforward)
+    args = (ch, om.layout("follower"), rc.max_follower_speed, om.max_readers)
     if law == "ff1":
-        gain = env.follower_gain if env.follower_law == "ff1" else env.scenario.alpha_1
-        return FollowerFF1Policy(*args, alpha_1=gain, dt=env.dt)
-    gain = env.follower_gain if env.follower_law == "ff3" else env.scenario.alpha_2
-    return FollowerFF3Policy(*args, alpha_2=gain, boundary_layer=boundary_layer)
+        return FollowerFF1Policy(*args, alpha_1=complex_gain(rc, "ff1"), dt=rc.dt)
+    return FollowerFF3Policy(*args, alpha_2=complex_gain(rc, "ff3"),
+                             boundary_layer=boundary_layer)
 
 
 @dataclass

@@ -15,41 +15,42 @@ episode the PettingZoo env gives after ``reset(seed=s)``.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 
-from cplx_marl.formation3d import Formation3D
-from cplx_marl.scenario import load_scenario
-
 from .commander import CommanderParams
-from .config import REAL_LAPLACIAN_LAWS, ConfigError, FormationManeuverConfig
-from .follower_laws import RealLaplacianLaw
-from .observations import ObservationModel
-from .physics import Channels, FormationPhysics
-from .references import PassageReference, TrackReference, default_cycles
+from .config import FormationManeuverConfig, check_num_formations, check_seed
+from .physics import FormationPhysics
+from .references import PassageReference, TrackReference
+from .spec import MEASURED, ResolvedConfig, resolve  # noqa: F401 - MEASURED: public here
 from .tasks import (
-    FollowerErrors,
     LeaderShapeResidual,
     MissionArrays,
     PassageTask,
     Proximity,
     TrackTask,
-    centred_shape,
-    nominal_min_distance,
-    pairwise_distances,
 )
 
-#: Observation blocks that are measurements (``observation_noise`` is added to them).
-MEASURED = frozenset({
-    "position", "target_minus_position", "to_start", "to_gap_center", "to_goal",
-    "neighbor_j_minus_self", "neighbor_k_minus_self", "neighbor_j_velocity",
-    "neighbor_k_velocity", "messages", "leader_position_minus_target",
-    "neighbors_minus_self", "neighbor_velocities",
-})
+#: Attributes of :class:`FormationBatch` (and of the PettingZoo env) that read the
+#: :class:`~cplx_marl.envs.spec.ResolvedConfig` (properties, one source per fact).
+RESOLVED_ATTRIBUTES = (
+    "scenario", "ch", "dim", "n", "m", "n_f", "follower_law", "follower_family", "follower_gain",
+    "real_law", "dt", "substeps", "max_cycles", "max_leader_speed", "max_follower_speed",
+    "safety_radius", "agent_radius", "commander", "shape_actions", "obs_model", "nominal",
+    "follower_errors",
+)
+
+
+def _resolved_property(name: str) -> property:
+    def get(self):
+        return getattr(self.resolved, name)
+
+    get.__name__ = name
+    return property(get, doc=f"``resolved.{name}`` (:class:`~cplx_marl.envs.spec."
+                             f"ResolvedConfig`).")
 
 
 @dataclass
@@ -80,81 +81,27 @@ class FormationBatch:
         B >= 1.
     """
 
-    def __init__(self, config: FormationManeuverConfig, num_formations: int = 1) -> None:
-        if isinstance(num_formations, bool) or int(num_formations) != num_formations \
-                or num_formations < 1:
-            raise ConfigError(f"num_formations must be an integer >= 1, got {num_formations!r}")
-        self.config = cfg = config
-        self.B = B = int(num_formations)
-        sc = load_scenario(cfg.scenario)  # ScenarioError names the file and key
-        self.scenario = sc
-        self.ch = Channels(sc.formation)
-        self.dim, self.n, self.m = self.ch.dim, self.ch.n, self.ch.m
-        self.n_f = self.n - self.m
-        law = cfg.follower_law or sc.follower_law
-        #: The real-Laplacian follower law (issue 6) on its own graph, else None (ff1/ff3).
-        self.real_law: RealLaplacianLaw | None = None
-        if law in REAL_LAPLACIAN_LAWS:
-            self.real_law = RealLaplacianLaw(sc, law, cfg.follower_gain)
-            gain = self.real_law.gain
-        else:
-            gain = cfg.follower_gain if cfg.follower_gain is not None else (
-                sc.alpha_1 if law == "ff1" else sc.alpha_2)
-        if law == "ff1" and not gain > 0:
-            raise ConfigError(f"formation_maneuver_v0: argument 'follower_gain': alpha_1 of "
-                              f"eq. (ff1) must be > 0, got {gain:g}")
-        self.follower_law, self.follower_gain = law, float(gain)
-        self.dt = float(cfg.dt if cfg.dt is not None else sc.dt)
-        delta = sc.maneuver.max_leader_speed()
-        self.max_leader_speed = (cfg.max_leader_speed if cfg.max_leader_speed is not None
-                                 else 1.25 * (delta + math.sqrt(2.0)))
-        xi = sc.formation.xi_u if isinstance(sc.formation, Formation3D) else sc.formation.xi
-        if self.real_law is not None:  # the method's own leader-to-follower amplification
-            xi = self.real_law.formation.xi
-        self.max_follower_speed = (cfg.max_follower_speed if cfg.max_follower_speed is not None
-                                   else 2.0 * xi * self.m * self.max_leader_speed)
-        self.safety_radius = (cfg.safety_radius if cfg.safety_radius is not None
-                              else self._default_safety_radius())
-        self.agent_radius = 0.5 * self.safety_radius
-        if cfg.task == "track":
-            self.task: TrackTask | PassageTask = TrackTask(sc, self.ch)
-        else:
-            self.task = PassageTask(sc, self.ch, gap_width=cfg.gap_width,
-                                    start_spread=cfg.start_spread, agent_radius=self.agent_radius,
-                                    leader_speed=self.max_leader_speed)
-        self.max_cycles = (cfg.max_cycles if cfg.max_cycles is not None
-                           else default_cycles(self.task, self.dt))
+    def __init__(self, config: FormationManeuverConfig | ResolvedConfig,
+                 num_formations: int = 1) -> None:
+        B = check_num_formations(num_formations)
+        rc = config if isinstance(config, ResolvedConfig) else resolve(config)
+        #: Every setting, resolved once (:mod:`cplx_marl.envs.spec`); the properties of this
+        #: class named in :data:`RESOLVED_ATTRIBUTES` read it.
+        self.resolved = rc
+        self.config = cfg = rc.config
+        self.B = B
+        sc = rc.scenario
+        # formation b's task: a copy of the resolved planner with its own episode state
+        self.task: TrackTask | PassageTask = rc.task if cfg.task == "track" else rc.task.spawn()
         analytical = cfg.followers == "analytical"
-        self.physics = FormationPhysics(sc.formation, law if analytical else None,
-                                        self.follower_gain, cfg.substeps, self.real_law)
-        self.substeps = self.physics.substeps
-        self.commander = cfg.leaders == "agents" and cfg.leader_action == "maneuver"
-        self.shape_actions = self.commander and cfg.max_shape_rate > 0
-        self.obs_model = ObservationModel(
-            self.ch, cfg.task, commander=self.commander, shape_actions=self.shape_actions,
-            follower_info=None if analytical else self.real_law)
-        self.nominal = centred_shape(sc.formation)
+        self.physics = FormationPhysics(sc.formation, rc.follower_law if analytical else None,
+                                        rc.follower_gain, rc.substeps, rc.real_law)
         self.shape_residual = LeaderShapeResidual(self.ch, self.nominal)
         self.proximity = Proximity(self.n)
-        self.follower_errors = (FollowerErrors(self.ch) if self.real_law is None
-                                else self.real_law.follower_errors)
-
-        self.kinds: list[str] = []  # agent kinds in agent order, with their counts
-        self.counts: dict[str, int] = {}
-        if cfg.leaders == "agents":
-            kind = "commander" if self.commander else "leader"
-            self.kinds.append(kind)
-            self.counts[kind] = 1 if self.commander else self.m
-        if cfg.followers == "agents":
-            self.kinds.append("follower")
-            self.counts["follower"] = self.n_f
+        self.counts: dict[str, int] = dict(rc.counts)
+        self.action_sizes: dict[str, int] = dict(rc.action_sizes)
+        self._noise_masks = rc.noise_masks
         d = self.dim
-        self.action_sizes = {"leader": d, "follower": d,
-                             "commander": d + 2 + (self.m * d if self.shape_actions else 0)}
-        self._noise_masks = {kind: np.concatenate([np.full(s, name in MEASURED)
-                                                   for name, s in self.obs_model.layout(kind)])
-                             for kind in ("leader", "follower", "commander")}
-
         h = self.dt / self.substeps
         if cfg.task == "track":
             self.tasks = [self.task]
@@ -178,16 +125,10 @@ class FormationBatch:
             self.params = CommanderParams(self.ch, s0, beta0, h0, th0, cfg.scale_bounds, B)
 
     # ------------------------------------------------------------------ construction
-    def _default_safety_radius(self) -> float:
-        """1/4 of the nominal minimum distance; for ``track`` at most half the smallest
-        distance between two targets along the scenario maneuver (it may bring agents closer)."""
-        r = 0.25 * nominal_min_distance(self.scenario.formation)
-        if self.config.task == "track":
-            ts = np.arange(0.0, self.scenario.duration + 1e-12, self.dt)
-            p, _ = self.scenario.maneuver.targets(ts)
-            x = self.with_law_targets(self.ch.join([p]) if self.dim == 2 else p)
-            r = min(r, 0.5 * float(pairwise_distances(x).min()))
-        return r
+    @property
+    def kinds(self) -> list[str]:
+        """Agent kinds in agent order (``"leader"`` or ``"commander"``, then ``"follower"``)."""
+        return list(self.resolved.kinds)
 
     def _initial_params(self, b: int) -> tuple[np.ndarray, np.ndarray, float, float]:
         """Commander start values ``(s_L0 (m, d), beta0 (d,), h0, theta0)`` of formation b."""
@@ -202,9 +143,9 @@ class FormationBatch:
         return s, beta, man.h0, man.theta0
 
     def with_law_targets(self, p: np.ndarray) -> np.ndarray:
-        """World reference positions ``(..., n, d)`` with the followers' targets of the follower
-        law: unchanged for ff1/ff3 (eq. pro), ``X p_L*`` for a real-Laplacian law."""
-        return p if self.real_law is None else self.real_law.with_targets(p)
+        """World reference positions with the follower law's targets (see
+        :meth:`~cplx_marl.envs.spec.ResolvedConfig.with_law_targets`)."""
+        return self.resolved.with_law_targets(p)
 
     def reference_world(self, t: float) -> np.ndarray:
         """Formation 0's reference p*(t), world ``(n, d)``, followers by the follower law."""
@@ -213,10 +154,7 @@ class FormationBatch:
     @property
     def sensing_pairs(self) -> list[tuple[int, int]]:
         """``(i, j)``: follower i measures ``p_j - p_i`` under the follower law's graph."""
-        if self.real_law is not None:
-            return self.real_law.sensing_pairs
-        nb = self.ch.formations[0].neighbors
-        return [(self.m + g, int(j)) for g in range(self.n_f) for j in nb[g]]
+        return self.resolved.sensing_pairs
 
     @property
     def t(self) -> np.ndarray:
@@ -241,8 +179,9 @@ class FormationBatch:
         idx = np.arange(self.B) if idx is None else np.asarray(idx, dtype=np.intp)
         noise = self.config.initial_noise
         for k, b in enumerate(idx):
-            if seeds is not None and seeds[k] is not None:
-                self.rngs[b] = np.random.default_rng(seeds[k])
+            seed = None if seeds is None else check_seed(seeds[k])
+            if seed is not None:
+                self.rngs[b] = np.random.default_rng(seed)
             self.x[b] = self.tasks[b if self.missions is not None else 0].reset(self.rngs[b],
                                                                                  noise)
             if self.missions is not None:
@@ -432,3 +371,8 @@ class FormationBatch:
             missions = SimpleNamespace(start=M.start[idx], gap_center=M.gap_center[idx],
                                        goal=M.goal[idx], mission=M.mission[idx])
         return self.obs_model.states(self.x[idx], targets, self.v[idx], self.t[idx], missions)
+
+
+for _name in RESOLVED_ATTRIBUTES:
+    setattr(FormationBatch, _name, _resolved_property(_name))
+del _name

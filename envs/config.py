@@ -4,8 +4,9 @@ Every keyword argument of :func:`~cplx_marl.envs.formation_maneuver_v0.parallel_
 field of :class:`FormationManeuverConfig`; :meth:`FormationManeuverConfig.from_kwargs` rejects
 unknown keywords and bad values with a :class:`ValueError` (a
 :class:`~cplx_marl.errors.FormationError`) that names the argument. Fields left at ``None``
-are resolved against the scenario when the environment is built (see
-:class:`~cplx_marl.envs.formation_maneuver.FormationManeuverEnv`), never silently.
+are resolved against the scenario once, by :func:`cplx_marl.envs.spec.resolve`, into the
+:class:`~cplx_marl.envs.spec.ResolvedConfig` every part of the env reads; checks that need
+the scenario (bounds relative to its size, dt against its duration) happen there.
 """
 
 from __future__ import annotations
@@ -16,16 +17,39 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from cplx_marl.dynamics import FOLLOWER_LAWS as COMPLEX_LAPLACIAN_LAWS
 from cplx_marl.errors import FormationError
 
 TASKS = ("track", "passage")
 LEADER_MODES = ("scripted", "agents")
 LEADER_ACTIONS = ("velocity", "maneuver")
 FOLLOWER_MODES = ("analytical", "agents")
-#: Real-Laplacian follower laws (issue 6; :mod:`cplx_marl.envs.follower_laws`).
+#: Real-Laplacian follower laws (:mod:`cplx_marl.envs.follower_laws`).
 REAL_LAPLACIAN_LAWS = ("barycentric_ff", "barycentric", "stress_ff", "stress")
-FOLLOWER_LAWS = ("ff1", "ff3") + REAL_LAPLACIAN_LAWS
+#: The core's complex-Laplacian laws (eqs. ff1, ff3) and the real-Laplacian baselines.
+FOLLOWER_LAWS = COMPLEX_LAPLACIAN_LAWS + REAL_LAPLACIAN_LAWS
 RENDER_MODES = ("rgb_array", "human")
+
+#: The learning groups and the env arguments each one sets (the single source for the vector
+#: envs and :mod:`cplx_marl.training`); :data:`GROUP_KEYS` are the ones that define the group.
+GROUPS = ("leader", "commander", "follower")
+GROUP_ENV = {
+    "leader": {"leaders": "agents", "leader_action": "velocity", "followers": "analytical"},
+    "commander": {"leaders": "agents", "leader_action": "maneuver", "followers": "analytical"},
+    "follower": {"leaders": "scripted", "followers": "agents"},
+}
+GROUP_KEYS = {"leader": ("leaders", "leader_action"), "commander": ("leaders", "leader_action"),
+              "follower": ("followers",)}
+
+#: Bound on the size of arguments: lengths at most MAGNITUDE x R (R: the scenario's nominal
+#: radius), speeds at most MAGNITUDE x R / dt, rates at most MAGNITUDE / dt, reward weights
+#: and the scale bound h_max at most MAGNITUDE. Within them positions stay below about
+#: MAGNITUDE x R x MAX_CYCLES and the float32 observations and rewards stay finite.
+MAGNITUDE = 1e6
+#: Largest ``max_cycles`` (given, or derived from dt).
+MAX_CYCLES = 10**9
+#: Largest ``substeps`` (a step costs ``substeps`` physics updates).
+MAX_SUBSTEPS = 10_000
 
 
 class ConfigError(FormationError):
@@ -64,7 +88,8 @@ def _number(name: str, value: Any, *, low: float | None = None, strict: bool = T
     return v
 
 
-def _integer(name: str, value: Any, *, low: int, optional: bool = False) -> int | None:
+def _integer(name: str, value: Any, *, low: int, optional: bool = False,
+             high: int | None = None) -> int | None:
     if value is None and optional:
         return None
     if isinstance(value, bool) or not isinstance(value, int):
@@ -78,6 +103,43 @@ def _integer(name: str, value: Any, *, low: int, optional: bool = False) -> int 
             raise _err(name, f"must be an integer, got {value!r}") from None
     if value < low:
         raise _err(name, f"must be >= {low}, got {value}")
+    if high is not None and value > high:
+        raise _err(name, f"must be <= {high}, got {value}")
+    return int(value)
+
+
+def check_seed(seed: Any, name: str = "seed") -> int | None:
+    """A reset seed: None, or a non-negative integer (numpy integers too; not a bool).
+
+    The one check of the PettingZoo env, the batched engine and both vector envs.
+    """
+    if seed is None:
+        return None
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        try:
+            import numpy as np
+
+            if not isinstance(seed, np.integer):
+                raise TypeError
+        except TypeError:
+            raise ConfigError(f"{name} must be None or a non-negative integer, got "
+                              f"{seed!r}") from None
+    if seed < 0:
+        raise ConfigError(f"{name} must be a non-negative integer (numpy's generators need "
+                          f"one), got {int(seed)}")
+    return int(seed)
+
+
+def check_num_formations(value: Any, name: str = "num_formations") -> int:
+    """B >= 1, an integer (an integral float such as 4.0 is accepted)."""
+    import numpy as np
+
+    ok = not isinstance(value, bool) and isinstance(value, int | float | np.integer
+                                                    | np.floating)
+    if ok and isinstance(value, float | np.floating):
+        ok = math.isfinite(value) and float(value).is_integer()
+    if not ok or value < 1:
+        raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
     return int(value)
 
 
@@ -116,8 +178,14 @@ class RewardWeights:
         if unknown:
             raise _err("reward_weights", f"unknown term {unknown[0]!r}; terms are "
                        f"{', '.join(names)}")
-        return cls(**{k: _number(f"reward_weights[{k!r}]", v, low=0.0, strict=False)
-                      for k, v in value.items()})
+        out = {}
+        for k, v in value.items():
+            w = _number(f"reward_weights[{k!r}]", v, low=0.0, strict=False)
+            if w > MAGNITUDE:
+                raise _err(f"reward_weights[{k!r}]", f"must be <= {MAGNITUDE:g} (rewards "
+                           f"would overflow), got {w:g}")
+            out[k] = w
+        return cls(**out)
 
 
 @dataclass(frozen=True)
@@ -148,37 +216,50 @@ class FormationManeuverConfig:
     """alpha_1 (ff1, > 0), alpha_2 (ff3, >= 0) or k (real-Laplacian laws, > 0); default the
     scenario's gain for ff1/ff3, see :class:`~cplx_marl.envs.follower_laws.RealLaplacianLaw`."""
     dt: float | None = None
-    """Env step in seconds; default the scenario's ``simulation.dt``."""
+    """Env step in seconds; default the scenario's ``simulation.dt``; track: at most the
+    scenario's duration, passage: at most the time limit."""
     substeps: int = 1
-    """Physics substeps per env step (actions held constant over the step)."""
+    """Physics substeps per env step (actions held constant over the step); at most
+    :data:`MAX_SUBSTEPS`."""
     max_cycles: int | None = None
-    """Steps before truncation; default track: duration / dt, passage: time limit / dt."""
+    """Steps before truncation; default track: duration / dt, passage: time limit / dt; at
+    most :data:`MAX_CYCLES` (a dt that would derive more is an error naming ``dt``)."""
     max_leader_speed: float | None = None
-    """Speed of a leader at action 1 per axis; default 1.25 (delta + sqrt 2) (eq. bd)."""
+    """Speed of a leader at action 1 per axis; default 1.25 (delta + sqrt 2) (eq. bd); at
+    most :data:`MAGNITUDE` R / dt (R: the scenario's nominal radius)."""
     max_follower_speed: float | None = None
-    """Speed of a follower agent at action 1 per axis; default 2 xi m max_leader_speed."""
+    """Speed of a follower agent at action 1 per axis; default 2 xi m max_leader_speed; at
+    most :data:`MAGNITUDE` R / dt."""
     max_scale_rate: float = 0.5
-    """maneuver mode: |d ln h / dt| at action 1 (1/s)."""
+    """maneuver mode: |d ln h / dt| at action 1 (1/s); at most :data:`MAGNITUDE` / dt."""
     max_rotation_rate: float = 0.5
-    """maneuver mode: |d theta / dt| at action 1 (rad/s)."""
+    """maneuver mode: |d theta / dt| at action 1 (rad/s); at most :data:`MAGNITUDE` / dt."""
     max_shape_rate: float = 0.0
-    """maneuver mode: speed of each leader's shape offset at action 1; 0 = no shape actions."""
+    """maneuver mode: speed of each leader's shape offset at action 1; 0 = no shape actions
+    (> 0 needs ``leader_action="maneuver"``); at most :data:`MAGNITUDE` R / dt."""
     scale_bounds: tuple[float, float] = (0.2, 3.0)
-    """maneuver mode: h is kept in this interval."""
+    """maneuver mode: h is kept in this interval; h_min < 1 < h_max <= :data:`MAGNITUDE`."""
     initial_noise: float = 0.1
-    """Std of the Gaussian perturbation of every initial coordinate at reset (scenario units)."""
+    """Std of the Gaussian perturbation of every initial coordinate at reset (scenario units);
+    at most :data:`MAGNITUDE` R."""
     start_spread: float | None = None
-    """passage: half-range of the random lateral offsets of start, gap and goal; default R / 2."""
+    """passage only: half-range of the random lateral offsets of start, gap and goal; default
+    R / 2; at most :data:`MAGNITUDE` R."""
     observation_noise: float = 0.0
-    """Std of Gaussian noise on measured observation entries (positions, relative positions)."""
+    """Std of Gaussian noise on measured observation entries (positions, relative positions);
+    at most :data:`MAGNITUDE` R."""
     safety_radius: float | None = None
-    """Agents closer than this collide; default 1/4 of the nominal minimum pairwise distance."""
+    """Agents closer than this collide; default 1/4 of the nominal minimum pairwise distance
+    (track: at most half the closest approach along the maneuver); at most :data:`MAGNITUDE`
+    R. A default that would be 0 is an error (:func:`cplx_marl.envs.spec.resolve`)."""
     gap_width: float | None = None
-    """passage: width of the gap; default 0.6 x the formation's narrowest nominal width."""
+    """passage only: width of the gap; default 0.6 x the formation's narrowest nominal width;
+    at most :data:`MAGNITUDE` R."""
     terminate_on_collision: bool = False
     """End the episode (terminated) at the first collision."""
     reward_weights: RewardWeights = field(default_factory=RewardWeights)
-    """Weights of the reward terms, :class:`RewardWeights` or a mapping."""
+    """Weights of the reward terms, :class:`RewardWeights` or a mapping; each in
+    [0, :data:`MAGNITUDE`]."""
     render_mode: str | None = None
     """``None``, ``"rgb_array"`` or ``"human"``."""
 
@@ -229,8 +310,9 @@ class FormationManeuverConfig:
             raise _err("follower_gain", f"k of the {self.follower_law!r} law must be > 0, "
                        "got 0")
         s(self, "dt", _number("dt", self.dt, low=0.0, optional=True))
-        s(self, "substeps", _integer("substeps", self.substeps, low=1))
-        s(self, "max_cycles", _integer("max_cycles", self.max_cycles, low=1, optional=True))
+        s(self, "substeps", _integer("substeps", self.substeps, low=1, high=MAX_SUBSTEPS))
+        s(self, "max_cycles", _integer("max_cycles", self.max_cycles, low=1, optional=True,
+                                       high=MAX_CYCLES))
         for name in ("max_leader_speed", "max_follower_speed", "start_spread",
                      "safety_radius", "gap_width"):
             s(self, name, _number(name, getattr(self, name), low=0.0, optional=True))
@@ -247,7 +329,19 @@ class FormationManeuverConfig:
         hi = _number("scale_bounds[1]", hi, low=0.0)
         if not lo < 1.0 < hi:
             raise _err("scale_bounds", f"must satisfy h_min < 1 < h_max, got ({lo}, {hi})")
+        if hi > MAGNITUDE:
+            raise _err("scale_bounds", f"h_max must be <= {MAGNITUDE:g}, got {hi:g}")
         s(self, "scale_bounds", (lo, hi))
+        if self.task == "track":
+            for name in ("gap_width", "start_spread"):
+                if getattr(self, name) is not None:
+                    raise _err(name, "is a 'passage' argument; task='track' has no gap (got "
+                               f"{getattr(self, name):g})")
+        if self.max_shape_rate > 0 and self.leader_action != "maneuver":
+            raise _err("max_shape_rate", "shape actions are the commander's: they need "
+                       "leaders='agents' and leader_action='maneuver' (got "
+                       f"leader_action={self.leader_action!r}, max_shape_rate="
+                       f"{self.max_shape_rate:g})")
         if not isinstance(self.terminate_on_collision, bool):
             raise _err("terminate_on_collision", f"must be a bool, got "
                        f"{self.terminate_on_collision!r}")

@@ -10,6 +10,7 @@ the tasks in :mod:`.tasks`, the observation vectors in :mod:`.observations`.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -18,8 +19,9 @@ from pettingzoo import ParallelEnv
 
 from cplx_marl.errors import FormationError
 
-from .batched import MEASURED, FormationBatch
-from .config import ConfigError, FormationManeuverConfig
+from .batched import MEASURED, RESOLVED_ATTRIBUTES, FormationBatch, _resolved_property
+from .config import MAX_CYCLES, ConfigError, FormationManeuverConfig, _integer, check_seed
+from .spec import resolve
 
 __all__ = ["MEASURED", "ActionError", "FormationManeuverEnv"]
 
@@ -59,24 +61,15 @@ class FormationManeuverEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ construction
     def _build(self) -> None:
-        eng = self.engine = FormationBatch(self.config, 1)
-        for name in ("scenario", "ch", "dim", "n", "m", "n_f", "follower_law", "follower_gain",
-                     "dt", "max_leader_speed", "max_follower_speed", "safety_radius",
-                     "agent_radius", "task", "max_cycles", "physics", "commander",
-                     "shape_actions", "obs_model", "nominal", "real_law"):
-            setattr(self, name, getattr(eng, name))
-        cfg = self.config
-        self.leader_agents: list[str] = []
-        if cfg.leaders == "agents":
-            self.leader_agents = (["commander_0"] if self.commander
-                                  else [f"leader_{i}" for i in range(self.m)])
-        self.follower_agents = ([f"follower_{g}" for g in range(self.n_f)]
-                                if cfg.followers == "agents" else [])
-        self.possible_agents = self.leader_agents + self.follower_agents
+        eng = self.engine = FormationBatch(resolve(self.config), 1)
+        rc = self.resolved = eng.resolved
+        self.leader_agents: list[str] = list(rc.leader_agents)
+        self.follower_agents: list[str] = list(rc.follower_agents)
+        self.possible_agents = rc.possible_agents
         self.agents: list[str] = []
         #: (kind, agents of that kind) in agent order, as the engine's arrays are laid out
         self._groups = [(kind, self.leader_agents if kind != "follower" else self.follower_agents)
-                        for kind in eng.kinds]
+                        for kind in rc.kinds]
 
         def box(size: int, bound: float = np.inf) -> spaces.Box:
             return spaces.Box(-bound, bound, shape=(size,), dtype=np.float32)
@@ -85,9 +78,14 @@ class FormationManeuverEnv(ParallelEnv):
         self.action_spaces: dict[str, spaces.Box] = {}
         for a in self.possible_agents:
             kind = a.split("_")[0]
-            self.observation_spaces[a] = box(self.obs_model.size(kind))
-            self.action_spaces[a] = box(eng.action_sizes[kind], 1.0)
-        self.state_space = box(self.obs_model.size("state"))
+            self.observation_spaces[a] = box(rc.obs_model.size(kind))
+            self.action_spaces[a] = box(rc.action_sizes[kind], 1.0)
+        self.state_space = box(rc.obs_model.size("state"))
+
+    @property
+    def task(self):
+        """The task of the env's formation (its current episode: passage geometry, plan)."""
+        return self.engine.task
 
     # the state of the one formation, as views into the engine's batch
     @property
@@ -141,7 +139,7 @@ class FormationManeuverEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ reset
     def reset(self, seed: int | None = None, options: dict | None = None):
-        obs = self.engine.reset(None, [seed])
+        obs = self.engine.reset(None, [check_seed(seed)])
         self.agents = self.possible_agents[:]
         dmin, collide, success = self.engine.diagnostics()
         diag = {"t": self.t, "min_pairwise_distance": float(dmin[0]),
@@ -264,3 +262,19 @@ class FormationManeuverEnv(ParallelEnv):
         state = self.__dict__.copy()
         state["_renderer"] = None  # matplotlib figures are rebuilt on the next render()
         return state
+
+
+# env.dt, env.safety_radius, env.follower_law, ... read the resolved config (one source)
+for _name in RESOLVED_ATTRIBUTES:
+    setattr(FormationManeuverEnv, _name, _resolved_property(_name))
+del _name
+
+
+def _set_max_cycles(self: FormationManeuverEnv, value: int) -> None:
+    """``env.max_cycles = k`` (PettingZoo's API test sets it): validated, and applied."""
+    value = _integer("max_cycles", value, low=1, high=MAX_CYCLES)
+    self.resolved = dataclasses.replace(self.resolved, max_cycles=value)
+    self.engine.resolved = self.resolved
+
+
+FormationManeuverEnv.max_cycles = FormationManeuverEnv.max_cycles.setter(_set_max_cycles)

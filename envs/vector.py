@@ -48,9 +48,15 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from .batched import FormationBatch, StepResult
-from .config import ConfigError, FormationManeuverConfig
-
-GROUPS = ("leader", "commander", "follower")
+from .config import (
+    GROUP_ENV,
+    GROUP_KEYS,
+    GROUPS,
+    ConfigError,
+    FormationManeuverConfig,
+    check_num_formations,
+    check_seed,
+)
 
 #: ``infos="full"``: every sub-env's info holds its reward terms and the diagnostics each step;
 #: ``"episode"``: only the end-of-episode entries (cheaper at large B).
@@ -58,21 +64,18 @@ INFO_MODES = ("full", "episode")
 
 
 def group_config(group: str, **env_kwargs: Any) -> FormationManeuverConfig:
-    """The validated config for training ``group``; the group is made agents if unset."""
+    """The validated config for training ``group``; the group is made agents if unset.
+
+    The settings that define a group are those of :data:`~cplx_marl.envs.config.GROUP_ENV`
+    for the keys :data:`~cplx_marl.envs.config.GROUP_KEYS` (the other group's mode is free).
+    """
     if group not in GROUPS:
         raise ConfigError(f"group must be one of {', '.join(map(repr, GROUPS))}, got {group!r}")
     kw = dict(env_kwargs)
-    if group in ("leader", "commander"):
-        want = "velocity" if group == "leader" else "maneuver"
-        if kw.setdefault("leaders", "agents") != "agents":
-            raise ConfigError(f"group {group!r} needs leaders='agents', got "
-                              f"leaders={kw['leaders']!r}")
-        if kw.setdefault("leader_action", want) != want:
-            raise ConfigError(f"group {group!r} needs leader_action={want!r}, got "
-                              f"leader_action={kw['leader_action']!r}")
-    elif kw.setdefault("followers", "agents") != "agents":
-        raise ConfigError(f"group 'follower' needs followers='agents', got "
-                          f"followers={kw['followers']!r}")
+    for key in GROUP_KEYS[group]:
+        want = GROUP_ENV[group][key]
+        if kw.setdefault(key, want) != want:
+            raise ConfigError(f"group {group!r} needs {key}={want!r}, got {key}={kw[key]!r}")
     return FormationManeuverConfig.from_kwargs(**kw)
 
 
@@ -84,12 +87,10 @@ def _other_drivers(engine: FormationBatch, kinds: list[str],
     """
     if not kinds:
         return []
-    if policies is None:
+    if policies is None:  # built from the engine's resolved config: no second env
         from cplx_marl.baselines import make_baseline_policies
 
-        from .formation_maneuver import FormationManeuverEnv
-
-        policies = make_baseline_policies(FormationManeuverEnv(config=engine.config))
+        policies = make_baseline_policies(engine.resolved)
     out = []
     for kind in kinds:
         names = ([f"{kind}_{i}" for i in range(engine.counts[kind])])
@@ -175,6 +176,7 @@ class FormationVecEnv(VecEnv):
     # ------------------------------------------------------------ seeding and reset
     def seed(self, seed: int | None = None) -> list[int | None]:
         """Seed formation b with ``seed + b`` at the next :meth:`reset`; per-sub-env seeds."""
+        seed = check_seed(seed)
         if seed is None:
             seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
         self._formation_seeds = [seed + b for b in range(self.engine.B)]
@@ -325,7 +327,7 @@ class LeaderGroupVectorEnv(gymnasium.vector.VectorEnv):
         if config.leaders != "agents":
             raise ConfigError("make_gym_vector_env: leaders must be 'agents' (the policy is "
                               f"the leader group), got leaders={config.leaders!r}")
-        self.engine = eng = FormationBatch(config, num_envs)
+        self.engine = eng = FormationBatch(config, check_num_formations(num_envs, "num_envs"))
         self.kind = eng.kinds[0]
         self.num_envs = eng.B
         self.drivers = _other_drivers(eng, [k for k in eng.kinds if k != self.kind],
@@ -348,14 +350,14 @@ class LeaderGroupVectorEnv(gymnasium.vector.VectorEnv):
 
     def reset(self, *, seed: int | list[int | None] | None = None,
               options: dict | None = None):
-        if isinstance(seed, int | np.integer):
-            seeds = [int(seed) + b for b in range(self.num_envs)]
-        elif seed is None:
+        if seed is None:
             seeds = None
-        else:
-            seeds = list(seed)
+        elif isinstance(seed, list | tuple):
+            seeds = [check_seed(s, f"seed[{b}]") for b, s in enumerate(seed)]
             if len(seeds) != self.num_envs:
-                raise ValueError(f"reset: {len(seeds)} seeds for {self.num_envs} sub-envs")
+                raise ConfigError(f"reset: {len(seeds)} seeds for {self.num_envs} sub-envs")
+        else:
+            seeds = [check_seed(seed) + b for b in range(self.num_envs)]
         mask = (options or {}).get("reset_mask")
         if mask is None:
             self._obs = self.engine.reset(None, seeds)

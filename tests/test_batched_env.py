@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -96,8 +98,9 @@ def test_truncation_at_max_cycles_and_success_termination_are_per_formation():
 
 
 def test_non_finite_state_names_formation_and_is_not_applied():
-    eng = FormationBatch(FormationManeuverConfig.from_kwargs(followers="agents",
-                                                             max_follower_speed=1e308), 2)
+    eng = FormationBatch(FormationManeuverConfig.from_kwargs(followers="agents"), 2)
+    # the config rejects such speeds; bypass it to exercise the step's own guard
+    eng.resolved = dataclasses.replace(eng.resolved, max_follower_speed=1e308)
     eng.reset(None, [0, 1])
     before = eng.x.copy()
     acts = {k: np.zeros((2, eng.counts[k], 2)) for k in eng.kinds}
