@@ -191,9 +191,11 @@ def resolve(config: FormationManeuverConfig) -> ResolvedConfig:
         raise _err("follower_gain", f"alpha_1 of eq. (ff1) must be > 0, got {gain:g}")
 
     dt = float(cfg.dt if cfg.dt is not None else sc.dt)
-    if cfg.task == "track" and dt > sc.duration:
-        raise _err("dt", f"must be <= the scenario's duration {sc.duration:g} s (an episode "
-                   f"of one step), got {dt:g}")
+    if cfg.task == "track":
+        if dt > sc.duration:
+            raise _err("dt", f"must be <= the scenario's duration {sc.duration:g} s (an "
+                       f"episode of one step), got {dt:g}")
+        _check_steps(dt, sc.duration)
     _check_magnitudes(cfg, S, dt)
 
     delta = sc.maneuver.max_leader_speed()
@@ -217,14 +219,8 @@ def resolve(config: FormationManeuverConfig) -> ResolvedConfig:
         if dt > task.time_limit:
             raise _err("dt", f"must be <= the passage time limit {task.time_limit:g} s (an "
                        f"episode of one step), got {dt:g}")
-    if cfg.max_cycles is not None:
-        max_cycles = cfg.max_cycles
-    else:
-        horizon = sc.duration if cfg.task == "track" else task.time_limit
-        if horizon / dt > MAX_CYCLES:
-            raise _err("dt", f"{dt:g} s gives {horizon / dt:.3g} steps for the {horizon:g} s "
-                       f"episode, more than {MAX_CYCLES:.0e}: use a larger dt")
-        max_cycles = default_cycles(task, dt)
+        _check_steps(dt, task.time_limit)
+    max_cycles = cfg.max_cycles if cfg.max_cycles is not None else default_cycles(task, dt)
 
     commander = cfg.leaders == "agents" and cfg.leader_action == "maneuver"
     shape_actions = commander and cfg.max_shape_rate > 0
@@ -264,6 +260,13 @@ def resolve(config: FormationManeuverConfig) -> ResolvedConfig:
         action_sizes=action_sizes, leader_agents=tuple(leader_agents),
         follower_agents=tuple(follower_agents), noise_masks=noise_masks,
         length_scale=S)
+
+
+def _check_steps(dt: float, horizon: float) -> None:
+    """The episode (the track duration, the passage time limit) is at most MAX_CYCLES steps."""
+    if horizon / dt > MAX_CYCLES:
+        raise _err("dt", f"{dt:g} s makes the {horizon:g} s episode {horizon / dt:.3g} steps "
+                   f"long, more than {MAX_CYCLES:.0e}: use a larger dt")
 
 
 def _check_magnitudes(cfg: FormationManeuverConfig, size: float, dt: float) -> None:
@@ -362,7 +365,8 @@ def closest_approach(positions, duration: float, dt: float, breaks=()
     on the grid (:data:`REFINE_SAMPLES` points per window) down to single steps. Memory is
     O(n) per sampled time (one proximity query each), not O(T n^2).
     """
-    K = len(np.arange(0.0, duration + 1e-12, dt)) - 1  # the grid of np.arange, as the env
+    # the grid np.arange(0, duration + 1e-12, dt), without building it
+    K = max(0, math.ceil((duration + 1e-12) / dt) - 1)
     memo: dict[int, float] = {}
 
     def evaluate(ks: np.ndarray) -> None:

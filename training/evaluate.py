@@ -14,8 +14,10 @@ metric                      definition
                             another, or of a wall), per episode
 ``collision_episodes``      fraction of episodes with at least one collision
 ``min_distance``            smallest pairwise distance over the episode (min over episodes)
-``tracking_error_mean``     mean over steps of mean_i |e_F,i| (eq. eff1), the followers'
-                            distance from -W_ff^{-1} W_fl p_L
+``tracking_error_mean``     mean over steps of mean_i |e_F,i|, the followers' distance from
+                            the targets of the env's follower law: -W_ff^{-1} W_fl p_L
+                            (eq. eff1) for ff1/ff3, ``X p_L`` for a real-Laplacian law (the
+                            e_F of the rewards, ``ResolvedConfig.follower_errors``)
 ``tracking_error_final``    the same at the last step
 ``steady_state_error``      mean over the last 30 % of the steps
 ``time_to_goal``            passage: time of success; track: time after which the error stays
@@ -93,16 +95,16 @@ def run_episodes(tap: ObservationTap, policies: dict[str, object], seeds: Sequen
                  settle_tol: float | None = None) -> list[EpisodeMetrics]:
     """Run one episode per seed with ``policies`` and measure it."""
     from cplx_marl.baselines import run_episode
-    from cplx_marl.envs.tasks import follower_errors
 
     env = tap.unwrapped
+    errors = env.resolved.follower_errors  # the follower law's own targets, as the rewards
     tol = settle_tolerance(env) if settle_tol is None else settle_tol
     learners = [a for a in env.possible_agents if a in policies]
     out = []
     for seed in seeds:
         res = run_episode(tap, policies, seed=int(seed), record=True)
         x = res.positions  # (steps + 1, n, d)
-        err = np.array([follower_errors(env.ch, xi).mean() for xi in x])
+        err = errors(x).mean(axis=1)
         t = np.arange(len(x)) * env.dt
         infos = tap.step_infos
         collisions = int(sum(bool(i.get("collision", False)) for i in infos))
