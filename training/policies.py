@@ -24,10 +24,25 @@ from typing import Any
 import numpy as np
 from pettingzoo.utils import BaseParallelWrapper
 
+from cplx_marl.errors import FormationError
+
 from .config import TrainConfig
 
 #: Baseline policies by name (see module docstring).
 BASELINES = ("scripted", "ff1", "ff3", "ff3-bl")
+
+
+class ModelEnvMismatchError(FormationError):
+    """A trained model attached to an env whose observation or action space differs.
+
+    The message is one line: the model's path, both shapes (the model's and the env's) and
+    the likely cause (another formation graph or number of agents, another task, another
+    dimension, another group or follower law), found by comparing the env the model was
+    trained on with this one.
+    """
+
+
+ModelEnvMismatch = ModelEnvMismatchError  # the short name
 
 
 class ObservationTap(BaseParallelWrapper):
@@ -106,14 +121,101 @@ class LoadedRun:
     path: Path
 
     def policies(self, tap: ObservationTap) -> dict[str, object]:
-        """``{agent: policy}`` for the learning group of the env under ``tap``."""
+        """``{agent: policy}`` for the learning group of the env under ``tap``.
+
+        Raises :class:`ModelEnvMismatchError` if the env's agents of the group do not have the
+        observation and action shapes the model was trained with.
+        """
         env = tap.unwrapped
         group = _group_agents(env, self.config.group)
+        check_model_env(self, env)
         if self.config.sharing == "joint" and len(group) > 1:
             sizes = [env.action_space(a).shape[0] for a in group]
             return {a: JointMember(self.policy, tap, group, sizes, i)
                     for i, a in enumerate(group)}
         return dict.fromkeys(group, self.policy)
+
+
+def _space_shape(space) -> tuple[int, ...] | None:
+    shape = getattr(space, "shape", None)
+    return None if shape is None else tuple(int(k) for k in shape)
+
+
+def check_model_env(run: LoadedRun, env) -> None:
+    """Raise :class:`ModelEnvMismatchError` unless ``run``'s model fits the group of ``env``.
+
+    ``env`` is a ``formation_maneuver_v0`` ParallelEnv (possibly wrapped). A shared policy
+    must match every agent of the group; a joint one the concatenated observations and
+    actions.
+    """
+    model = getattr(run.policy, "model", None)
+    want_obs = _space_shape(getattr(model, "observation_space", None))
+    want_act = _space_shape(getattr(model, "action_space", None))
+    if want_obs is None or want_act is None:
+        return  # not an SB3 model (e.g. a test double): nothing to compare
+    env = env.unwrapped
+    group = run.config.group
+    agents = _group_agents(env, group)
+    if not agents:
+        raise ModelEnvMismatchError(
+            f"{run.path}: the model drives the {group!r} group, but this env has no {group} "
+            f"agents (its agents: {', '.join(env.possible_agents) or 'none'}); likely cause: "
+            f"another group (the env arguments leaders / leader_action / followers)")
+    obs = [_space_shape(env.observation_space(a)) for a in agents]
+    act = [_space_shape(env.action_space(a)) for a in agents]
+    if run.config.sharing == "joint" and len(agents) > 1:
+        obs = [(sum(o[0] for o in obs),)]
+        act = [(sum(a[0] for a in act),)]
+    bad = [i for i, (o, a) in enumerate(zip(obs, act, strict=True))
+           if o != want_obs or a != want_act]
+    if not bad:
+        return
+    i = bad[0]
+    who = agents[i] if len(obs) == len(agents) else f"joint {group} group"
+    raise ModelEnvMismatchError(
+        f"{run.path}: the model takes observations of shape {want_obs} and gives actions of "
+        f"shape {want_act}, but this env's {who} has observations of shape {obs[i]} and "
+        f"actions of shape {act[i]}; likely cause: {_likely_cause(run, env)}")
+
+
+def _likely_cause(run: LoadedRun, env) -> str:
+    """What differs between the env the model was trained on and ``env`` (one phrase)."""
+    generic = ("another formation graph or number of agents, another task, another "
+               "dimension or another group than the model was trained on")
+    try:
+        from cplx_marl.envs.config import FormationManeuverConfig
+        from cplx_marl.envs.spec import resolve
+
+        old = resolve(FormationManeuverConfig.from_kwargs(**run.config.env_kwargs()))
+    except (FormationError, TypeError, OSError):
+        return generic
+    new = env.resolved
+    causes = []
+    if old.dim != new.dim:
+        causes.append(f"another dimension ({old.dim}-D model, {new.dim}-D env)")
+    if (old.n, old.m) != (new.n, new.m):
+        causes.append(f"another number of agents ({old.n} agents with {old.m} leaders in "
+                      f"training, {new.n} with {new.m} here)")
+    elif old.dim == new.dim and not _same_graph(old, new):
+        causes.append("another formation graph (the followers' neighbours differ)")
+    if old.task_name != new.task_name:
+        causes.append(f"another task ({old.task_name!r} in training, {new.task_name!r} here)")
+    if old.kinds != new.kinds or (old.dim == new.dim and old.action_sizes != new.action_sizes):
+        causes.append(f"another group or action mode (agent kinds {list(old.kinds)} in "
+                      f"training, {list(new.kinds)} here)")
+    if old.follower_law != new.follower_law and (old.real_law is not None
+                                                 or new.real_law is not None):
+        causes.append(f"another follower law ({old.follower_law!r} in training, "
+                      f"{new.follower_law!r} here: its followers observe other neighbours)")
+    if old.commander and new.commander and old.shape_actions != new.shape_actions:
+        causes.append("max_shape_rate differs (shape actions on or off)")
+    return "; ".join(causes) if causes else generic
+
+
+def _same_graph(a, b) -> bool:
+    """The scenarios' complex-Laplacian graphs (follower -> its two neighbours) are equal."""
+    return np.array_equal(np.asarray(a.ch.formations[0].neighbors),
+                          np.asarray(b.ch.formations[0].neighbors))
 
 
 def _group_agents(env, group: str) -> list[str]:
@@ -170,8 +272,14 @@ def find_model(path: str | Path, best: bool = True) -> tuple[Path, Path | None, 
     return model, norm, run
 
 
-def load_run(path: str | Path, best: bool = True) -> LoadedRun:
-    """Load a run folder (or a model file next to its ``config.json``)."""
+def load_run(path: str | Path, best: bool = True, env=None) -> LoadedRun:
+    """Load a run folder (or a model file next to its ``config.json``).
+
+    With ``env`` (a ``formation_maneuver_v0`` env), check that the model fits its group
+    (:class:`ModelEnvMismatchError` otherwise); evaluation checks when it attaches the model
+    (:meth:`LoadedRun.policies`). A ``vecnormalize.pkl`` whose statistics do not have the
+    model's observation shape is a :class:`ModelEnvMismatchError` too.
+    """
     from .train import ALGORITHMS
 
     model_path, norm_path, run = find_model(path, best)
@@ -188,4 +296,13 @@ def load_run(path: str | Path, best: bool = True) -> LoadedRun:
             vn = pickle.load(fh)
         if vn.norm_obs:
             obs_rms, clip, eps = vn.obs_rms, vn.clip_obs, vn.epsilon
-    return LoadedRun(TrainedPolicy(model, obs_rms, clip, eps), cfg, model_path)
+    want = _space_shape(model.observation_space)
+    if obs_rms is not None and tuple(np.shape(obs_rms.mean)) != want:
+        raise ModelEnvMismatchError(
+            f"{model_path}: the observation statistics {norm_path} have shape "
+            f"{tuple(np.shape(obs_rms.mean))} but the model takes observations of shape "
+            f"{want}; likely cause: files of two different runs in one folder")
+    run_ = LoadedRun(TrainedPolicy(model, obs_rms, clip, eps), cfg, model_path)
+    if env is not None:
+        check_model_env(run_, env)
+    return run_
