@@ -27,10 +27,9 @@ import numpy as np  # noqa: E402
 from cplx_marl import FollowerController, Formation  # noqa: E402
 from cplx_marl import dynamics as dyn  # noqa: E402
 from cplx_marl.generators import ring_formation  # noqa: E402
+from cplx_marl.paper import PAPER_GRAPH, PAPER_R  # noqa: E402  eq. (sj1)
 from cplx_marl.simulate import step_channel  # noqa: E402
 
-PAPER_R = np.array([1 + 1j, -2 + 3j, -2 - 1j, -5 - 1j, -5 + 3j, -8 + 1j])
-PAPER_GRAPH = {3: (1, 2), 4: (0, 1), 5: (3, 4)}
 GAINS = {"ff1": 2.0, "ff3": 140.0}
 
 

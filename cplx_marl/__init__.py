@@ -34,7 +34,7 @@ Positions are complex arrays ``(..., n)`` in the plane (leaders first: ``p[..., 
 p_L) and real arrays ``(..., n, 3)`` in space; batch axes come first and broadcast.
 """
 
-from . import collision, gains, large, orientation
+from . import collision, gains, large, orientation, paper
 from .collision import Certificate, certificate, corrected_radii, paper_radii
 from .dynamics import FOLLOWER_LAWS, INTEGRATORS
 from .errors import FormationError, ScenarioError
@@ -42,6 +42,7 @@ from .formation import AxisFormation, Formation
 from .formation3d import Formation3D
 from .gains import GainReport, gain_report, paper_gain_bound, sharp_gain_bound
 from .maneuver import Maneuver, Maneuver3D, Segment, smoothstep
+from .paper import paper_formation, paper_formation_3d
 from .scenario import Scenario, list_scenarios, load_scenario
 from .shape import follower_shape, leader_shape_for
 from .simulate import FollowerController, Trajectory, simulate
@@ -58,6 +59,9 @@ __all__ = [
     "gains",
     "large",
     "orientation",
+    "paper",
+    "paper_formation",
+    "paper_formation_3d",
     "paper_gain_bound",
     "paper_radii",
     "sharp_gain_bound",

@@ -1,4 +1,4 @@
-"""Shared fixtures: the paper's nominal formation (eq. sj1) and its graph (NOTES.md section 1)."""
+"""Shared fixtures: the paper's formation (eq. sj1) and graph, from :mod:`cplx_marl.paper`."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import settings
 
-from cplx_marl import Formation, Formation3D
+from cplx_marl.paper import PAPER_EPS, PAPER_GRAPH, PAPER_R, paper_formation, paper_formation_3d
 
 # CI runs the property tests on a fixed set of examples, so a green run stays green; locally
 # hypothesis explores new examples each run (and replays failures from its database).
@@ -16,9 +16,7 @@ settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True
 _default_profile = "ci" if os.environ.get("CI") else "default"
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", _default_profile))
 
-PAPER_R = np.array([1 + 1j, -2 + 3j, -2 - 1j, -5 - 1j, -5 + 3j, -8 + 1j])
-PAPER_EPS = np.array([3.5, 1.1, 1.2, 1.3, 2.4, 3.5])
-PAPER_GRAPH = {3: (1, 2), 4: (0, 1), 5: (3, 4)}
+__all__ = ["PAPER_EPS", "PAPER_GRAPH", "PAPER_R"]  # the paper's example, from the core
 
 
 @pytest.fixture
@@ -32,10 +30,10 @@ def paper_graph() -> dict[int, tuple[int, int]]:
 
 
 @pytest.fixture
-def paper_2d() -> Formation:
-    return Formation(PAPER_R, PAPER_GRAPH, 3)
+def paper_2d():
+    return paper_formation()
 
 
 @pytest.fixture
-def paper_3d() -> Formation3D:
-    return Formation3D(np.c_[PAPER_R.real, PAPER_R.imag, PAPER_EPS], PAPER_GRAPH, 3)
+def paper_3d():
+    return paper_formation_3d()

@@ -19,8 +19,9 @@ from cplx_marl.affine import (
     stress_graph,
 )
 from cplx_marl.dynamics import leader_exact_step
+from cplx_marl.paper import PAPER_EPS, PAPER_R
 
-PAPER = np.array([[1, 1], [-2, 3], [-2, -1], [-5, -1], [-5, 3], [-8, 1]], float)
+PAPER = np.c_[PAPER_R.real, PAPER_R.imag]  # eq. (sj1) as real (6, 2)
 PAPER_BARY = {3: (0, 1, 2), 4: (0, 1, 3), 5: (3, 4, 1)}  # has follower-follower edges
 
 coord = st.floats(-10, 10, allow_nan=False, allow_infinity=False)
@@ -193,7 +194,7 @@ def test_leaders_that_do_not_span_rejected():
     with pytest.raises(FormationError, match=r"leaders 0..2 are collinear.*Followers \[3, 4\] "
                                              r"lie off the leaders' line"):
         BarycentricFormation(coll, {3: (0, 1, 2), 4: (0, 1, 3)}, 3)
-    q = np.c_[PAPER, [3.5, 1.1, 1.2, 1.3, 2.4, 3.5]]
+    q = np.c_[PAPER, PAPER_EPS]
     with pytest.raises(FormationError, match=r"3 leaders span at most a plane in R\^3"):
         barycentric_graph(q, 3)
 

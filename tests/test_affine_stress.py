@@ -18,12 +18,13 @@ from cplx_marl.affine import (
 )
 from cplx_marl.affine.stress import equilibrium_matrix, max_min_eigenvalue
 from cplx_marl.dynamics import leader_exact_step
+from cplx_marl.paper import PAPER_R
 
 # Zhao's 7-agent example (hexagon-like, 3 leaders); one-dimensional stress space
 HEX = np.array([[2, 0], [1, 1], [1, -1], [0, 1], [0, -1], [-1, 1], [-1, -1]], float)
 HEX_EDGES = [(0, 1), (0, 2), (1, 2), (1, 3), (2, 4), (3, 4), (3, 5), (4, 6), (5, 6), (3, 6),
              (4, 5), (0, 3)]
-PAPER = np.array([[1, 1], [-2, 3], [-2, -1], [-5, -1], [-5, 3], [-8, 1]], float)
+PAPER = np.c_[PAPER_R.real, PAPER_R.imag]  # eq. (sj1) as real (6, 2)
 
 
 def _hex_edges():

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from cplx_marl import AxisFormation, Formation, Formation3D, FormationError
 from cplx_marl.graph import not_two_reachable, parse_neighbors
+from cplx_marl.paper import PAPER_GRAPH, PAPER_R
 
 
 def c(re: Fr | int, im: Fr | int) -> complex:
@@ -261,8 +262,7 @@ def test_bad_input_named(nominal, nbrs, m, match) -> None:
 
 
 # ----------------------------------------------------------------------------- integers only
-R6 = np.array([1 + 1j, -2 + 3j, -2 - 1j, -5 - 1j, -5 + 3j, -8 + 1j])
-PAPER_GRAPH = {3: (1, 2), 4: (0, 1), 5: (3, 4)}
+R6 = PAPER_R  # eq. (sj1)
 
 
 @pytest.mark.parametrize(

@@ -14,11 +14,11 @@ from cplx_marl.gains import (
     sharp_gain_bound,
     sharp_gain_bound_for,
 )
+from cplx_marl.paper import PAPER_EPS as EPS_PAPER
+from cplx_marl.paper import PAPER_GRAPH as GRAPH
+from cplx_marl.paper import PAPER_R as R_PAPER  # eq. (sj1)
 from cplx_marl.simulate import FollowerController, step_channel
 
-R_PAPER = np.array([1 + 1j, -2 + 3j, -2 - 1j, -5 - 1j, -5 + 3j, -8 + 1j])  # eq. (sj1)
-EPS_PAPER = np.array([3.5, 1.1, 1.2, 1.3, 2.4, 3.5])
-GRAPH = {3: (1, 2), 4: (0, 1), 5: (3, 4)}
 OMEGA = 1.0  # rad/s
 
 

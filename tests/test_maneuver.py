@@ -18,10 +18,10 @@ from cplx_marl.maneuver import (
     Segment,
     smoothstep,
 )
+from cplx_marl.paper import PAPER_EPS as EPS
+from cplx_marl.paper import PAPER_GRAPH as GRAPH
+from cplx_marl.paper import PAPER_R as R  # eq. (sj1)
 
-R = np.array([1 + 1j, -2 + 3j, -2 - 1j, -5 - 1j, -5 + 3j, -8 + 1j])  # eq. (sj1)
-EPS = np.array([3.5, 1.1, 1.2, 1.3, 2.4, 3.5])
-GRAPH = {3: (1, 2), 4: (0, 1), 5: (3, 4)}  # NOTES.md section 1
 # eq. (s6), with the typo of the second entry fixed (NOTES.md section 1).
 S6 = np.array(
     [

@@ -9,10 +9,10 @@ from cplx_marl.errors import FormationError, ScenarioError
 from cplx_marl.formation import Formation
 from cplx_marl.formation3d import Formation3D
 from cplx_marl.maneuver import Maneuver, Maneuver3D
+from cplx_marl.paper import PAPER_EPS as EPS
+from cplx_marl.paper import PAPER_R as R  # eq. (sj1)
 from cplx_marl.scenario import Scenario, list_scenarios, load_scenario, parse_scenario
 
-R = np.array([1 + 1j, -2 + 3j, -2 - 1j, -5 - 1j, -5 + 3j, -8 + 1j])  # eq. (sj1)
-EPS = np.array([3.5, 1.1, 1.2, 1.3, 2.4, 3.5])
 S6_FOLLOWERS = np.array([55 / 8 + 127j / 8, 92 / 13 + 517j / 26, 127 / 32 + 577j / 32])
 
 MINIMAL = """

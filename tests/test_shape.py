@@ -9,11 +9,11 @@ from hypothesis import strategies as st
 
 from cplx_marl.errors import FormationError
 from cplx_marl.formation import AxisFormation, Formation
+from cplx_marl.paper import PAPER_EPS as EPS
+from cplx_marl.paper import PAPER_GRAPH as GRAPH
+from cplx_marl.paper import PAPER_R as R  # eq. (sj1)
 from cplx_marl.shape import ShapeSolution, follower_shape, leader_shape_for
 
-R = np.array([1 + 1j, -2 + 3j, -2 - 1j, -5 - 1j, -5 + 3j, -8 + 1j])  # eq. (sj1)
-EPS = np.array([3.5, 1.1, 1.2, 1.3, 2.4, 3.5])
-GRAPH = {3: (1, 2), 4: (0, 1), 5: (3, 4)}
 # Every follower reads leaders only, and the leaders' columns are independent.
 FULL_GRAPH = {3: (0, 1), 4: (1, 2), 5: (0, 2)}
 
