@@ -27,12 +27,12 @@ from typing import Any
 
 import numpy as np
 
+from .dynamics import FOLLOWER_LAWS
 from .errors import FormationError, ScenarioError
 from .formation import Formation
 from .formation3d import PLANES, Formation3D
 from .maneuver import SEGMENT_KINDS, Maneuver, Maneuver3D, Segment
 
-FOLLOWER_LAWS = ("ff1", "ff3")
 INTEGRATORS = ("exact", "rk4", "euler")
 
 #: Scenario field -> TOML key path, so that field errors name the key a user has to fix.

@@ -31,19 +31,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from cplx_marl.envs.config import GROUP_ENV, GROUPS, TASKS
 from cplx_marl.errors import FormationError
 
-TASKS = ("passage", "track")
-GROUPS = ("leader", "commander", "follower")
 ALGOS = ("ppo", "sac", "td3")
 SHARINGS = ("shared", "joint")
 
-#: Env arguments that ``group`` sets; giving them in ``env`` would contradict it.
-GROUP_ENV = {
-    "leader": {"leaders": "agents", "leader_action": "velocity", "followers": "analytical"},
-    "commander": {"leaders": "agents", "leader_action": "maneuver", "followers": "analytical"},
-    "follower": {"leaders": "scripted", "followers": "agents"},
-}
+# TASKS, GROUPS and GROUP_ENV (the env arguments that ``group`` sets; giving them in ``env``
+# would contradict it) are the env's own lists (cplx_marl.envs.config), imported here.
+__all__ = ["ALGOS", "GROUPS", "GROUP_ENV", "SHARINGS", "TASKS", "TrainConfig",
+           "TrainConfigError"]
 
 
 class TrainConfigError(FormationError):
