@@ -12,6 +12,7 @@ from pettingzoo import register
 from . import formation_maneuver_v0
 from .config import FormationManeuverConfig, RewardWeights
 from .formation_maneuver import ActionError, FormationManeuverEnv
+from .spec import ResolvedConfig, resolve
 
 ENV_ID = "cplx_marl/formation_maneuver-v0"
 
@@ -19,4 +20,4 @@ register("parallel", ENV_ID, "cplx_marl.envs.formation_maneuver_v0:parallel_env"
 register("aec", ENV_ID, "cplx_marl.envs.formation_maneuver_v0:env")
 
 __all__ = ["ENV_ID", "ActionError", "FormationManeuverConfig", "FormationManeuverEnv",
-           "RewardWeights", "formation_maneuver_v0"]
+           "ResolvedConfig", "RewardWeights", "formation_maneuver_v0", "resolve"]

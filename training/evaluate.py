@@ -86,9 +86,9 @@ def policies_for(source: str | LoadedRun, tap: ObservationTap) -> dict[str, obje
 
 def settle_tolerance(env) -> float:
     """Default settling tolerance of the follower error: 5 % of the nominal minimum distance."""
-    from cplx_marl.envs.tasks import nominal_min_distance
+    from cplx_marl.envs.tasks import pairwise_distances
 
-    return 0.05 * nominal_min_distance(env.scenario.formation)
+    return 0.05 * float(pairwise_distances(env.unwrapped.resolved.nominal).min())
 
 
 def run_episodes(tap: ObservationTap, policies: dict[str, object], seeds: Sequence[int],

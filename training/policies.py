@@ -230,21 +230,21 @@ def is_baseline(name: str) -> bool:
 def baseline_policies(name: str, tap: ObservationTap) -> dict[str, object]:
     """``{agent: policy}`` of the baseline ``name`` for every agent of the env under ``tap``."""
     from cplx_marl.baselines import make_baseline_policies
+    from cplx_marl.baselines.evaluate import complex_gain
 
-    env = tap.unwrapped
+    rc = tap.unwrapped.resolved  # every setting of the env, resolved once
     if name == "scripted":
-        if env.follower_agents:
+        if rc.follower_agents:
             raise ValueError("baseline 'scripted' drives leaders; this env's agents are "
                              "followers: use 'ff1', 'ff3' or 'ff3-bl'")
-        return make_baseline_policies(env)
+        return make_baseline_policies(rc)
     if name not in BASELINES:
         raise ValueError(f"unknown baseline {name!r}; baselines are {', '.join(BASELINES)}")
     law = "ff3" if name.startswith("ff3") else "ff1"
     bl = 0.0
     if name == "ff3-bl":  # boundary layer of the explicit step's chattering band, alpha_2 dt
-        gain = env.follower_gain if env.follower_law == "ff3" else env.scenario.alpha_2
-        bl = gain * env.dt
-    return make_baseline_policies(env, follower_law=law, boundary_layer=bl)
+        bl = complex_gain(rc, "ff3") * rc.dt
+    return make_baseline_policies(rc, follower_law=law, boundary_layer=bl)
 
 
 def find_model(path: str | Path, best: bool = True) -> tuple[Path, Path | None, Path]:
