@@ -214,7 +214,8 @@ class FormationManeuverConfig:
     method's neighbours)."""
     follower_gain: float | None = None
     """alpha_1 (ff1, > 0), alpha_2 (ff3, >= 0) or k (real-Laplacian laws, > 0); default the
-    scenario's gain for ff1/ff3, see :class:`~cplx_marl.envs.follower_laws.RealLaplacianLaw`."""
+    scenario's gain for ff1/ff3, see :class:`~cplx_marl.envs.follower_laws.RealLaplacianLaw`;
+    at most :data:`MAGNITUDE` / dt (1/s)."""
     dt: float | None = None
     """Env step in seconds; default the scenario's ``simulation.dt``; track: at most the
     scenario's duration, passage: at most the time limit."""

@@ -179,6 +179,14 @@ def resolve(config: FormationManeuverConfig) -> ResolvedConfig:
     nominal = centred_shape(sc.formation)
     S = float(np.max(np.sqrt(np.einsum("ik,ik->i", nominal, nominal))))
 
+    dt = float(cfg.dt if cfg.dt is not None else sc.dt)
+    if cfg.task == "track":
+        if dt > sc.duration:
+            raise _err("dt", f"must be <= the scenario's duration {sc.duration:g} s (an "
+                       f"episode of one step), got {dt:g}")
+        _check_steps(dt, sc.duration)
+    _check_magnitudes(cfg, S, dt)
+
     law = cfg.follower_law or sc.follower_law
     real_law = None
     if law in REAL_LAPLACIAN_LAWS:
@@ -189,14 +197,6 @@ def resolve(config: FormationManeuverConfig) -> ResolvedConfig:
             sc.alpha_1 if law == "ff1" else sc.alpha_2)
     if law == "ff1" and not gain > 0:
         raise _err("follower_gain", f"alpha_1 of eq. (ff1) must be > 0, got {gain:g}")
-
-    dt = float(cfg.dt if cfg.dt is not None else sc.dt)
-    if cfg.task == "track":
-        if dt > sc.duration:
-            raise _err("dt", f"must be <= the scenario's duration {sc.duration:g} s (an "
-                       f"episode of one step), got {dt:g}")
-        _check_steps(dt, sc.duration)
-    _check_magnitudes(cfg, S, dt)
 
     delta = sc.maneuver.max_leader_speed()
     max_leader_speed = (cfg.max_leader_speed if cfg.max_leader_speed is not None
@@ -277,7 +277,8 @@ def _check_magnitudes(cfg: FormationManeuverConfig, size: float, dt: float) -> N
                "safety_radius")]
     checks += [(name, speed, "R / dt") for name in
                ("max_leader_speed", "max_follower_speed", "max_shape_rate")]
-    checks += [(name, rate, "1 / dt") for name in ("max_scale_rate", "max_rotation_rate")]
+    checks += [(name, rate, "1 / dt") for name in ("max_scale_rate", "max_rotation_rate",
+                                                    "follower_gain")]
     for name, bound, unit in checks:
         value = getattr(cfg, name)
         if value is not None and value > bound:

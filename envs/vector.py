@@ -47,7 +47,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
-from .batched import FormationBatch, StepResult
+from .batched import RESOLVED_ATTRIBUTES, FormationBatch, StepResult
 from .config import (
     GROUP_ENV,
     GROUP_KEYS,
@@ -268,6 +268,10 @@ class FormationVecEnv(VecEnv):
         return [getattr(self.engine, attr_name)] * len(self._indices(indices))
 
     def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        if attr_name in RESOLVED_ATTRIBUTES:
+            raise ConfigError(f"set_attr: {attr_name!r} is resolved once when the env is built "
+                              "(cplx_marl.envs.spec.resolve); build a new env with that "
+                              "argument instead")
         setattr(self.engine, attr_name, value)
 
     def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs):

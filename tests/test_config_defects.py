@@ -152,6 +152,7 @@ to = [[1.0, 1.0], [1.0, 1.0], [-2.0, -1.0]]
     (dict(leader_action="maneuver", max_rotation_rate=1e300), "max_rotation_rate"),
     (dict(leader_action="maneuver", max_scale_rate=1e300), "max_scale_rate"),
     (dict(safety_radius=1e300), "safety_radius"),
+    (dict(follower_law="stress", follower_gain=1e200), "follower_gain"),  # was: inf state
     (dict(scale_bounds=(0.5, 1e300)), "scale_bounds"),
     (dict(reward_weights={"tracking": 1e308}), r"reward_weights\['tracking'\]"),
     (dict(substeps=10**9), "substeps"),
@@ -249,3 +250,13 @@ def test_bad_num_formations_is_an_error_naming_it(size):
 def test_integral_num_formations_still_accepted():
     assert FormationBatch(FormationManeuverConfig(), np.int64(3)).B == 3
     assert FormationBatch(FormationManeuverConfig(), 2.0).B == 2
+
+
+def test_resolved_settings_are_not_set_behind_the_config():
+    """set_attr on a resolved setting is a clear error (it would bypass validation)."""
+    from cplx_marl.envs.vector import make_sb3_vec_env
+
+    venv = make_sb3_vec_env("leader", 2, max_cycles=5)
+    assert venv.get_attr("safety_radius") == [venv.engine.safety_radius] * venv.num_envs
+    with pytest.raises(ConfigError, match="'safety_radius' is resolved once"):
+        venv.set_attr("safety_radius", 1.0)
