@@ -343,15 +343,22 @@ def _closest_pair(x: np.ndarray) -> tuple[float, tuple[int, int]]:
 
 
 def _min_distances(x: np.ndarray) -> np.ndarray:
-    """Minimum pairwise distance of each configuration ``(T, n, d)``, one query per time."""
+    """Minimum pairwise distance of each configuration ``(T, n, d)``, one query per time:
+    all pairs at once for small n (in chunks of a few MB), a k-d tree per time beyond."""
+    from scipy.spatial import cKDTree
+
     from .tasks import Proximity
 
-    n = x.shape[1]
-    prox = Proximity(n)
+    T, n, d = x.shape
     if n > Proximity.PAIR_LIMIT:
-        return prox(x, 0.0)[0]
-    chunk = max(1, 2_000_000 // max(1, n * (n - 1) // 2 * x.shape[2]))
-    return np.concatenate([prox(x[s:s + chunk], 0.0)[0] for s in range(0, len(x), chunk)])
+        return np.array([cKDTree(xt).query(xt, k=2)[0][:, 1].min() for xt in x])
+    i, j = np.triu_indices(n, 1)
+    chunk = max(1, 1_000_000 // max(1, i.size * d))
+    out = np.empty(T)
+    for s in range(0, T, chunk):
+        diff = x[s:s + chunk, i] - x[s:s + chunk, j]
+        out[s:s + chunk] = np.sqrt(np.einsum("tpk,tpk->tp", diff, diff).min(axis=1))
+    return out
 
 
 def closest_approach(positions, duration: float, dt: float, breaks=()
