@@ -25,7 +25,13 @@ from .commander import CommanderParams
 from .config import FormationManeuverConfig, check_num_formations, check_seed
 from .physics import FormationPhysics
 from .references import PassageReference, TrackReference
-from .spec import MEASURED, ResolvedConfig, resolve  # noqa: F401 - MEASURED: public here
+from .spec import (  # noqa: F401 - MEASURED, RESOLVED_ATTRIBUTES: public here too
+    MEASURED,
+    RESOLVED_ATTRIBUTES,
+    ResolvedConfig,
+    resolve,
+    resolved_property,
+)
 from .tasks import (
     LeaderShapeResidual,
     MissionArrays,
@@ -33,24 +39,6 @@ from .tasks import (
     Proximity,
     TrackTask,
 )
-
-#: Attributes of :class:`FormationBatch` (and of the PettingZoo env) that read the
-#: :class:`~cplx_marl.envs.spec.ResolvedConfig` (properties, one source per fact).
-RESOLVED_ATTRIBUTES = (
-    "scenario", "ch", "dim", "n", "m", "n_f", "follower_law", "follower_family", "follower_gain",
-    "real_law", "dt", "substeps", "max_cycles", "max_leader_speed", "max_follower_speed",
-    "safety_radius", "agent_radius", "commander", "shape_actions", "obs_model", "nominal",
-    "follower_errors",
-)
-
-
-def _resolved_property(name: str) -> property:
-    def get(self):
-        return getattr(self.resolved, name)
-
-    get.__name__ = name
-    return property(get, doc=f"``resolved.{name}`` (:class:`~cplx_marl.envs.spec."
-                             f"ResolvedConfig`).")
 
 
 @dataclass
@@ -86,7 +74,7 @@ class FormationBatch:
         B = check_num_formations(num_formations)
         rc = config if isinstance(config, ResolvedConfig) else resolve(config)
         #: Every setting, resolved once (:mod:`cplx_marl.envs.spec`); the properties of this
-        #: class named in :data:`RESOLVED_ATTRIBUTES` read it.
+        #: class named in :data:`~cplx_marl.envs.spec.RESOLVED_ATTRIBUTES` read it.
         self.resolved = rc
         self.config = cfg = rc.config
         self.B = B
@@ -374,5 +362,5 @@ class FormationBatch:
 
 
 for _name in RESOLVED_ATTRIBUTES:
-    setattr(FormationBatch, _name, _resolved_property(_name))
+    setattr(FormationBatch, _name, resolved_property(_name))
 del _name

@@ -19,9 +19,9 @@ from pettingzoo import ParallelEnv
 
 from cplx_marl.errors import FormationError
 
-from .batched import MEASURED, RESOLVED_ATTRIBUTES, FormationBatch, _resolved_property
+from .batched import MEASURED, FormationBatch
 from .config import MAX_CYCLES, ConfigError, FormationManeuverConfig, _integer, check_seed
-from .spec import resolve
+from .spec import RESOLVED_ATTRIBUTES, resolve, resolved_property
 
 __all__ = ["MEASURED", "ActionError", "FormationManeuverEnv"]
 
@@ -266,7 +266,7 @@ class FormationManeuverEnv(ParallelEnv):
 
 # env.dt, env.safety_radius, env.follower_law, ... read the resolved config (one source)
 for _name in RESOLVED_ATTRIBUTES:
-    setattr(FormationManeuverEnv, _name, _resolved_property(_name))
+    setattr(FormationManeuverEnv, _name, resolved_property(_name))
 del _name
 
 

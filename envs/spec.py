@@ -45,7 +45,8 @@ from .physics import Channels
 from .references import default_cycles
 from .tasks import FollowerErrors, PassageTask, TrackTask, centred_shape
 
-__all__ = ["MEASURED", "ResolvedConfig", "closest_approach", "resolve"]
+__all__ = ["MEASURED", "RESOLVED_ATTRIBUTES", "ResolvedConfig", "closest_approach", "resolve",
+           "resolved_property"]
 
 #: Observation blocks that are measurements (``observation_noise`` is added to them).
 MEASURED = frozenset({
@@ -54,6 +55,26 @@ MEASURED = frozenset({
     "neighbor_k_velocity", "messages", "leader_position_minus_target",
     "neighbors_minus_self", "neighbor_velocities",
 })
+
+#: Attributes of the batched engine and of the PettingZoo env that read their
+#: :class:`ResolvedConfig` (properties made by :func:`resolved_property`: one source per fact;
+#: ``env.dt``, ``engine.safety_radius`` ... keep working).
+RESOLVED_ATTRIBUTES = (
+    "scenario", "ch", "dim", "n", "m", "n_f", "follower_law", "follower_family", "follower_gain",
+    "real_law", "dt", "substeps", "max_cycles", "max_leader_speed", "max_follower_speed",
+    "safety_radius", "agent_radius", "commander", "shape_actions", "obs_model", "nominal",
+    "follower_errors",
+)
+
+
+def resolved_property(name: str) -> property:
+    """A read-only property returning ``self.resolved.<name>``."""
+    def get(self):
+        return getattr(self.resolved, name)
+
+    get.__name__ = name
+    return property(get, doc=f"``resolved.{name}`` (:class:`ResolvedConfig`).")
+
 
 #: Time samples of the first, uniform pass of :func:`closest_approach`.
 COARSE_SAMPLES = 200
