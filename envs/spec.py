@@ -333,9 +333,10 @@ def default_safety_radius(scenario: Scenario, ch: Channels, task: str, dt: float
             p, _ = scenario.maneuver.targets(ts)
             return with_targets(ch.join([p]) if ch.dim == 2 else p)
 
-        segments = getattr(scenario.maneuver, "segments", ())
-        breaks = [s.start for s in segments] + [s.end for s in segments]
-        dmin, t, (i, j) = closest_approach(positions, scenario.duration, dt, breaks)
+        # translations and rotations keep every distance; scale and shape segments change them
+        windows = [(s.start, s.end) for s in getattr(scenario.maneuver, "segments", ())
+                   if s.kind in ("scale", "shape")]
+        dmin, t, (i, j) = closest_approach(positions, scenario.duration, dt, windows)
         if dmin == 0.0:
             raise _err("safety_radius", f"no default: the targets of agents {i} and {j} "
                        f"coincide at t = {t:g} s of the maneuver (the default is at most half "
@@ -382,23 +383,29 @@ def _min_distances(x: np.ndarray) -> np.ndarray:
     return out
 
 
-def closest_approach(positions, duration: float, dt: float, breaks=()
+def closest_approach(positions, duration: float, dt: float, windows=()
                      ) -> tuple[float, float, tuple[int, int]]:
     """``(distance, time, (i, j))``: the closest approach of two agents over ``t = k dt``.
 
-    ``positions(ts)`` gives world positions ``(len(ts), n, d)`` at the times ``ts``. The time
-    grid ``k dt, 0 <= t <= duration`` is searched with a bounded number of evaluations,
-    whatever dt: a uniform pass of :data:`COARSE_SAMPLES` grid points plus the grid points
-    next to each ``breaks`` time (the maneuver's segment starts and ends, where the motion
-    changes), then the best :data:`REFINE_CANDIDATES` local minima are refined by zooming in
-    on the grid (:data:`REFINE_SAMPLES` points per window) down to single steps. Memory is
-    O(n) per sampled time (one proximity query each), not O(T n^2).
+    ``positions(ts)`` gives world positions ``(len(ts), n, d)`` at the times ``ts``; the
+    time grid is ``k dt, 0 <= t <= duration`` (the env's). ``windows`` are ``(start, end)``
+    times where the pairwise distances change (the maneuver's scale and shape segments:
+    translations and rotations keep them, so elsewhere the extremes sit at the windows'
+    ends). The grid is searched with a bounded number of evaluations, whatever dt:
+
+    1. a uniform pass of :data:`COARSE_SAMPLES` grid points over the whole grid, and one of
+       as many over each window (its own resolution, so a brief segment is not skipped);
+    2. in each of these regions, its best :data:`REFINE_CANDIDATES` local minima (one per
+       plateau) are refined by zooming in on the grid between their sampled neighbours
+       (:data:`REFINE_SAMPLES` points per zoom) down to single steps.
+
+    Memory is O(n) per sampled time (one proximity query each), not O(T n^2).
     """
     # the grid np.arange(0, duration + 1e-12, dt), without building it
     K = max(0, math.ceil((duration + 1e-12) / dt) - 1)
     memo: dict[int, float] = {}
 
-    def evaluate(ks: np.ndarray) -> None:
+    def evaluate(ks) -> None:
         new = np.array(sorted(set(int(k) for k in ks) - memo.keys()), dtype=np.int64)
         for s in range(0, len(new), 64):
             part = new[s:s + 64]
@@ -406,27 +413,37 @@ def closest_approach(positions, duration: float, dt: float, breaks=()
                             strict=True):
                 memo[k] = v
 
-    coarse = np.unique(np.round(np.linspace(0, K, min(K + 1, COARSE_SAMPLES))).astype(np.int64))
-    near = [math.floor(b / dt + 1e-9) + o for b in breaks if 0 <= b <= duration
-            for o in (-1, 0, 1, 2)]
-    evaluate(np.concatenate([coarse, np.clip(np.array(near, dtype=np.int64), 0, K)]))
-    ks = np.array(sorted(memo))
-    vals = np.array([memo[k] for k in ks])
-    left = np.r_[np.inf, vals[:-1]]
-    right = np.r_[vals[1:], np.inf]
-    minima = np.flatnonzero((vals <= left) & (vals <= right))
-    for c in minima[np.argsort(vals[minima], kind="stable")][:REFINE_CANDIDATES]:
-        lo = int(ks[c - 1]) if c > 0 else 0
-        hi = int(ks[c + 1]) if c + 1 < len(ks) else K
-        while hi - lo > 1:
-            evaluate(np.round(np.linspace(lo, hi, min(hi - lo + 1, REFINE_SAMPLES))))
-            window = [k for k in memo if lo <= k <= hi]
-            best = min(window, key=lambda k: (memo[k], k))
-            step = max(1, math.ceil((hi - lo) / (REFINE_SAMPLES - 1)))
-            if step == 1:
-                break
-            lo, hi = max(lo, best - step), min(hi, best + step)
+    def grid(lo: int, hi: int, count: int) -> np.ndarray:
+        return np.round(np.linspace(lo, hi, min(hi - lo + 1, count))).astype(np.int64)
+
+    regions = [(0, K)]
+    for start, end in sorted(windows):
+        lo = max(0, math.floor(start / dt + 1e-9) - 1)
+        hi = min(K, math.ceil(end / dt - 1e-9) + 1)
+        if lo >= hi:
+            continue
+        if len(regions) > 1 and lo <= regions[-1][1]:  # overlapping windows: one region
+            regions[-1] = (regions[-1][0], max(hi, regions[-1][1]))
+        else:
+            regions.append((lo, hi))
+    for lo, hi in regions:
+        evaluate(grid(lo, hi, COARSE_SAMPLES))
+    for lo, hi in regions:
+        ks = np.array(sorted(k for k in memo if lo <= k <= hi))
+        vals = np.array([memo[k] for k in ks])
+        left = np.r_[np.inf, vals[:-1]]
+        right = np.r_[vals[1:], np.inf]
+        minima = np.flatnonzero((vals <= left) & (vals <= right) & (vals != left))
+        for c in minima[np.argsort(vals[minima], kind="stable")][:REFINE_CANDIDATES]:
+            a = int(ks[c - 1]) if c > 0 else lo
+            b = int(ks[c + 1]) if c + 1 < len(ks) else hi
+            while b - a > 1:
+                evaluate(grid(a, b, REFINE_SAMPLES))
+                best = min((k for k in memo if a <= k <= b), key=lambda k: (memo[k], k))
+                step = math.ceil((b - a) / (REFINE_SAMPLES - 1))
+                if step <= 1:
+                    break
+                a, b = max(a, best - step), min(b, best + step)
     k_best = min(memo, key=lambda k: (memo[k], k))
-    t = k_best * dt
     _, pair = _closest_pair(positions(np.array([k_best]) * dt)[0])
-    return memo[k_best], float(t), pair
+    return memo[k_best], float(k_best * dt), pair

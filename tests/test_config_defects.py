@@ -99,8 +99,9 @@ def test_memory_blowup_bounded_search_equals_the_full_time_grid(scenario, law, d
         q, _ = sc.maneuver.targets(t)
         return rc.with_law_targets(ch.join([q]) if ch.dim == 2 else q)
 
-    breaks = [b for seg in sc.maneuver.segments for b in (seg.start, seg.end)]
-    dmin, t, _ = closest_approach(positions, sc.duration, rc.dt, breaks)
+    windows = [(seg.start, seg.end) for seg in sc.maneuver.segments
+               if seg.kind in ("scale", "shape")]
+    dmin, t, _ = closest_approach(positions, sc.duration, rc.dt, windows)
     assert dmin == full.min()
     assert t == pytest.approx(ts[np.argmin(full)])
     assert rc.safety_radius == min(0.25 * pairwise_distances(rc.nominal).min(), 0.5 * dmin)
@@ -260,3 +261,23 @@ def test_resolved_settings_are_not_set_behind_the_config():
     assert venv.get_attr("safety_radius") == [venv.engine.safety_radius] * venv.num_envs
     with pytest.raises(ConfigError, match="'safety_radius' is resolved once"):
         venv.set_attr("safety_radius", 1.0)
+
+
+def test_memory_blowup_bounded_search_catches_a_brief_pass_by(tmp_path):
+    """Leaders 0 and 1 pass each other within 0.2 s of a 1000 s scenario (10^5 steps): the
+    closest approach is mid-segment, between coarse samples, and is still found exactly."""
+    text = NO_SHAPE.replace("duration = 10.0", "duration = 1000.0") + """
+[[maneuver.segment]]
+kind = "shape"
+start = 500.0
+end = 500.2
+to = [[-2.0, 3.1], [1.0, 0.9], [-2.0, -1.0]]
+"""
+    path = _scenario(tmp_path, text)
+    rc = resolve(FormationManeuverConfig(scenario=path, max_cycles=10))
+    sc = rc.scenario
+    ts = np.arange(0.0, sc.duration + 1e-12, rc.dt)
+    p, _ = sc.maneuver.targets(ts)
+    full = pairwise_distances(rc.ch.join([p])).min(axis=(1, 2))
+    assert 500.0 < ts[np.argmin(full)] < 500.2 and full.min() < 0.2
+    assert rc.safety_radius == 0.5 * full.min()
