@@ -356,7 +356,7 @@ class LeaderGroupVectorEnv(gymnasium.vector.VectorEnv):
               options: dict | None = None):
         if seed is None:
             seeds = None
-        elif isinstance(seed, list | tuple):
+        elif isinstance(seed, list | tuple | np.ndarray):
             seeds = [check_seed(s, f"seed[{b}]") for b, s in enumerate(seed)]
             if len(seeds) != self.num_envs:
                 raise ConfigError(f"reset: {len(seeds)} seeds for {self.num_envs} sub-envs")
