@@ -41,10 +41,16 @@ GROUP_ENV = {
 GROUP_KEYS = {"leader": ("leaders", "leader_action"), "commander": ("leaders", "leader_action"),
               "follower": ("followers",)}
 
-#: Bound on the size of arguments: lengths at most MAGNITUDE x R (R: the scenario's nominal
-#: radius), speeds at most MAGNITUDE x R / dt, rates at most MAGNITUDE / dt, reward weights
-#: and the scale bound h_max at most MAGNITUDE. Within them positions stay below about
-#: MAGNITUDE x R x MAX_CYCLES and the float32 observations and rewards stay finite.
+#: Bound on the size of arguments (checked by :func:`cplx_marl.envs.spec.resolve`, which knows
+#: the scenario): lengths (noise stds, start_spread, gap_width, safety_radius) at most
+#: MAGNITUDE R, with R the scenario's nominal radius (largest distance of a nominal position
+#: from the centroid); speeds at most MAGNITUDE R / dt; rates and gains (1/s) at most
+#: MAGNITUDE / dt; reward weights and h_max at most MAGNITUDE. Derivation: an agent moves at
+#: most (speed x dt) = MAGNITUDE R per step, so after MAX_CYCLES steps every position,
+#: distance and observed offset is below about MAGNITUDE x MAX_CYCLES x R = 1e15 R, observed
+#: velocities below 1e6 R / dt, and every reward term (distance, or O(1) for collision,
+#: effort and success) times a weight <= 1e6 below 1e21 R: finite in float32 (max 3.4e38)
+#: for any scenario of sane size, where 1e200 or 1e308 overflowed.
 MAGNITUDE = 1e6
 #: Largest ``max_cycles`` (given, or derived from dt).
 MAX_CYCLES = 10**9
