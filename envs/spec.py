@@ -109,19 +109,28 @@ class ResolvedConfig:
     real_law: RealLaplacianLaw | None
     """The real-Laplacian law on its own graph, else None."""
     dt: float
+    """Env step (s): the config's, else the scenario's ``simulation.dt``."""
     substeps: int
     max_cycles: int
+    """Steps before truncation: the config's, else track duration / dt, passage time limit / dt."""
     max_leader_speed: float
+    """Leader speed at action 1: the config's, else 1.25 (delta + sqrt 2) (eq. bd)."""
     max_follower_speed: float
+    """Follower-agent speed at action 1: the config's, else 2 xi m max_leader_speed, with the
+    law's own xi for a real-Laplacian law."""
     safety_radius: float
+    """The config's, else :func:`default_safety_radius`."""
     agent_radius: float
     """Half the safety radius: the clearance kept from the passage walls."""
     task: TrackTask | PassageTask
-    """The task's planner (an engine resets copies of it, never this object)."""
+    """The task's planner. A ``passage`` engine resets copies of it (``spawn``), never this
+    object; the ``track`` task holds no episode state and is shared."""
     commander: bool
     """The leaders are driven by one ``commander_0`` agent (maneuver action mode)."""
     shape_actions: bool
+    """The commander also sets the leaders' shape offsets (``max_shape_rate > 0``)."""
     obs_model: ObservationModel
+    """Observation layouts and vectors of every kind (:mod:`~cplx_marl.envs.observations`)."""
     nominal: np.ndarray
     """The centred nominal shape ``(n, d)`` (eq. ti's s)."""
     follower_errors: Any
@@ -134,7 +143,9 @@ class ResolvedConfig:
     action_sizes: dict[str, int]
     """Action size per kind (``"leader"``, ``"follower"``, ``"commander"``)."""
     leader_agents: tuple[str, ...]
+    """``commander_0``, or ``leader_0 .. leader_{m-1}``, or none (scripted leaders)."""
     follower_agents: tuple[str, ...]
+    """``follower_0 .. follower_{n-m-1}``, or none (analytical followers)."""
     noise_masks: dict[str, np.ndarray]
     """Per kind, the observation entries that are measurements (:data:`MEASURED`)."""
     length_scale: float
@@ -170,6 +181,10 @@ class ResolvedConfig:
         """The agent names of one kind, in agent order."""
         return list(self.follower_agents if kind == "follower" else
                     [a for a in self.leader_agents if a.startswith(kind + "_")])
+
+    def observation_layout(self, kind: str) -> list[tuple[str, int]]:
+        """``(name, size)`` blocks of a leader, follower, commander or state vector."""
+        return self.obs_model.layout(kind)
 
     def observation_size(self, kind: str) -> int:
         return self.obs_model.size(kind)
