@@ -14,10 +14,10 @@ height axis with its real weights) is handled alike.
   The neighbours' velocities are those of the previous step, a one-step delay.
 * :class:`FollowerFF3Policy`, eq. (ff3): ``u_i = gamma_ijk + sum_g gamma_gil``,
   ``v_i = u_i + alpha_2 F(u_i)``. Explicit in time, so at step dt it chatters in a band of
-  about ``alpha_2 dt`` (NOTES.md section 5); analytical followers (the core's backward-Euler
+  about ``alpha_2 dt``; analytical followers (the core's backward-Euler
   step) do not. ``boundary_layer > 0`` replaces F by the saturation ``u / max(|u|, phi)``.
 
-Real Laplacian (``follower_law`` barycentric[_ff] / stress[_ff], issue 6;
+Real Laplacian (``follower_law`` barycentric[_ff] / stress[_ff];
 :mod:`cplx_marl.envs.follower_laws`). The observation gives the relative positions
 ``d_j = p_j - p_i`` of the method's neighbours, their weights ``c_ij`` (barycentric
 coordinates a_ij, or stresses omega_ij) and, for the ``_ff`` laws, their velocities; the

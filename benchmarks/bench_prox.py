@@ -1,4 +1,4 @@
-"""Backward-Euler ff3 step (eq. (ff3), NOTES.md section 5): former FISTA vs semismooth Newton.
+"""Backward-Euler ff3 step (eq. (ff3)): former FISTA vs semismooth Newton.
 
 Run: ``python benchmarks/bench_prox.py`` (``--quick`` for n <= 1000). Prints a Markdown table.
 

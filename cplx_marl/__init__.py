@@ -27,7 +27,7 @@ code name          paper symbol     shape             equation
 ``beta, h,         beta, h,         maneuver          (ti), (ti1)
 theta, s``         theta, s
 ``psi``            psi_i            collision radius  (kh), corrected
-``sharp bound``    sup |X v_L|      gain condition    NOTES.md s. 4
+``sharp bound``    sup |X v_L|      gain condition    (vp3)
 =================  ===============  ================  ===========================
 
 Positions are complex arrays ``(..., n)`` in the plane (leaders first: ``p[..., :m]`` is

@@ -1,4 +1,4 @@
-r"""Exact solver of the backward-Euler ff3 problem (eqs. (ff3)/(ff4), NOTES.md section 5).
+r"""Exact solver of the backward-Euler ff3 problem (eqs. (ff3)/(ff4)).
 
 Each implicit ff3 step solves, per formation of a batch,
 

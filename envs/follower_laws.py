@@ -1,4 +1,4 @@
-r"""The real-Laplacian follower laws of ``formation_maneuver_v0`` (issue 6), on their own graphs.
+r"""The real-Laplacian follower laws of ``formation_maneuver_v0``, on their own graphs.
 
 The paper's comparison (Section "dis") is against two real-Laplacian families, which the core
 implements in :mod:`cplx_marl.affine`; the env offers them as ``follower_law`` values:

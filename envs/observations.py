@@ -9,9 +9,9 @@ float32 and finite.
 * A follower measures the relative positions of its two neighbours, knows its constant
   weights w_ij, w_ik (eq. weight), receives its neighbours' velocities (what eq. ff1 uses) and
   the messages gamma_gil of eq. (disj) from the followers g that read it (what eq. ff3 uses;
-  NOTES.md section 3 corrects w_gs -> w_gl). The number of readers varies by follower, so
+  with w_gl, correcting the paper's w_gs). The number of readers varies by follower, so
   messages sit in ``max_readers`` slots with a 0/1 mask.
-* Under a real-Laplacian ``follower_law`` (issue 6), a follower agent observes what that law
+* Under a real-Laplacian ``follower_law``, a follower agent observes what that law
   uses instead: the relative positions of its method's neighbours (d + 1 barycentric ones, or
   its stress-graph neighbours), their constant weights c_ij and, for the ``_ff`` laws, their
   velocities, in ``max_neighbors`` slots with a 0/1 mask
