@@ -77,3 +77,15 @@ def test_load_run_checks_the_env_it_is_given(other_graph):
 def test_the_fitting_env_still_evaluates():
     rows = evaluate_many([str(MODELS / "track_follower")], None, 1, 0, {"max_cycles": 5})
     assert rows[str(MODELS / "track_follower")]["episodes"] == 1
+
+
+def test_load_run_rejects_statistics_of_another_run(tmp_path):
+    import shutil
+
+    run = tmp_path / "mixed"
+    shutil.copytree(MODELS / "track_follower", run)
+    for name in ("vecnormalize.pkl", "best_vecnormalize.pkl"):
+        shutil.copy(MODELS / "passage_commander" / name, run / name)
+    with pytest.raises(ModelEnvMismatchError, match=r"statistics .* have shape \(21,\) but the "
+                                                    r"model takes observations of shape \(15,\)"):
+        load_run(run)
