@@ -191,6 +191,7 @@ def test_huge_finite_arguments_at_the_bounds_keep_observations_and_rewards_finit
     (dict(max_shape_rate=0.5), "max_shape_rate"),  # velocity mode
     (dict(leaders="scripted", followers="agents", max_shape_rate=0.5), "max_shape_rate"),
     (dict(dt=100.0), "dt"),  # 10 s scenario: a one-step episode
+    (dict(task="passage", dt=100.0), "dt"),  # beyond the passage time limit
 ])
 def test_ignored_arguments_are_errors_naming_them(kw, name):
     with pytest.raises(ConfigError, match=f"argument '{name}'"):
