@@ -16,17 +16,16 @@ from cplx_marl.collision import (
     paper_radii_3d,
 )
 from cplx_marl.formation3d import Formation3D
+from cplx_marl.paper import PAPER_EPS as EPS_PAPER
+from cplx_marl.paper import PAPER_GRAPH as GRAPH
+from cplx_marl.paper import PAPER_R as R_PAPER  # eq. (sj1)
 from cplx_marl.simulate import FollowerController, step_channel
 
-R_PAPER = np.array([1 + 1j, -2 + 3j, -2 - 1j, -5 - 1j, -5 + 3j, -8 + 1j])  # eq. (sj1)
-EPS_PAPER = np.array([3.5, 1.1, 1.2, 1.3, 2.4, 3.5])
-GRAPH = {3: (1, 2), 4: (0, 1), 5: (3, 4)}
-
-# Leader offsets p_L(0) - r_L (docs/paper-notes.md#collision-radius). Found numerically
-# (SLSQP from 300 random starts): minimise sum_j (|e_j| - 1.2)^2 subject to followers 4 and 5
-# meeting at t* = 0.1985 s. With e_F = 0 the followers sit at r_F - X e_L(t), and each real
-# component of e_L follows sinh e(t) = sinh e(0) exp(-t), so the condition is the complex
-# equation (X_4 - X_5) e_L(t*) = r_4 - r_5. The offsets are printed to 8 decimals, which
+# Leader offsets p_L(0) - r_L of the counterexample (docs/paper-notes.md#collision-radius).
+# Found numerically (SLSQP from 300 random starts): minimise sum_j (|e_j| - 1.2)^2 subject
+# to followers 4 and 5 meeting at t* = 0.1985 s. With e_F = 0 the followers sit at
+# r_F - X e_L(t), and each real component of e_L follows sinh e(t) = sinh e(0) exp(-t), so
+# the condition is the complex equation (X_4 - X_5) e_L(t*) = r_4 - r_5. The offsets are printed to 8 decimals, which
 # leaves a closest approach of ~1e-8.
 OFFSETS = np.array([0.63519237 + 1.03773247j, 0.19859978 - 1.21955291j,
                     -0.73194426 + 0.98226991j])
