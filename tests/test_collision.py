@@ -25,8 +25,8 @@ from cplx_marl.simulate import FollowerController, step_channel
 # Found numerically (SLSQP from 300 random starts): minimise sum_j (|e_j| - 1.2)^2 subject
 # to followers 4 and 5 meeting at t* = 0.1985 s. With e_F = 0 the followers sit at
 # r_F - X e_L(t), and each real component of e_L follows sinh e(t) = sinh e(0) exp(-t), so
-# the condition is the complex equation (X_4 - X_5) e_L(t*) = r_4 - r_5. The offsets are printed to 8 decimals, which
-# leaves a closest approach of ~1e-8.
+# the condition is the complex equation (X_4 - X_5) e_L(t*) = r_4 - r_5. The offsets are
+# printed to 8 decimals, which leaves a closest approach of ~1e-8.
 OFFSETS = np.array([0.63519237 + 1.03773247j, 0.19859978 - 1.21955291j,
                     -0.73194426 + 0.98226991j])
 T_STAR = 0.1985
