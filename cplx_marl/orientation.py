@@ -49,6 +49,7 @@ import numpy as np
 from .errors import FormationError
 from .formation3d import PLANE_NAMES, PLANES, Formation3D, from_plane, to_plane
 from .graph import NeighborMap
+from .paper import PAPER_GRAPH, PAPER_Q  # the paper formation [r, eps] (eq. sj1), re-exported
 from .simulate import FollowerController, step_channel
 
 __all__ = [
@@ -67,10 +68,6 @@ __all__ = [
 MODES = ("nominal", "rebuild")
 ANGLE_NAMES = {"a": "yaw", "b": "pitch", "c": "roll"}
 
-#: The paper's simulation formation (eq. sj1) and graph (docs/paper-notes.md#simulation-graph).
-PAPER_Q = np.array([[1.0, 1.0, 3.5], [-2.0, 3.0, 1.1], [-2.0, -1.0, 1.2],
-                    [-5.0, -1.0, 1.3], [-5.0, 3.0, 2.4], [-8.0, 1.0, 3.5]])
-PAPER_GRAPH = {3: (1, 2), 4: (0, 1), 5: (3, 4)}
 
 
 def _ease(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

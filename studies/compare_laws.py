@@ -48,14 +48,12 @@ from cplx_marl.affine.laws import BANDWIDTH, K_FF, config_scale
 from cplx_marl.errors import FormationError
 from cplx_marl.formation import AxisFormation, Formation
 from cplx_marl.maneuver import Maneuver, Segment, smoothstep
+from cplx_marl.paper import PAPER_EPS, PAPER_GRAPH, PAPER_R
 from cplx_marl.training.arguments import output_dir
 
 #: Settling tolerance, relative to the formation size R.
 SETTLE_TOL = 0.02
 
-PAPER_R = np.array([1 + 1j, -2 + 3j, -2 - 1j, -5 - 1j, -5 + 3j, -8 + 1j])
-PAPER_EPS = np.array([3.5, 1.1, 1.2, 1.3, 2.4, 3.5])
-PAPER_GRAPH = {3: (1, 2), 4: (0, 1), 5: (3, 4)}
 
 
 # ============================================================================ formations
