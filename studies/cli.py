@@ -29,10 +29,10 @@ from cplx_marl.errors import FormationError
 from cplx_marl.training import bench
 from cplx_marl.training import cli as training_cli
 
-from . import compare_laws, orientation_drift, simulate_cmd
+from . import compare_laws, orientation_drift, render, simulate_cmd
 
 #: The modules whose ``register(sub)`` adds their commands, in the order of ``--help``.
-COMMANDS = (simulate_cmd, orientation_drift, compare_laws, bench, training_cli)
+COMMANDS = (simulate_cmd, orientation_drift, compare_laws, bench, training_cli, render)
 
 
 def build_parser() -> argparse.ArgumentParser:
