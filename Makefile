@@ -46,6 +46,8 @@ demo: $(STAMP)
 	$(VENV)/bin/cplx-marl orientation | tee $(OUT)/orientation.txt
 	$(VENV)/bin/cplx-marl compare-laws --out $(OUT)/compare-laws
 	$(VENV)/bin/cplx-marl compare --models models --out $(OUT)/compare
+	$(VENV)/bin/cplx-marl render scripted --env-from models/passage_commander --out $(OUT)/passage_scripted.gif
+	$(VENV)/bin/cplx-marl render models/passage_commander --out $(OUT)/passage_commander.gif
 	$(PY) -c "import json,glob; [print(f, {k: json.load(open(f))[k] for k in ('final_leader_error','final_follower_error','max_follower_error_last_30pct','min_pairwise_distance')}) for f in sorted(glob.glob('$(OUT)/*.json'))]"
 	@echo "figures, trajectories and summaries are in $(OUT)/"
 
