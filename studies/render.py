@@ -194,13 +194,20 @@ def _write(path: Path, first, frames, fps: float) -> int:
     image = ax.imshow(first, interpolation="nearest")
     writer = (PillowWriter(fps=fps) if path.suffix.lower() == ".gif"
               else FFMpegWriter(fps=fps, codec="h264"))
+    # Written next to ``path`` and renamed at the end: an episode that fails half-way (or
+    # Ctrl-C) leaves no truncated video, nor an older one overwritten.
+    partial = path.with_name(f".{path.stem}.partial{path.suffix}")
     count = 1
-    with writer.saving(fig, str(path), dpi):
-        writer.grab_frame()
-        for frame in frames:
-            image.set_data(frame)
+    try:
+        with writer.saving(fig, str(partial), dpi):
             writer.grab_frame()
-            count += 1
+            for frame in frames:
+                image.set_data(frame)
+                writer.grab_frame()
+                count += 1
+        os.replace(partial, path)
+    finally:
+        partial.unlink(missing_ok=True)
     return count
 
 

@@ -119,3 +119,38 @@ def test_a_run_keeps_its_own_env(tmp_path, capsys):
     assert main(["render", model, "--set", "scenario=paper_3d", "--out", str(out)]) == 2
     assert "observation has shape" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_a_failed_episode_leaves_no_partial_video(tmp_path, monkeypatch):
+    import cplx_marl.training.evaluate as evaluate
+
+    out = tmp_path / "kept.gif"
+    out.write_bytes(b"an older video")
+    real = evaluate.policies_for
+
+    class Breaks:
+        def __init__(self, policy):
+            self.policy, self.calls = policy, 0
+
+        def predict(self, obs, deterministic=True):
+            self.calls += 1
+            if self.calls > 3:
+                raise RuntimeError("policy failed")
+            return self.policy.predict(obs, deterministic=deterministic)
+
+    monkeypatch.setattr(evaluate, "policies_for",
+                        lambda src, tap: {a: Breaks(p) for a, p in real(src, tap).items()})
+    with pytest.raises(RuntimeError, match="policy failed"):
+        render_episode("scripted", out, max_steps=10)
+    assert out.read_bytes() == b"an older video"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["kept.gif"]
+
+
+def test_mp4_with_ffmpeg(tmp_path):
+    from matplotlib.animation import FFMpegWriter
+
+    if not FFMpegWriter.isAvailable():
+        pytest.skip("ffmpeg is not installed (the .mp4 error is tested above)")
+    out = tmp_path / "episode.mp4"
+    assert render_episode("scripted", out, max_steps=3).frames == 4
+    assert out.stat().st_size > 0
