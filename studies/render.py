@@ -29,6 +29,8 @@ from cplx_marl.training.arguments import ArgumentError, output_file
 #: Video formats by extension.
 SUFFIXES = (".gif", ".mp4")
 BASELINE_TASK = "passage"
+#: Browsers play a GIF frame shorter than 20 ms for 100 ms: the default rate stays below.
+GIF_MAX_FPS = 50
 
 
 class RenderedEpisode(NamedTuple):
@@ -54,6 +56,12 @@ def check_out(path: str | os.PathLike, option: str = "--out") -> Path:
                                 "missing here (not on PATH nor in matplotlib's "
                                 "animation.ffmpeg_path): install it or write a .gif")
     return p
+
+
+def default_fps(dt: float, every: int, out: str | os.PathLike) -> float:
+    """Real time, ``1 / (dt * every)``; for a ``.gif`` at most :data:`GIF_MAX_FPS`."""
+    fps = 1.0 / (dt * every)
+    return min(fps, GIF_MAX_FPS) if Path(out).suffix.lower() == ".gif" else fps
 
 
 def _env_kwargs(source, task: str | None, group: str | None,
@@ -114,7 +122,8 @@ def render_episode(source, out: str | os.PathLike, *, task: str | None = None,
     max_steps : int, optional
         Stop after this many steps (default: when the episode ends).
     fps : float, optional
-        Frames per second of the video (default: real time, ``1 / (dt * every)``).
+        Frames per second of the video (default: real time, ``1 / (dt * every)``, at most
+        :data:`GIF_MAX_FPS` for a GIF).
     every : int
         One frame every ``every`` steps (plus the reset state and the last step).
     best : bool
@@ -156,7 +165,7 @@ def render_episode(source, out: str | os.PathLike, *, task: str | None = None,
             raise ArgumentError(f"policy {source!r}: {exc}") from None
         frames = _episode_frames(tap, policies, seed, max_steps, every)
         first = next(frames)
-        rate = fps if fps is not None else 1.0 / (tap.unwrapped.dt * every)
+        rate = fps if fps is not None else default_fps(tap.unwrapped.dt, every, path)
         count = _write(path, first, frames, rate)
     finally:
         tap.close()
@@ -236,7 +245,8 @@ def register(sub) -> argparse.ArgumentParser:
                    help="stop after N steps (default: the whole episode)")
     p.add_argument("--every", type=int, default=1, help="one frame every K steps (default 1)")
     p.add_argument("--fps", type=float, default=None,
-                   help="frames per second (default: real time, 1 / (dt * every))")
+                   help="frames per second (default: real time, 1 / (dt * every), at most "
+                   f"{GIF_MAX_FPS} for a .gif: use --every for real time at a small dt)")
     p.add_argument("--final", action="store_true",
                    help="use model.zip of a run folder instead of best_model.zip")
     p.add_argument("--out", required=True, help="video file: .gif, or .mp4 (needs ffmpeg)")

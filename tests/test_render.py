@@ -154,3 +154,13 @@ def test_mp4_with_ffmpeg(tmp_path):
     out = tmp_path / "episode.mp4"
     assert render_episode("scripted", out, max_steps=3).frames == 4
     assert out.stat().st_size > 0
+
+
+def test_default_fps_is_real_time_capped_for_gif():
+    from cplx_marl.studies.render import GIF_MAX_FPS, default_fps
+
+    assert default_fps(0.1, 1, "a.gif") == pytest.approx(10.0)
+    assert default_fps(0.1, 2, "a.mp4") == pytest.approx(5.0)
+    assert default_fps(0.01, 1, "a.mp4") == pytest.approx(100.0)
+    assert default_fps(0.01, 1, "a.gif") == GIF_MAX_FPS
+    assert default_fps(0.01, 2, "a.gif") == pytest.approx(50.0)
