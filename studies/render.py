@@ -147,10 +147,16 @@ def render_episode(source, out: str | os.PathLike, *, task: str | None = None,
     from cplx_marl.training.evaluate import make_env, policies_for, resolve_sources
     from cplx_marl.training.policies import LoadedRun
 
-    if isinstance(source, str | os.PathLike):
-        source = resolve_sources([str(source)], best)[str(source)]
-    if isinstance(env_from, str | os.PathLike):
-        env_from = resolve_sources([str(env_from)], best)[str(env_from)]
+    def resolve(name, what: str):
+        if not isinstance(name, str | os.PathLike):
+            return name
+        try:
+            return resolve_sources([str(name)], best)[str(name)]
+        except FileNotFoundError as exc:
+            raise ArgumentError(f"{what} {str(name)!r}: {exc}") from None
+
+    source = resolve(source, "policy")
+    env_from = resolve(env_from, "--env-from")
     if isinstance(source, LoadedRun) and env_from is not None:
         raise ArgumentError("--env-from is for a baseline; a trained run uses its own env")
     if env_from is not None and not isinstance(env_from, LoadedRun):

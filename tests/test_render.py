@@ -164,3 +164,12 @@ def test_default_fps_is_real_time_capped_for_gif():
     assert default_fps(0.01, 1, "a.mp4") == pytest.approx(100.0)
     assert default_fps(0.01, 1, "a.gif") == GIF_MAX_FPS
     assert default_fps(0.01, 2, "a.gif") == pytest.approx(50.0)
+
+
+def test_api_names_a_missing_policy(tmp_path):
+    from cplx_marl.errors import FormationError
+
+    with pytest.raises(FormationError, match="policy .*no_such_run"):
+        render_episode(tmp_path / "no_such_run", tmp_path / "x.gif")
+    with pytest.raises(FormationError, match="--env-from .*no_such_run"):
+        render_episode("scripted", tmp_path / "x.gif", env_from=tmp_path / "no_such_run")
