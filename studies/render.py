@@ -246,16 +246,18 @@ def register(sub) -> argparse.ArgumentParser:
                    "arguments), e.g. scripted --env-from models/passage_commander")
     p.add_argument("--set", action="append", metavar="ENV_ARG=VALUE", dest="env_set",
                    help="env argument, e.g. --set scenario=paper_3d (repeatable)")
-    p.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
-    p.add_argument("--max-steps", type=int, default=None,
+    p.add_argument("--seed", type=int, metavar="S", default=0, help="episode seed (default 0)")
+    p.add_argument("--max-steps", type=int, metavar="N", default=None,
                    help="stop after N steps (default: the whole episode)")
-    p.add_argument("--every", type=int, default=1, help="one frame every K steps (default 1)")
-    p.add_argument("--fps", type=float, default=None,
+    p.add_argument("--every", type=int, metavar="K", default=1,
+                   help="one frame every K steps (default 1)")
+    p.add_argument("--fps", type=float, metavar="F", default=None,
                    help="frames per second (default: real time, 1 / (dt * every), at most "
                    f"{GIF_MAX_FPS} for a .gif: use --every for real time at a small dt)")
     p.add_argument("--final", action="store_true",
                    help="use model.zip of a run folder instead of best_model.zip")
-    p.add_argument("--out", required=True, help="video file: .gif, or .mp4 (needs ffmpeg)")
+    p.add_argument("--out", required=True, metavar="FILE",
+                   help="video file: .gif, or .mp4 (needs ffmpeg)")
     p.set_defaults(func=run)
     return p
 
