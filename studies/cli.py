@@ -11,6 +11,7 @@ command           what it does                                 registered by
 ``train``         SB3 / RLlib training                         :mod:`cplx_marl.training.cli`
 ``evaluate``      runs, models, baselines on fixed seeds       :mod:`cplx_marl.training.cli`
 ``compare``       the training studies' report                 :mod:`cplx_marl.training.cli`
+``render``        an episode of any policy as a GIF or MP4     :mod:`.render`
 ================  ===========================================  ==============================
 
 Building the parser imports only the standard library (and numpy for ``simulate``'s
