@@ -86,21 +86,6 @@ def _env_kwargs(source, task: str | None, group: str | None,
     return {**kwargs, **(env_overrides or {}), "render_mode": "rgb_array"}
 
 
-def _check_observations(source, tap) -> None:
-    """An ArgumentError when ``--set`` changed the observation the trained policy reads."""
-    from cplx_marl.training.policies import LoadedRun
-
-    if not isinstance(source, LoadedRun) or source.config.sharing == "joint":
-        return
-    want = getattr(getattr(source.policy, "model", None), "observation_space", None)
-    for agent, policy in source.policies(tap).items():
-        have = tap.observation_space(agent).shape
-        if policy is source.policy and want is not None and tuple(want.shape) != tuple(have):
-            raise ArgumentError(f"--set: {agent}'s observation has shape {have} in this env, "
-                                f"the policy {str(source.path)!r} reads {tuple(want.shape)} "
-                                "(a different formation or scenario than it was trained on)")
-
-
 def render_episode(source, out: str | os.PathLike, *, task: str | None = None,
                    group: str | None = None, env_overrides: Mapping[str, Any] | None = None,
                    seed: int = 0, max_steps: int | None = None, fps: float | None = None,
@@ -164,7 +149,6 @@ def render_episode(source, out: str | os.PathLike, *, task: str | None = None,
                             "baseline")
     tap = make_env(_env_kwargs(source, task, group, env_overrides, env_from))
     try:
-        _check_observations(source, tap)
         try:
             policies = policies_for(source, tap)
         except ValueError as exc:  # a baseline that does not drive this env's agents

@@ -117,7 +117,7 @@ def test_a_run_keeps_its_own_env(tmp_path, capsys):
     assert main(["render", model, "--task", "passage", "--out", str(out)]) == 2
     assert "--task passage" in capsys.readouterr().err
     assert main(["render", model, "--set", "scenario=paper_3d", "--out", str(out)]) == 2
-    assert "observation has shape" in capsys.readouterr().err
+    assert "takes observations of shape" in capsys.readouterr().err  # the loader's check
     assert not out.exists()
 
 
