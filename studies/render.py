@@ -24,6 +24,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from cplx_marl.errors import FormationError
 from cplx_marl.training.arguments import ArgumentError, output_file
 
 #: Video formats by extension.
@@ -151,6 +152,8 @@ def render_episode(source, out: str | os.PathLike, *, task: str | None = None,
     try:
         try:
             policies = policies_for(source, tap)
+        except FormationError:  # the model does not fit this env: its message says why
+            raise
         except ValueError as exc:  # a baseline that does not drive this env's agents
             raise ArgumentError(f"policy {source!r}: {exc}") from None
         frames = _episode_frames(tap, policies, seed, max_steps, every)
