@@ -211,11 +211,13 @@ def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
             text = path.read_text(encoding="utf-8")
         except UnicodeDecodeError as exc:
             raise ScenarioError(
-                f"{path}: not a UTF-8 text file (TOML files are UTF-8): byte {exc.start} "
-                f"cannot be decoded ({exc.reason})"
+                f"{path.name}: not a UTF-8 text file (TOML files are UTF-8): byte {exc.start} "
+                f"cannot be decoded ({exc.reason}); file {path}"
             ) from None
         except OSError as exc:
-            raise ScenarioError(f"{path}: cannot be read: {exc.strerror or exc}") from None
+            raise ScenarioError(
+                f"{path.name}: cannot be read: {exc.strerror or exc}; file {path}"
+            ) from None
         source = str(path)
     return parse_scenario(text, source=source)
 

@@ -80,6 +80,9 @@ class FormationBatch:
         B >= 1.
     """
 
+    #: Number of :meth:`reset` calls so far (0: no episode has started, the state is unset).
+    resets = 0
+
     def __init__(self, config: FormationManeuverConfig, num_formations: int = 1) -> None:
         if isinstance(num_formations, bool) or int(num_formations) != num_formations \
                 or num_formations < 1:
@@ -253,6 +256,7 @@ class FormationBatch:
         self.v[idx] = 0.0
         self.steps[idx] = 0
         self._version += 1
+        self.resets += 1
         if self.missions is not None:
             self.potential[idx] = self.missions.potential(self.x.mean(axis=1))[idx]
         return self.observe(idx)

@@ -21,11 +21,34 @@ from cplx_marl.errors import FormationError
 from .batched import MEASURED, FormationBatch
 from .config import ConfigError, FormationManeuverConfig
 
-__all__ = ["MEASURED", "ActionError", "FormationManeuverEnv"]
+__all__ = ["MEASURED", "REAL_KINDS", "ActionError", "FormationManeuverEnv", "real_action"]
 
 
 class ActionError(FormationError):
     """A bad action passed to ``step``: the message names the agent and the problem."""
+
+
+#: numpy dtype kinds accepted as actions: signed and unsigned integers and floats. Complex
+#: actions are refused (casting would drop the imaginary part), as are bool, str and object.
+REAL_KINDS = frozenset("iuf")
+
+
+def real_action(act: Any, what: str) -> np.ndarray:
+    """``act`` as a float array if it is real-valued numeric, else :class:`ActionError`.
+
+    ``what`` opens the message (e.g. ``"action of agent 'leader_0'"``).
+    """
+    try:
+        arr = np.asarray(act)
+    except (TypeError, ValueError):
+        raise ActionError(f"{what} is not numeric: {act!r}") from None
+    if arr.dtype.kind == "c":
+        raise ActionError(f"{what} is complex ({arr.dtype}): actions are real, and casting "
+                          "would drop the imaginary part")
+    if arr.dtype.kind not in REAL_KINDS:
+        raise ActionError(f"{what} is not numeric: {act!r} (dtype {arr.dtype}; actions are "
+                          "real numbers)")
+    return arr.astype(float)
 
 
 class FormationManeuverEnv(ParallelEnv):
@@ -156,6 +179,8 @@ class FormationManeuverEnv(ParallelEnv):
     # ------------------------------------------------------------------ step
     def step(self, actions: dict[str, Any]):
         if not self.agents:
+            if self.engine.resets == 0:
+                raise ActionError("step() called before reset(): call reset() first")
             raise ActionError("step() called on a finished episode (all agents are done); "
                               "call reset() first")
         res = self.engine.step(self._check_actions(actions))
@@ -205,13 +230,16 @@ class FormationManeuverEnv(ParallelEnv):
         out = {}
         for kind, names in self._groups:
             size = self.engine.action_sizes[kind]
-            try:  # fast path: every action present, numeric and of the right shape
-                block = np.array([actions[a] for a in names], dtype=float)
-                ok = block.shape == (len(names), size)
+            try:  # fast path: every action a real array of the right shape
+                items = [actions[a] for a in names]
+                ok = all(isinstance(x, np.ndarray) and x.dtype.kind in REAL_KINDS
+                         for x in items)
+                if ok:
+                    block = np.asarray(items)
+                    ok = block.shape == (len(names), size)
             except (KeyError, TypeError, ValueError):
                 ok = False
-            if not ok:
-                block = self._check_slowly(actions, names)
+            block = block.astype(float) if ok else self._check_slowly(actions, names)
             if not np.isfinite(block).all():
                 i = int(np.argwhere(~np.isfinite(block))[0][0])
                 raise ActionError(f"action of agent {names[i]!r} is not finite: "
@@ -227,15 +255,35 @@ class FormationManeuverEnv(ParallelEnv):
             if act is None:
                 raise ActionError(f"missing action for live agent {a!r}: every agent in "
                                   f"env.agents needs an action ({len(self.agents)} agents)")
-            try:
-                arr = np.asarray(act, dtype=float)
-            except (TypeError, ValueError):
-                raise ActionError(f"action of agent {a!r} is not numeric: {act!r}") from None
-            if arr.shape != self.action_spaces[a].shape:
-                raise ActionError(f"action of agent {a!r} has shape {arr.shape}, expected "
-                                  f"{self.action_spaces[a].shape}")
-            rows.append(arr)
+            rows.append(self._as_action(a, act))
         return np.stack(rows)
+
+    def _as_action(self, agent: str, act: Any) -> np.ndarray:
+        """One agent's action as a float array of its space's shape, or ActionError."""
+        arr = real_action(act, f"action of agent {agent!r}")
+        if arr.shape != self.action_spaces[agent].shape:
+            raise ActionError(f"action of agent {agent!r} has shape {arr.shape}, expected "
+                              f"{self.action_spaces[agent].shape}")
+        return arr
+
+    def check_action(self, agent: str, action: Any) -> np.ndarray:
+        """Validate one live agent's action (the AEC env checks each action as it is given).
+
+        Returns it as a float array; raises :class:`ActionError` naming the agent if the agent
+        is unknown or not live, or the action is not a finite real array of its shape.
+        """
+        if agent not in self.action_spaces:
+            raise self._unknown(agent)
+        if agent not in self.agents:
+            raise ActionError(f"agent {agent!r} got an action but is not live (done agents "
+                              "take no actions)")
+        if action is None:
+            raise ActionError(f"missing action for live agent {agent!r}")
+        arr = self._as_action(agent, action)
+        if not np.isfinite(arr).all():
+            raise ActionError(f"action of agent {agent!r} is not finite: {arr.tolist()} (NaN "
+                              "or infinite entries)")
+        return arr
 
     def state(self) -> np.ndarray:
         return self.engine.state()[0]

@@ -241,10 +241,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from pettingzoo.utils.conversions import parallel_to_aec
-
 from .config import FormationManeuverConfig, RewardWeights
 from .formation_maneuver import ActionError, FormationManeuverEnv
+from .wrappers import checked_aec
 
 __all__ = ["ActionError", "FormationManeuverConfig", "FormationManeuverEnv", "RewardWeights",
            "env", "parallel_env", "raw_env"]
@@ -261,5 +260,6 @@ def parallel_env(**kwargs: Any) -> FormationManeuverEnv:
 
 
 def env(**kwargs: Any):
-    """The AEC version: ``parallel_to_aec`` (which adds PettingZoo's ``OrderEnforcingWrapper``)."""
-    return parallel_to_aec(raw_env(**kwargs))
+    """The AEC version: ``parallel_to_aec`` in PettingZoo's ``OrderEnforcingWrapper``, each
+    action checked at the step that gives it (:func:`~cplx_marl.envs.wrappers.checked_aec`)."""
+    return checked_aec(raw_env(**kwargs))

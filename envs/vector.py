@@ -49,6 +49,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from .batched import FormationBatch, StepResult
 from .config import ConfigError, FormationManeuverConfig
+from .formation_maneuver import ActionError, real_action
 
 GROUPS = ("leader", "commander", "follower")
 
@@ -192,18 +193,27 @@ class FormationVecEnv(VecEnv):
 
     # ------------------------------------------------------------ step
     def step_async(self, actions: np.ndarray) -> None:
-        a = np.asarray(actions, dtype=float)
+        """Check and store the actions ``(num_envs, action_dim)``.
+
+        ``(num_envs,)`` is accepted when ``action_dim == 1`` (one entry per sub-env). Any other
+        shape is refused, even of the right size: a transposed ``(action_dim, num_envs)``
+        array would otherwise be read scrambled.
+        """
+        if not self._obs:
+            raise ActionError("FormationVecEnv: step() called before reset(): call reset() "
+                              "first")
+        a = real_action(actions, "FormationVecEnv: actions")
         want = (self.num_envs, *self.action_space.shape)
+        if a.shape == (self.num_envs,) and want[1:] == (1,):
+            a = a[:, None]
         if a.shape != want:
-            a = a.reshape(want) if a.size == np.prod(want) else a
-        if a.shape != want:
-            raise ValueError(f"FormationVecEnv: actions have shape {np.shape(actions)}, "
-                             f"expected {want}")
+            raise ActionError(f"FormationVecEnv: actions have shape {a.shape}, expected "
+                              f"{want} (num_envs, action_dim)")
         if not np.isfinite(a).all():
             row = int(np.argwhere(~np.isfinite(a))[0][0])
-            raise ValueError(f"FormationVecEnv: action of sub-env {row} (formation "
-                             f"{row // self.k}, {self.group}_{row % self.k}) is not finite: "
-                             f"{a[row].tolist()}")
+            raise ActionError(f"FormationVecEnv: action of sub-env {row} (formation "
+                              f"{row // self.k}, {self.group}_{row % self.k}) is not finite: "
+                              f"{a[row].tolist()}")
         self._actions = a
 
     def step_wait(self):
@@ -320,6 +330,9 @@ class LeaderGroupVectorEnv(gymnasium.vector.VectorEnv):
     metadata = {"autoreset_mode": gymnasium.vector.AutoresetMode.SAME_STEP,
                 "render_modes": []}
 
+    #: Seed of the first :meth:`reset` when that call gives none (``make_gym_vector_env``).
+    first_seed: int | None = None
+
     def __init__(self, config: FormationManeuverConfig, num_envs: int,
                  follower_policies: Mapping[str, Any] | None = None) -> None:
         if config.leaders != "agents":
@@ -348,6 +361,14 @@ class LeaderGroupVectorEnv(gymnasium.vector.VectorEnv):
 
     def reset(self, *, seed: int | list[int | None] | None = None,
               options: dict | None = None):
+        """Reset all sub-envs, or those of ``options["reset_mask"]``.
+
+        The mask follows Gymnasium's ``SyncVectorEnv``: a bool array of shape ``(num_envs,)``
+        with at least one True. It is refused before the first full reset, since the
+        sub-envs outside the mask would have no episode to continue.
+        """
+        if seed is None and self.first_seed is not None and not self._obs:
+            seed = self.first_seed
         if isinstance(seed, int | np.integer):
             seeds = [int(seed) + b for b in range(self.num_envs)]
         elif seed is None:
@@ -360,8 +381,9 @@ class LeaderGroupVectorEnv(gymnasium.vector.VectorEnv):
         if mask is None:
             self._obs = self.engine.reset(None, seeds)
             self._episodes = _Episodes(self.engine.B, 1)
+            self.first_seed = None
             return self._joint(self._obs), {}
-        idx = np.flatnonzero(np.asarray(mask, dtype=bool))  # Gymnasium's partial reset
+        idx = np.flatnonzero(self._check_mask(mask))  # Gymnasium's partial reset
         fresh = self.engine.reset(idx, None if seeds is None else [seeds[b] for b in idx])
         for kind in self._obs:
             self._obs[kind][idx] = fresh[kind]
@@ -369,15 +391,35 @@ class LeaderGroupVectorEnv(gymnasium.vector.VectorEnv):
             self._episodes.close(b)
         return self._joint(self._obs), {}
 
+    def _check_mask(self, mask: Any) -> np.ndarray:
+        if not self._obs:
+            raise ConfigError("reset_mask: given before the first reset(); call reset() "
+                              "without a reset_mask first (a partial reset needs every other "
+                              "sub-env to have an episode)")
+        m = np.asarray(mask)
+        if m.dtype != np.bool_:
+            raise ConfigError(f"reset_mask: must be a bool array, got dtype {m.dtype}")
+        if m.shape != (self.num_envs,):
+            raise ConfigError(f"reset_mask: must have shape ({self.num_envs},) (num_envs), "
+                              f"got {m.shape}")
+        if not m.any():
+            raise ConfigError("reset_mask: must contain at least one True (as Gymnasium's "
+                              "vector envs require)")
+        return m
+
     def step(self, actions):
         eng = self.engine
-        a = np.asarray(actions, dtype=float)
+        if not self._obs:
+            raise ActionError("LeaderGroupVectorEnv: step() called before reset(): call "
+                              "reset() first")
+        a = real_action(actions, "LeaderGroupVectorEnv: actions")
         if a.shape != self.action_space.shape:
-            raise ValueError(f"LeaderGroupVectorEnv: actions have shape {a.shape}, expected "
-                             f"{self.action_space.shape}")
+            raise ActionError(f"LeaderGroupVectorEnv: actions have shape {a.shape}, expected "
+                              f"{self.action_space.shape}")
         if not np.isfinite(a).all():
             row = int(np.argwhere(~np.isfinite(a))[0][0])
-            raise ValueError(f"LeaderGroupVectorEnv: action of sub-env {row} is not finite")
+            raise ActionError(f"LeaderGroupVectorEnv: action of sub-env {row} is not finite: "
+                              f"{a[row].tolist()}")
         acts = _drive(eng, self._obs, self.drivers)
         acts[self.kind] = a.reshape(eng.B, eng.counts[self.kind], -1)
         res = eng.step(acts)
@@ -418,14 +460,7 @@ def make_gym_vector_env(num_envs: int, seed: int | None = None,
     """
     env = LeaderGroupVectorEnv(FormationManeuverConfig.from_kwargs(**env_kwargs), num_envs,
                                follower_policies)
-    if seed is not None:
-        first_reset = env.reset
-
-        def reset(*, seed: int | list | None = seed, options: dict | None = None):
-            env.reset = first_reset  # later resets are the env's own
-            return first_reset(seed=seed, options=options)
-
-        env.reset = reset
+    env.first_seed = seed  # state, not a patched reset: the env pickles and copies
     return env
 
 

@@ -5,6 +5,9 @@ r"""A single-agent Gymnasium view of ``formation_maneuver_v0``: one policy drive
 single-agent learner (SB3 PPO/SAC) can train the leader group while the followers stay
 analytical -- or are driven by given policies (e.g. the ff1/ff3 baselines). The reward is the
 sum of the leaders' rewards; ``info`` holds the infos of every agent.
+
+:func:`checked_aec` is the AEC form of the env (``formation_maneuver_v0.env()``):
+PettingZoo's ``parallel_to_aec`` with each action checked at the step that gives it.
 """
 
 from __future__ import annotations
@@ -15,9 +18,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from .config import ConfigError
-from .formation_maneuver import FormationManeuverEnv
+from .formation_maneuver import ActionError, FormationManeuverEnv, real_action
 
 
 class LeaderGroupEnv(gym.Env):
@@ -61,10 +66,10 @@ class LeaderGroupEnv(gym.Env):
         return self._joint(self._obs), {"agents": infos}
 
     def step(self, action):
-        a = np.asarray(action, dtype=float)
+        a = real_action(action, "LeaderGroupEnv: joint action of the leader group")
         if a.shape != self.action_space.shape:
-            raise ValueError(f"LeaderGroupEnv: joint action has shape {a.shape}, expected "
-                             f"{self.action_space.shape}")
+            raise ActionError(f"LeaderGroupEnv: joint action of the leader group has shape "
+                              f"{a.shape}, expected {self.action_space.shape}")
         parts = np.split(a, np.cumsum(self._act_sizes)[:-1])
         actions = dict(zip(self.group, parts, strict=True))
         for f in self.others:
@@ -80,3 +85,30 @@ class LeaderGroupEnv(gym.Env):
 
     def close(self) -> None:
         self.env.close()
+
+
+class CheckedParallelToAEC(parallel_to_aec_wrapper):
+    """``parallel_to_aec`` that checks each agent's action when that agent steps.
+
+    PettingZoo's wrapper stores the actions and hands them to the parallel ``step`` only at
+    the last agent's turn, so a bad action of ``leader_0`` would be reported at another
+    agent's step, and every later step would fail until ``reset()`` (the bad action stays
+    stored). Here the action is validated by :meth:`FormationManeuverEnv.check_action` first:
+    a bad one raises :class:`ActionError` naming the agent, nothing is stored, and the same
+    agent can step again with a valid action.
+    """
+
+    def step(self, action):
+        agent = self.agent_selection
+        done = self.terminations.get(agent, False) or self.truncations.get(agent, False)
+        if not done:
+            action = self.env.check_action(agent, action)
+        elif action is not None:
+            raise ActionError(f"agent {agent!r} is done: its action must be None, got "
+                              f"{action!r}")
+        super().step(action)
+
+
+def checked_aec(env: FormationManeuverEnv) -> OrderEnforcingWrapper:
+    """The AEC env of ``env``: :class:`CheckedParallelToAEC` in PettingZoo's order enforcer."""
+    return OrderEnforcingWrapper(CheckedParallelToAEC(env))
