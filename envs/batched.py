@@ -250,6 +250,7 @@ class FormationBatch:
                                                                                  noise)
             if self.missions is not None:
                 self.missions.set(b, self.tasks[b].geometry)
+                self.reference.sync(b)
             if self.params is not None:
                 _, beta0, h0, th0 = self._initial_params(b)
                 self.params.reset(np.array([b]), beta0, h0, th0)
@@ -423,10 +424,7 @@ class FormationBatch:
         idx = slice(None) if idx is None else idx
         k = self.steps[idx] * self.substeps
         if isinstance(self.reference, PassageReference):
-            ref = PassageReference(self.tasks[idx] if isinstance(idx, slice)
-                                   else [self.tasks[b] for b in np.atleast_1d(idx)],
-                                   self.ch, self.reference.h)
-            targets = ref.targets_world(np.atleast_1d(k))
+            targets = self.reference.targets_world(np.atleast_1d(k), idx)
         else:
             targets = self.reference.targets_world(k)
         targets = self.with_law_targets(targets)

@@ -1,0 +1,100 @@
+"""Throughput of task ``passage`` beside ``track`` at B formations: vector env and state().
+
+Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_passage.py [--formations 256]
+[--seconds 2]``. Measures, per task:
+
+* the SB3 ``VecEnv`` of the follower group (``make_sb3_vec_env("follower", B)``) with
+  scripted leaders and with leader agents driven by the analytical leader baselines, on a
+  pool of pre-drawn random follower actions (policy time excluded): agent-steps/s counts
+  the follower sub-envs stepped (B x followers per step);
+* ``FormationBatch.step`` + ``observe`` alone, and ``FormationBatch.state()``, in ms per call.
+
+Rates are per CPU-second of this process (``time.process_time``), the best of a few
+windows, as ``cplx-marl bench`` measures them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from cplx_marl.envs.batched import FormationBatch  # noqa: E402
+from cplx_marl.envs.config import FormationManeuverConfig  # noqa: E402
+from cplx_marl.envs.vector import make_sb3_vec_env  # noqa: E402
+
+
+def rate(fn, seconds: float, windows: int = 3) -> float:
+    """Calls per CPU-second of ``fn``: best of ``windows`` windows (one untimed warm-up)."""
+    fn()
+    best = 0.0
+    for _ in range(windows):
+        calls, t0 = 0, time.process_time()
+        while calls < 2 or time.process_time() - t0 < seconds / windows:
+            fn()
+            calls += 1
+        best = max(best, calls / max(time.process_time() - t0, 1e-9))
+    return best
+
+
+def vec_env_rate(task: str, leaders: str, B: int, seconds: float) -> float:
+    venv = make_sb3_vec_env("follower", B, seed=0, task=task, leaders=leaders,
+                            infos="episode")
+    venv.reset()
+    rng = np.random.default_rng(0)
+    pool = [rng.uniform(-1, 1, (venv.num_envs, venv.action_space.shape[0])) for _ in range(8)]
+    k = [0]
+
+    def step():
+        venv.step(pool[k[0] % 8])
+        k[0] += 1
+
+    return rate(step, seconds) * venv.num_envs
+
+
+def engine_times(task: str, B: int, seconds: float) -> tuple[float, float]:
+    eng = FormationBatch(FormationManeuverConfig.from_kwargs(
+        task=task, leaders="scripted", followers="agents"), num_formations=B)
+    eng.reset(None, list(range(B)))
+    rng = np.random.default_rng(0)
+    pool = [{k: rng.uniform(-1, 1, (B, eng.counts[k], eng.action_sizes[k])) for k in eng.kinds}
+            for _ in range(8)]
+    k = [0]
+
+    def step():
+        res = eng.step(pool[k[0] % 8])
+        k[0] += 1
+        eng.observe()
+        ended = res.terminated | res.truncated
+        if ended.any():
+            eng.reset(np.flatnonzero(ended))
+
+    step_ms = 1e3 / rate(step, seconds)
+    state_ms = 1e3 / rate(eng.state, seconds)
+    return step_ms, state_ms
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--formations", type=int, default=256)
+    ap.add_argument("--seconds", type=float, default=2.0, help="per measurement")
+    args = ap.parse_args(argv)
+    B, sec = args.formations, args.seconds
+    print(f"B = {B}, follower group (agent-steps/s = follower sub-env steps/s)")
+    print("| task | leaders | follower agent-steps/s | engine step+observe ms | state() ms |")
+    print("|---|---|---|---|---|")
+    for task in ("track", "passage"):
+        step_ms, state_ms = engine_times(task, B, sec)
+        for leaders in ("scripted", "agents"):
+            aps = vec_env_rate(task, leaders, B, sec)
+            extra = (f"{step_ms:.3f} | {state_ms:.3f}" if leaders == "scripted" else " | ")
+            print(f"| {task} | {leaders} | {aps:,.0f} | {extra} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
