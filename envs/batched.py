@@ -259,7 +259,7 @@ class FormationBatch:
         self._version += 1
         self.resets += 1
         if self.missions is not None:
-            self.potential[idx] = self.missions.potential(self.x.mean(axis=1))[idx]
+            self.potential[idx] = self.missions.potential(self.centroids())[idx]
         return self.observe(idx)
 
     # ------------------------------------------------------------------ step
@@ -311,13 +311,29 @@ class FormationBatch:
         return v_beta, cfg.max_scale_rate * a[:, d], cfg.max_rotation_rate * a[:, d + 1], doff
 
     # ------------------------------------------------------------------ rewards
+    def centroids(self) -> np.ndarray:
+        """Centroids ``(B, d)`` of the formations (``x.mean(axis=1)``), once per state."""
+        if self._centroid_at[0] != self._version:
+            x, n = self.x, self.n
+            if n <= 64:  # the agent-by-agent sum add.reduce does, without its overhead
+                c = x[:, 0].copy()
+                for i in range(1, n):
+                    c += x[:, i]
+                c /= n
+            else:
+                c = x.mean(axis=1)
+            self._centroid_at = (self._version, c)
+        return self._centroid_at[1]
+
+    _centroid_at: tuple[int, Any] = (-1, None)
+
     def diagnostics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """Minimum pairwise distance ``(B,)``, per-agent collision flags ``(B, n)``, success."""
         dmin, collide = self.proximity(self.x, self.safety_radius)
         success = None
         if self.missions is not None:
             collide |= self.missions.obstacle_distance(self.x) < self.agent_radius
-            success = self.missions.success(self.x.mean(axis=1))
+            success = self.missions.success(self.centroids())
         return dmin, collide, success
 
     @property
@@ -342,16 +358,16 @@ class FormationBatch:
                 err["commander"] = ((err["leader"].sum(axis=1) + eF.sum(axis=1))
                                     / self.n)[:, None]
         else:
-            pot = self.missions.potential(self.x.mean(axis=1))
+            pot = self.missions.potential(self.centroids())
             shared["reward_progress"] = w.progress * (pot - self.potential)[:, None]
             self.potential = pot
             shared["reward_formation"] = (-w.formation) * (
-                eF.mean(axis=1) + self.shape_residual(self.x))[:, None]
+                np.add.reduce(eF, axis=1) / eF.shape[1] + self.shape_residual(self.x))[:, None]
             shared["reward_success"] = np.where(success, w.success, 0.0)[:, None]
         rewards, terms = {}, {}
         for kind in self.kinds:
             count = self.counts[kind]
-            weighted = {k: np.repeat(v, count, axis=1) if count > 1 else v
+            weighted = {k: v.repeat(count, axis=1) if count > 1 else v
                         for k, v in shared.items()}
             if track:
                 weighted["reward_tracking"] = err[kind] * (-w.tracking)

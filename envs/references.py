@@ -150,6 +150,7 @@ class PlanStack:
         for k, c in self.counts.items():
             self._offset[k], k0 = k0, k0 + c
         self._start, self._duration = np.zeros((k0, B)), np.ones((k0, B))
+        self._rot0 = np.ones((B, 1), complex)  # e^{i theta0} of each row
         #: bumped by :meth:`set`, so callers can memoise evaluations
         self.version = 0
         for b, man in enumerate(maneuvers):
@@ -178,6 +179,7 @@ class PlanStack:
                       "h": (maneuver.h0, tg["scale"]), "theta": (maneuver.theta0, tg["rotation"]),
                       "s_p": (st["shape"][0], [x[0] for x in tg["shape"]]),
                       "s_tau": (st["shape"][1], [x[1] for x in tg["shape"]])}
+        self._rot0[b] = np.exp(1j * np.asarray(maneuver.theta0, dtype=float))
         for q, (v0, tos) in values.items():
             prev = np.asarray(v0)
             self.v0[q][b] = prev
@@ -231,7 +233,10 @@ class PlanStack:
         (the same expressions as :func:`cplx_marl.maneuver.compose_targets`)."""
         p = self.parameters(t, rows, rates=False)
         h_ = p["h"][0][..., None]
-        rot = np.exp(1j * p["theta"][0])[..., None]
+        if self.counts["rotation"]:
+            rot = np.exp(1j * p["theta"][0])[..., None]
+        else:  # theta is theta0 throughout
+            rot = self._rot0[rows]
         if self.ch.dim == 2:
             return [p["beta"][0][..., None] + h_ * rot * p["s"][0]]
         return [p["beta_p"][0][..., None] + h_ * rot * p["s_p"][0],

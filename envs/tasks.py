@@ -355,32 +355,51 @@ class MissionArrays:
         self.goal = np.zeros((batch, dim))
         self.mission = np.zeros((batch, 3))  # gap width, wall thickness, goal radius
         self.rects = np.zeros((batch, 2, 4))
+        # Per-row constants of the vectorised terms: the walls' x range (the two walls of a
+        # PassageGeometry share it), each wall's y range as (B, 1) columns, and the length
+        # from the gap centre to the goal.
+        self._x_range = np.zeros((2, batch, 1))
+        self._y_ranges = np.zeros((2, 2, batch, 1))
+        self._gap_to_goal = np.zeros(batch)
 
     def set(self, b: int, geo: PassageGeometry) -> None:
         self.start[b], self.gap_center[b], self.goal[b] = geo.start, geo.gap_center, geo.goal
         self.mission[b] = geo.mission_vector()
-        self.rects[b] = geo.rectangles()
+        rects = self.rects[b] = geo.rectangles()
+        if not np.array_equal(rects[0, :2], rects[1, :2]):
+            raise ValueError("MissionArrays: the two walls must share their x range")
+        self._x_range[:, b, 0] = rects[0, :2]
+        self._y_ranges[:, :, b, 0] = rects[:, 2:]
+        g = self.gap_center[b:b + 1, :2] - self.goal[b:b + 1, :2]
+        self._gap_to_goal[b] = np.linalg.norm(g, axis=-1)[0]
 
     def obstacle_distance(self, x: np.ndarray) -> np.ndarray:
-        """Distance of each world point ``(B, n, d)`` to the nearest wall (x-y), ``(B, n)``."""
-        best = np.full(x.shape[:-1], np.inf)
-        for w in range(2):
-            x0, x1, y0, y1 = (self.rects[:, w, c, None] for c in range(4))
-            dx = np.maximum(np.maximum(x0 - x[..., 0], x[..., 0] - x1), 0.0)
-            dy = np.maximum(np.maximum(y0 - x[..., 1], x[..., 1] - y1), 0.0)
-            best = np.minimum(best, np.hypot(dx, dy))
-        return best
+        """Distance of each world point ``(B, n, d)`` to the nearest wall (x-y), ``(B, n)``.
+
+        Both walls span the same x range, so the nearer wall is the one nearer in y:
+        ``min_w hypot(dx, dy_w) = hypot(dx, min_w dy_w)`` exactly.
+        """
+        px, py = x[..., 0], x[..., 1]
+        x0, x1 = self._x_range
+        dx = np.maximum(np.maximum(x0 - px, px - x1), 0.0)
+        (t0, t1), (b0, b1) = self._y_ranges
+        dy_top = np.maximum(np.maximum(t0 - py, py - t1), 0.0)
+        dy_bot = np.maximum(np.maximum(b0 - py, py - b1), 0.0)
+        return np.hypot(dx, np.minimum(dy_top, dy_bot))
 
     def potential(self, c: np.ndarray) -> np.ndarray:
         """:meth:`PassageGeometry.potential` of the centroids ``(B, d)``, ``(B,)``."""
         g, goal = self.gap_center[:, :2], self.goal[:, :2]
-        before = -(np.linalg.norm(c[:, :2] - g, axis=-1) + np.linalg.norm(g - goal, axis=-1))
-        after = -np.linalg.norm(c[:, :2] - goal, axis=-1)
+        to_gap, to_goal = c[:, :2] - g, c[:, :2] - goal
+        # np.linalg.norm(v, axis=-1) of real v, without its dispatch overhead
+        before = -(np.sqrt(np.add.reduce(to_gap * to_gap, axis=-1)) + self._gap_to_goal)
+        after = -np.sqrt(np.add.reduce(to_goal * to_goal, axis=-1))
         return np.where(c[:, 0] < g[:, 0], before, after)
 
     def success(self, c: np.ndarray) -> np.ndarray:
         """Centroids ``(B, d)`` inside their goal regions, ``(B,)`` bool."""
-        return np.linalg.norm(c[:, :2] - self.goal[:, :2], axis=-1) <= self.mission[:, 2]
+        to_goal = c[:, :2] - self.goal[:, :2]
+        return np.sqrt(np.add.reduce(to_goal * to_goal, axis=-1)) <= self.mission[:, 2]
 
 
 class LeaderShapeResidual:
@@ -397,15 +416,22 @@ class LeaderShapeResidual:
             A = np.stack([s, np.ones_like(s)], axis=1)
             P = A @ np.linalg.pinv(A)
             self.complement.append(np.eye(ch.m) - P)
+        # The same projections as one real map of the leaders' world coordinates (m d,) to
+        # the residual components: a step costs one product instead of a complex one per
+        # channel (equal to rounding).
+        m, d = ch.m, ch.dim
+        basis = np.eye(m * d).reshape(m * d, m, d)
+        parts = []
+        for c, Q in zip(ch.split(basis), self.complement, strict=True):
+            r = c @ Q.T
+            parts += [r.real, r.imag] if np.iscomplexobj(r) else [r]
+        self.map = np.concatenate(parts, axis=-1)  # (m d, components)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """RMS residual of the leaders of ``x`` (``(..., n, d)``), shape ``(...)``."""
-        total = 0.0
-        for c, Q in zip(self.ch.split(x[..., : self.m, :]), self.complement, strict=True):
-            r = c @ Q.T
-            total = total + np.sum(r.real ** 2 + r.imag ** 2 if np.iscomplexobj(r) else r ** 2,
-                                   axis=-1)
-        return np.sqrt(total / self.m)
+        xL = x[..., : self.m, :]
+        r = xL.reshape(*xL.shape[:-2], -1) @ self.map
+        return np.sqrt(np.einsum("...k,...k->...", r, r) / self.m)
 
 
 # ---------------------------------------------------------------------- reward terms
