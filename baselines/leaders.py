@@ -8,7 +8,9 @@ r"""Leader baselines: the paper's leader law (vi2) on the target the leader obse
   it observes (start, gap, goal) and follows by its clock.
 
 ``LeaderTrackingPolicy.predict`` on a batch ``(b, k)`` is one vectorised call (the law is
-elementwise); ``PassageLeaderPolicy`` loops over the rows (one plan per observed mission).
+elementwise); so is ``PassageLeaderPolicy``'s: row r's plan is built when row r's observed
+mission changes (as one formation's policy rebuilds it), and the plans of all rows are
+evaluated together (:class:`~cplx_marl.envs.references.PlanStack`).
 
 Both return, by default, the displacement the *exact flow* of eq. (vi2)
 (:func:`cplx_marl.dynamics.leader_exact_step`) produces over one env step, divided by dt; as
@@ -22,6 +24,7 @@ import numpy as np
 
 from cplx_marl.dynamics import leader_exact_step, leader_velocity
 from cplx_marl.envs.physics import Channels
+from cplx_marl.envs.references import PlanStack
 from cplx_marl.envs.tasks import PassageGeometry, PassageTask
 
 from .base import BaselinePolicy, blocks
@@ -78,8 +81,9 @@ class PassageLeaderPolicy(BaselinePolicy):
     The plan (translate to the gap while shrinking to ``h_gap`` and turning to
     ``theta_gap``, pass, expand at the goal) is rebuilt from the mission in the observation
     whenever it changes (a new episode) and evaluated at the observed time. A batch of
-    observations is evaluated row by row (each row may carry its own mission, hence its own
-    plan: B missions are B maneuver evaluations whatever the layout).
+    observations ``(b, k)`` (row r: this leader in formation r) keeps one plan per row,
+    rebuilt when that row's mission changes, and evaluates all rows in one vectorised pass;
+    row r's action equals what :meth:`act` gives formation r's leader.
     """
 
     def __init__(self, planner: PassageTask, index: int, layout, max_speed: float,
@@ -89,6 +93,19 @@ class PassageLeaderPolicy(BaselinePolicy):
         self.max_speed, self.dt, self.exact = float(max_speed), float(dt), exact
         self.b = blocks(layout)
         self.cache = shared if shared is not None else PlanCache(planner)
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        b = self.b
+        p = obs[:, b["position"]]
+        mission = np.concatenate([p + obs[:, b["to_start"]], p + obs[:, b["to_gap_center"]],
+                                  p + obs[:, b["to_goal"]],
+                                  obs[:, b["gap_width_thickness_goal_radius"]]], axis=1)
+        t = obs[:, b["time"]][:, 0]
+        i = self.index
+        (tgt, dtgt), (tgt_n, _) = (self.cache.leader_targets_batch(mission, t),
+                                   self.cache.leader_targets_batch(mission, t + self.dt))
+        return _vi2_velocity(self.ch, p, tgt[:, i], dtgt[:, i], tgt_n[:, i], self.dt,
+                             self.exact)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         b = self.b
@@ -117,17 +134,54 @@ class PlanCache:
         self._key: bytes | None = None
         self.plan = None
         self._memo: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        # batches: one plan per row, the rows' rounded missions, memo by (version, times)
+        self.stack: PlanStack | None = None
+        self._keys: np.ndarray | None = None
+        self._batch_memo: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+
+    def _plan(self, mission: np.ndarray):
+        d = self.ch.dim
+        start, gap, goal = mission[:d], mission[d:2 * d], mission[2 * d:3 * d]
+        width, thick, radius = mission[3 * d:]
+        geo = PassageGeometry(start.astype(float), float(gap[1]), float(width),
+                              float(gap[0] - 0.5 * thick), float(thick), 0.0,
+                              goal.astype(float), float(radius))
+        return self.planner.plan(geo)
+
+    def leader_targets_batch(self, missions: np.ndarray, t: np.ndarray
+                             ) -> tuple[np.ndarray, np.ndarray]:
+        """World leader targets and velocities ``(b, m, d)`` of rows with missions ``(b, .)``
+        at their times ``t`` ``(b,)``; row r's plan is rebuilt when its mission changes."""
+        keys = np.round(missions, 3)
+        new = self._keys is None or self._keys.shape != keys.shape
+        changed = (np.arange(len(keys)) if new
+                   else np.flatnonzero((keys != self._keys).any(axis=1)))
+        if changed.size:
+            # rows that now show the same mission share the plan of the first of them, as
+            # consecutive rows would share :meth:`leader_targets`' plan
+            _, first, inverse = np.unique(keys[changed], axis=0, return_index=True,
+                                          return_inverse=True)
+            plans = [self._plan(missions[changed[f]]) for f in first]
+            rows = [plans[j] for j in inverse.reshape(-1)]
+            if new:
+                self.stack, self._batch_memo = PlanStack(self.ch, rows), {}
+            else:
+                for r, plan in zip(changed, rows, strict=True):
+                    self.stack.set(int(r), plan)
+        self._keys = keys
+        memo_key = (self.stack.version, len(t), t.tobytes())
+        hit = self._batch_memo.get(memo_key)
+        if hit is None:
+            hit = self.stack.leader_world(np.asarray(t, dtype=float))
+            if len(self._batch_memo) > 4:
+                self._batch_memo.pop(next(iter(self._batch_memo)))
+            self._batch_memo[memo_key] = hit
+        return hit
 
     def leader_targets(self, mission: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
         key = np.round(mission, 3).tobytes()
         if key != self._key:
-            d = self.ch.dim
-            start, gap, goal = mission[:d], mission[d:2 * d], mission[2 * d:3 * d]
-            width, thick, radius = mission[3 * d:]
-            geo = PassageGeometry(start.astype(float), float(gap[1]), float(width),
-                                  float(gap[0] - 0.5 * thick), float(thick), 0.0,
-                                  goal.astype(float), float(radius))
-            self.plan, self._key, self._memo = self.planner.plan(geo), key, {}
+            self.plan, self._key, self._memo = self._plan(mission), key, {}
         hit = self._memo.get(t)
         if hit is None:
             hit = _world_leader(self.ch, self.plan, t)
