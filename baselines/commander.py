@@ -9,7 +9,9 @@ The commander sets rates (module :mod:`cplx_marl.envs.commander`). Tracking a re
 the parameter errors decay as exp(-k t) while the rates stay inside the action box. In
 ``track`` the reference is the scenario maneuver, given in the observation; in ``passage``
 it is the keyframed plan of :class:`cplx_marl.envs.tasks.PassageTask`, rebuilt from the
-observed mission (as :class:`~cplx_marl.baselines.leaders.PassageLeaderPolicy` does).
+observed mission (as :class:`~cplx_marl.baselines.leaders.PassageLeaderPolicy` does). A
+batch of observations keeps one plan per row (rebuilt when that row's mission changes) and
+evaluates all rows in one vectorised pass; one observation is a batch of one.
 """
 
 from __future__ import annotations
@@ -19,9 +21,9 @@ import math
 import numpy as np
 
 from cplx_marl.envs.physics import Channels
-from cplx_marl.envs.tasks import PassageGeometry
 
 from .base import blocks
+from .leaders import PlanCache
 
 
 class CommanderPolicy:
@@ -47,60 +49,51 @@ class CommanderPolicy:
         self.ch, self.b = ch, blocks(layout)
         self.v_max, self.r_h, self.r_th = (float(x) for x in max_rates)
         self.n_shape, self.planner, self.k = int(n_shape), planner, float(gain)
-        self._key, self._plan = None, None
+        self.cache = PlanCache(planner) if planner is not None else None
 
-    def _passage_reference(self, obs: np.ndarray, beta: np.ndarray, t: float):
-        b, d = self.b, self.ch.dim
-        mission = np.concatenate([beta + obs[b["to_start"]], beta + obs[b["to_gap_center"]],
-                                  beta + obs[b["to_goal"]],
-                                  obs[b["gap_width_thickness_goal_radius"]]])
-        key = np.round(mission, 3).tobytes()
-        if key != self._key:
-            start, gap, goal = mission[:d], mission[d:2 * d], mission[2 * d:3 * d]
-            width, thick, radius = mission[3 * d:]
-            geo = PassageGeometry(start, float(gap[1]), float(width), float(gap[0] - thick / 2),
-                                  float(thick), 0.0, goal, float(radius))
-            self._plan, self._key = self.planner.plan(geo), key
-        st = self._plan.parameters(t)
+    def _passage_batch(self, obs: np.ndarray) -> np.ndarray:
+        """``passage``: the rates for observations ``(b, k)``, one plan per row."""
+        b, d, k = self.b, self.ch.dim, self.k
+        beta = obs[:, b["beta"]]
+        log_h = obs[:, b["log_scale"]][:, 0]
+        cs = obs[:, b["cos_sin_theta"]]
+        theta = np.arctan2(cs[:, 1], cs[:, 0])
+        t = obs[:, b["time"]][:, 0]
+        mission = np.concatenate([beta + obs[:, b["to_start"]],
+                                  beta + obs[:, b["to_gap_center"]],
+                                  beta + obs[:, b["to_goal"]],
+                                  obs[:, b["gap_width_thickness_goal_radius"]]], axis=1)
+        p = self.cache.plans(mission).parameters(np.asarray(t, dtype=float))
         if d == 2:
-            beta_r = np.array([st.beta.real, st.beta.imag])
-            dbeta_r = np.array([st.dbeta.real, st.dbeta.imag])
+            (br, dbr) = p["beta"]
+            beta_r = np.stack([br.real, br.imag], axis=-1)
+            dbeta_r = np.stack([dbr.real, dbr.imag], axis=-1)
         else:
             F3 = self.ch.formation
-            beta_r = F3.join(np.atleast_1d(st.beta_p), np.atleast_1d(st.beta_tau))[0]
-            dbeta_r = F3.join(np.atleast_1d(st.dbeta_p), np.atleast_1d(st.dbeta_tau))[0]
-        h = float(st.h)
-        return (beta_r - beta, math.log(h), float(st.theta), dbeta_r, float(st.dh) / h,
-                float(st.dtheta))
+            (bp, dbp), (bt, dbt) = p["beta_p"], p["beta_tau"]
+            beta_r = F3.join(bp[:, None], bt[:, None])[:, 0]
+            dbeta_r = F3.join(dbp[:, None], dbt[:, None])[:, 0]
+        (h, dh), (theta_r, dth_r) = p["h"], p["theta"]
+        dlog = np.log(h) - log_h
+        dth = (theta_r - theta + math.pi) % (2 * math.pi) - math.pi
+        action = np.concatenate([(dbeta_r + k * (beta_r - beta)) / self.v_max,
+                                 ((dh / h + k * dlog) / self.r_h)[:, None],
+                                 ((dth_r + k * dth) / self.r_th)[:, None],
+                                 np.zeros((obs.shape[0], self.n_shape))], axis=1)
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         """``(rates, None)`` for one observation ``(k,)`` or a batch ``(b, k)``.
 
-        In ``track`` a batch is one vectorised evaluation (the reference is in each row); in
-        ``passage`` it loops over the rows (one plan per observed mission).
+        One vectorised evaluation either way: in ``track`` the reference is in each row, in
+        ``passage`` each row has its plan (rebuilt when its observed mission changes).
         """
         obs = np.asarray(observation, dtype=float)
-        if obs.ndim == 2 and "reference_beta_minus_beta" in self.b:
-            return self._track_batch(obs), None
+        batch = self._track_batch if "reference_beta_minus_beta" in self.b else \
+            self._passage_batch
         if obs.ndim == 2:
-            return np.stack([self.predict(o)[0] for o in obs]), None
-        if "reference_beta_minus_beta" in self.b:
-            return self._track_batch(obs[None])[0], None
-        b = self.b
-        beta = obs[b["beta"]]
-        log_h = float(obs[b["log_scale"]][0])
-        c, s = obs[b["cos_sin_theta"]]
-        theta = math.atan2(s, c)
-        t = float(obs[b["time"]][0])
-        dbeta_err, log_h_r, theta_r, dbeta_r, dlog_r, dth_r = self._passage_reference(
-            obs, beta, t)
-        dlog = log_h_r - log_h
-        dth = (theta_r - theta + math.pi) % (2 * math.pi) - math.pi
-        k = self.k
-        action = np.concatenate([(dbeta_r + k * dbeta_err) / self.v_max,
-                                 [(dlog_r + k * dlog) / self.r_h, (dth_r + k * dth) / self.r_th],
-                                 np.zeros(self.n_shape)])
-        return np.clip(action, -1.0, 1.0).astype(np.float32), None
+            return batch(obs), None
+        return batch(obs[None])[0], None
 
     def _track_batch(self, obs: np.ndarray) -> np.ndarray:
         """``track``: the rates for observations ``(b, k)``, elementwise over the rows."""

@@ -152,6 +152,19 @@ class PlanCache:
                              ) -> tuple[np.ndarray, np.ndarray]:
         """World leader targets and velocities ``(b, m, d)`` of rows with missions ``(b, .)``
         at their times ``t`` ``(b,)``; row r's plan is rebuilt when its mission changes."""
+        stack = self.plans(missions)
+        memo_key = (stack.version, len(t), t.tobytes())
+        hit = self._batch_memo.get(memo_key)
+        if hit is None:
+            hit = stack.leader_world(np.asarray(t, dtype=float))
+            if len(self._batch_memo) > 4:
+                self._batch_memo.pop(next(iter(self._batch_memo)))
+            self._batch_memo[memo_key] = hit
+        return hit
+
+    def plans(self, missions: np.ndarray) -> PlanStack:
+        """The plans of rows with observed missions ``(b, .)``, one row each (a row's plan is
+        rebuilt when its mission changes)."""
         keys = np.round(missions, 3)
         new = self._keys is None or self._keys.shape != keys.shape
         changed = (np.arange(len(keys)) if new
@@ -169,14 +182,7 @@ class PlanCache:
                 for r, plan in zip(changed, rows, strict=True):
                     self.stack.set(int(r), plan)
         self._keys = keys
-        memo_key = (self.stack.version, len(t), t.tobytes())
-        hit = self._batch_memo.get(memo_key)
-        if hit is None:
-            hit = self.stack.leader_world(np.asarray(t, dtype=float))
-            if len(self._batch_memo) > 4:
-                self._batch_memo.pop(next(iter(self._batch_memo)))
-            self._batch_memo[memo_key] = hit
-        return hit
+        return self.stack
 
     def leader_targets(self, mission: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
         key = np.round(mission, 3).tobytes()

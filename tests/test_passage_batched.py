@@ -149,3 +149,40 @@ def test_vector_env_with_baseline_leaders_equals_pettingzoo_envs(scenario):
             acts.update({f: a[b * k + g] for g, f in enumerate(env.follower_agents)})
             obs[b], *_ = env.step(acts)
             np.testing.assert_allclose(venv.engine.x[b], env.x, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_commander_baseline_batch_equals_row_by_row_in_passage(scenario):
+    env = fm.parallel_env(task="passage", leader_action="maneuver", scenario=scenario)
+    pol = make_baseline_policies(env)["commander_0"]
+    eng = FormationBatch(env.config, 5)
+    eng.reset(None, list(range(5)))
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        eng.step({"commander": rng.uniform(-1, 1, (5, 1, eng.action_sizes["commander"]))})
+    rows = eng.observe()["commander"][:, 0]
+    batch, state = pol.predict(rows)
+    single = np.stack([pol.predict(r)[0] for r in rows])
+    assert state is None and batch.dtype == np.float32 and batch.shape == (5, eng.dim + 2)
+    np.testing.assert_array_equal(batch, single)
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_vector_env_with_baseline_commander_equals_pettingzoo_envs(scenario):
+    B, T = 3, 20
+    kw = dict(task="passage", scenario=scenario, leader_action="maneuver", followers="agents")
+    venv = make_sb3_vec_env("follower", B, seed=0, **kw)
+    venv.reset()
+    envs = [fm.parallel_env(**kw) for _ in range(B)]
+    obs = [env.reset(seed=b)[0] for b, env in enumerate(envs)]
+    pols = [make_baseline_policies(env) for env in envs]
+    rng = np.random.default_rng(5)
+    k = venv.k
+    for _ in range(T):
+        a = rng.uniform(-1, 1, (venv.num_envs, venv.action_space.shape[0]))
+        venv.step(a)
+        for b, env in enumerate(envs):
+            acts = {"commander_0": pols[b]["commander_0"].predict(obs[b]["commander_0"])[0]}
+            acts.update({f: a[b * k + g] for g, f in enumerate(env.follower_agents)})
+            obs[b], *_ = env.step(acts)
+            np.testing.assert_allclose(venv.engine.x[b], env.x, rtol=0, atol=1e-12)
