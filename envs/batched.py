@@ -332,7 +332,7 @@ class FormationBatch:
         dmin, collide = self.proximity(self.x, self.safety_radius)
         success = None
         if self.missions is not None:
-            collide |= self.missions.obstacle_distance(self.x) < self.agent_radius
+            collide |= self.missions.obstacle_hits(self.x, self.agent_radius)
             success = self.missions.success(self.centroids())
         return dmin, collide, success
 

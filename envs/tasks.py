@@ -387,6 +387,17 @@ class MissionArrays:
         dy_bot = np.maximum(np.maximum(b0 - py, py - b1), 0.0)
         return np.hypot(dx, np.minimum(dy_top, dy_bot))
 
+    def obstacle_hits(self, x: np.ndarray, radius: float) -> np.ndarray:
+        """``obstacle_distance(x) < radius`` ``(B, n)``, skipping the y part when no point is
+        within ``radius`` of the walls' x range (the distance is at least the x gap)."""
+        px = x[..., 0]
+        x0, x1 = self._x_range
+        dx = np.maximum(np.maximum(x0 - px, px - x1), 0.0)
+        near = dx < radius
+        if not near.any():
+            return near
+        return self.obstacle_distance(x) < radius
+
     def potential(self, c: np.ndarray) -> np.ndarray:
         """:meth:`PassageGeometry.potential` of the centroids ``(B, d)``, ``(B,)``."""
         g, goal = self.gap_center[:, :2], self.goal[:, :2]

@@ -186,3 +186,34 @@ def test_vector_env_with_baseline_commander_equals_pettingzoo_envs(scenario):
             acts.update({f: a[b * k + g] for g, f in enumerate(env.follower_agents)})
             obs[b], *_ = env.step(acts)
             np.testing.assert_allclose(venv.engine.x[b], env.x, rtol=0, atol=1e-12)
+
+
+def test_mission_arrays_terms_equal_each_geometry():
+    eng = _engine("paper_2d", 6)
+    M = eng.missions
+    rng = np.random.default_rng(6)
+    geo0 = eng.tasks[0].geometry
+    lo, hi = geo0.wall_x - 3.0, geo0.wall_x + geo0.wall_thickness + 3.0
+    for _ in range(10):
+        x = np.stack([rng.uniform(lo, hi, (6, eng.n)), rng.uniform(-8, 8, (6, eng.n))], axis=-1)
+        dist = M.obstacle_distance(x)
+        c = x.mean(axis=1)
+        pot = M.potential(c)
+        succ = M.success(c)
+        for b, task in enumerate(eng.tasks):
+            geo = task.geometry
+            np.testing.assert_array_equal(dist[b], geo.obstacle_distance(x[b]))
+            assert pot[b] == pytest.approx(geo.potential(c[b]), abs=1e-12)
+            assert succ[b] == task.success(x[b])
+        for r in (0.0, 0.05, 0.5, 2.0, 10.0):
+            np.testing.assert_array_equal(M.obstacle_hits(x, r), dist < r)
+        far = x.copy()
+        far[..., 0] -= 100.0  # nowhere near the walls: the shortcut
+        np.testing.assert_array_equal(M.obstacle_hits(far, 0.5), M.obstacle_distance(far) < 0.5)
+
+
+def test_centroids_equal_mean_and_follow_the_state():
+    eng = _engine("paper_3d", 4)
+    np.testing.assert_array_equal(eng.centroids(), eng.x.mean(axis=1))
+    eng.step({"follower": np.ones((4, eng.counts["follower"], eng.dim))})
+    np.testing.assert_array_equal(eng.centroids(), eng.x.mean(axis=1))
