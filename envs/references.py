@@ -200,21 +200,23 @@ class PlanStack:
         if rates:
             eased, deriv = smoothstep(u)
             deriv = deriv / dur
-        else:  # the value of the core's smoothstep alone
-            c = np.clip(u, 0.0, 1.0)
+        else:  # the value of the core's smoothstep alone (np.clip's min(max()) inlined)
+            c = np.minimum(np.maximum(u, 0.0), 1.0)
             eased, deriv = c**3 * (10.0 - 15.0 * c + 6.0 * c**2), None
         out = {}
         for q, (kind, shape, _) in self.quantities.items():
             v0 = self.v0[q][rows]
-            extra = (slice(None),) + (None,) * len(shape)
             val = v0
             der = np.zeros_like(v0) if rates else None
             o = self._offset[kind]
             for j in range(self.counts[kind]):
                 delta = self.delta[q][j, rows]
-                val = val + eased[o + j][extra] * delta
+                s, ds = eased[o + j], (deriv[o + j] if rates else None)
+                if shape:  # a shape value (R, m): the easing per row
+                    s, ds = s[:, None], (ds[:, None] if rates else None)
+                val = val + s * delta
                 if rates:
-                    der = der + deriv[o + j][extra] * delta
+                    der = der + ds * delta
             out[q] = (val, der)
         return out
 

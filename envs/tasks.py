@@ -390,13 +390,16 @@ class MissionArrays:
     def obstacle_hits(self, x: np.ndarray, radius: float) -> np.ndarray:
         """``obstacle_distance(x) < radius`` ``(B, n)``, skipping the y part when no point is
         within ``radius`` of the walls' x range (the distance is at least the x gap)."""
-        px = x[..., 0]
+        px, py = x[..., 0], x[..., 1]
         x0, x1 = self._x_range
         dx = np.maximum(np.maximum(x0 - px, px - x1), 0.0)
         near = dx < radius
         if not near.any():
             return near
-        return self.obstacle_distance(x) < radius
+        (t0, t1), (b0, b1) = self._y_ranges  # the rest of obstacle_distance
+        dy_top = np.maximum(np.maximum(t0 - py, py - t1), 0.0)
+        dy_bot = np.maximum(np.maximum(b0 - py, py - b1), 0.0)
+        return np.hypot(dx, np.minimum(dy_top, dy_bot)) < radius
 
     def potential(self, c: np.ndarray) -> np.ndarray:
         """:meth:`PassageGeometry.potential` of the centroids ``(B, d)``, ``(B,)``."""
