@@ -259,7 +259,7 @@ class FormationBatch:
         self._version += 1
         self.resets += 1
         if self.missions is not None:
-            self.potential[idx] = self.missions.potential(self.centroids())[idx]
+            self.potential[idx] = self._mission_terms()[0][idx]
         return self.observe(idx)
 
     # ------------------------------------------------------------------ step
@@ -316,10 +316,7 @@ class FormationBatch:
         if self._centroid_at[0] != self._version:
             x, n = self.x, self.n
             if n <= 64:  # the agent-by-agent sum add.reduce does, without its overhead
-                c = x[:, 0].copy()
-                for i in range(1, n):
-                    c += x[:, i]
-                c /= n
+                c = np.einsum("bnd->bd", x) / n
             else:
                 c = x.mean(axis=1)
             self._centroid_at = (self._version, c)
@@ -327,13 +324,22 @@ class FormationBatch:
 
     _centroid_at: tuple[int, Any] = (-1, None)
 
+    def _mission_terms(self) -> tuple[np.ndarray, np.ndarray]:
+        """passage: the potential ``(B,)`` and success ``(B,)`` of the state, once per state."""
+        if self._mission_at[0] != self._version:
+            self._mission_at = (self._version,
+                                self.missions.potential_and_success(self.centroids()))
+        return self._mission_at[1]
+
+    _mission_at: tuple[int, Any] = (-1, None)
+
     def diagnostics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """Minimum pairwise distance ``(B,)``, per-agent collision flags ``(B, n)``, success."""
         dmin, collide = self.proximity(self.x, self.safety_radius)
         success = None
         if self.missions is not None:
             collide |= self.missions.obstacle_hits(self.x, self.agent_radius)
-            success = self.missions.success(self.centroids())
+            success = self._mission_terms()[1]
         return dmin, collide, success
 
     @property
@@ -358,7 +364,7 @@ class FormationBatch:
                 err["commander"] = ((err["leader"].sum(axis=1) + eF.sum(axis=1))
                                     / self.n)[:, None]
         else:
-            pot = self.missions.potential(self.centroids())
+            pot = self._mission_terms()[0]
             shared["reward_progress"] = w.progress * (pot - self.potential)[:, None]
             self.potential = pot
             shared["reward_formation"] = (-w.formation) * (

@@ -403,12 +403,17 @@ class MissionArrays:
 
     def potential(self, c: np.ndarray) -> np.ndarray:
         """:meth:`PassageGeometry.potential` of the centroids ``(B, d)``, ``(B,)``."""
+        return self.potential_and_success(c)[0]
+
+    def potential_and_success(self, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`potential` and :meth:`success` of the centroids ``(B, d)`` together (they
+        share the distance to the goal)."""
         g, goal = self.gap_center[:, :2], self.goal[:, :2]
         to_gap, to_goal = c[:, :2] - g, c[:, :2] - goal
         # np.linalg.norm(v, axis=-1) of real v, without its dispatch overhead
+        d_goal = np.sqrt(np.add.reduce(to_goal * to_goal, axis=-1))
         before = -(np.sqrt(np.add.reduce(to_gap * to_gap, axis=-1)) + self._gap_to_goal)
-        after = -np.sqrt(np.add.reduce(to_goal * to_goal, axis=-1))
-        return np.where(c[:, 0] < g[:, 0], before, after)
+        return np.where(c[:, 0] < g[:, 0], before, -d_goal), d_goal <= self.mission[:, 2]
 
     def success(self, c: np.ndarray) -> np.ndarray:
         """Centroids ``(B, d)`` inside their goal regions, ``(B,)`` bool."""
