@@ -69,6 +69,9 @@ class FormationBatch:
         B >= 1.
     """
 
+    #: Number of :meth:`reset` calls so far (0: no episode has started, the state is unset).
+    resets = 0
+
     def __init__(self, config: FormationManeuverConfig | ResolvedConfig,
                  num_formations: int = 1) -> None:
         B = check_num_formations(num_formations)
@@ -174,14 +177,16 @@ class FormationBatch:
                                                                                  noise)
             if self.missions is not None:
                 self.missions.set(b, self.tasks[b].geometry)
+                self.reference.sync(b)
             if self.params is not None:
                 _, beta0, h0, th0 = self._initial_params(b)
                 self.params.reset(np.array([b]), beta0, h0, th0)
         self.v[idx] = 0.0
         self.steps[idx] = 0
         self._version += 1
+        self.resets += 1
         if self.missions is not None:
-            self.potential[idx] = self.missions.potential(self.x.mean(axis=1))[idx]
+            self.potential[idx] = self._mission_terms()[0][idx]
         return self.observe(idx)
 
     # ------------------------------------------------------------------ step
@@ -233,13 +238,35 @@ class FormationBatch:
         return v_beta, cfg.max_scale_rate * a[:, d], cfg.max_rotation_rate * a[:, d + 1], doff
 
     # ------------------------------------------------------------------ rewards
+    def centroids(self) -> np.ndarray:
+        """Centroids ``(B, d)`` of the formations (``x.mean(axis=1)``), once per state."""
+        if self._centroid_at[0] != self._version:
+            x, n = self.x, self.n
+            if n <= 64:  # the agent-by-agent sum add.reduce does, without its overhead
+                c = np.einsum("bnd->bd", x) / n
+            else:
+                c = x.mean(axis=1)
+            self._centroid_at = (self._version, c)
+        return self._centroid_at[1]
+
+    _centroid_at: tuple[int, Any] = (-1, None)
+
+    def _mission_terms(self) -> tuple[np.ndarray, np.ndarray]:
+        """passage: the potential ``(B,)`` and success ``(B,)`` of the state, once per state."""
+        if self._mission_at[0] != self._version:
+            self._mission_at = (self._version,
+                                self.missions.potential_and_success(self.centroids()))
+        return self._mission_at[1]
+
+    _mission_at: tuple[int, Any] = (-1, None)
+
     def diagnostics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """Minimum pairwise distance ``(B,)``, per-agent collision flags ``(B, n)``, success."""
         dmin, collide = self.proximity(self.x, self.safety_radius)
         success = None
         if self.missions is not None:
-            collide |= self.missions.obstacle_distance(self.x) < self.agent_radius
-            success = self.missions.success(self.x.mean(axis=1))
+            collide |= self.missions.obstacle_hits(self.x, self.agent_radius)
+            success = self._mission_terms()[1]
         return dmin, collide, success
 
     @property
@@ -264,16 +291,16 @@ class FormationBatch:
                 err["commander"] = ((err["leader"].sum(axis=1) + eF.sum(axis=1))
                                     / self.n)[:, None]
         else:
-            pot = self.missions.potential(self.x.mean(axis=1))
+            pot = self._mission_terms()[0]
             shared["reward_progress"] = w.progress * (pot - self.potential)[:, None]
             self.potential = pot
             shared["reward_formation"] = (-w.formation) * (
-                eF.mean(axis=1) + self.shape_residual(self.x))[:, None]
+                np.add.reduce(eF, axis=1) / eF.shape[1] + self.shape_residual(self.x))[:, None]
             shared["reward_success"] = np.where(success, w.success, 0.0)[:, None]
         rewards, terms = {}, {}
         for kind in self.kinds:
             count = self.counts[kind]
-            weighted = {k: np.repeat(v, count, axis=1) if count > 1 else v
+            weighted = {k: v.repeat(count, axis=1) if count > 1 else v
                         for k, v in shared.items()}
             if track:
                 weighted["reward_tracking"] = err[kind] * (-w.tracking)
@@ -346,10 +373,7 @@ class FormationBatch:
         idx = slice(None) if idx is None else idx
         k = self.steps[idx] * self.substeps
         if isinstance(self.reference, PassageReference):
-            ref = PassageReference(self.tasks[idx] if isinstance(idx, slice)
-                                   else [self.tasks[b] for b in np.atleast_1d(idx)],
-                                   self.ch, self.reference.h)
-            targets = ref.targets_world(np.atleast_1d(k))
+            targets = self.reference.targets_world(np.atleast_1d(k), idx)
         else:
             targets = self.reference.targets_world(k)
         targets = self.with_law_targets(targets)

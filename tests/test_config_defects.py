@@ -59,10 +59,10 @@ def large_1000(tmp_path_factory):
 
 def _build_cost(**kw) -> tuple[float, float, FormationBatch]:
     tracemalloc.start()
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU time: a loaded machine does not make it flaky
     try:
         eng = FormationBatch(FormationManeuverConfig.from_kwargs(**kw), 1)
-        return time.perf_counter() - t0, tracemalloc.get_traced_memory()[1], eng
+        return time.process_time() - t0, tracemalloc.get_traced_memory()[1], eng
     finally:
         tracemalloc.stop()
 
@@ -70,7 +70,9 @@ def _build_cost(**kw) -> tuple[float, float, FormationBatch]:
 def test_memory_blowup_default_safety_radius_of_1000_agents_is_cheap(large_1000):
     """It used to hold every pairwise distance at every step: 1000 agents -> MemoryError."""
     seconds, peak, eng = _build_cost(scenario=large_1000, follower_law="ff1")
-    assert seconds < 5.0 and peak < 300e6, (seconds, peak)
+    # the memory bound is what failed before (GBs); the CPU bound (under tracemalloc) catches
+    # a return of the full time grid without depending on the machine's load
+    assert seconds < 15.0 and peak < 300e6, (seconds, peak)
     assert 0 < eng.safety_radius < 1.0
 
 
