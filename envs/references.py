@@ -29,7 +29,7 @@ from .physics import Channels
 from .tasks import PassageTask, TrackTask, _split_targets
 
 #: Largest number of table entries (grid points x leaders x channels) kept for ``track``.
-MAX_TABLE_ENTRIES = 4_000_000
+MAX_TABLE_ENTRIES = 500_000  # about 50 MB at most; longer grids are evaluated per step
 
 
 class TrackReference:

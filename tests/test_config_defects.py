@@ -284,3 +284,15 @@ to = [[-2.0, 3.1], [1.0, 0.9], [-2.0, -1.0]]
     full = pairwise_distances(rc.ch.join([p])).min(axis=(1, 2))
     assert 500.0 < ts[np.argmin(full)] < 500.2 and full.min() < 0.2
     assert rc.safety_radius == 0.5 * full.min()
+
+
+def test_memory_blowup_tiny_dt_with_default_episode_length_is_cheap():
+    """dt = 1e-5 and the default max_cycles (1e6 steps): the track reference is not tabulated
+    beyond a bounded size (it was 390 MB); the targets are then evaluated per step."""
+    seconds, peak, eng = _build_cost(dt=1e-5)
+    assert eng.max_cycles == 1_000_000
+    assert peak < 100e6, peak
+    eng.reset(None, [0])
+    acts = {k: np.zeros((1, eng.counts[k], eng.action_sizes[k])) for k in eng.kinds}
+    eng.step(acts)
+    assert np.isfinite(eng.x).all()
