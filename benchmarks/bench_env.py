@@ -1,4 +1,4 @@
-"""Env steps per second of formation_maneuver_v0 beside MPE2 simple_spread_v3 (N = 6).
+"""Env steps per second of formation_maneuver_v0 beside MPE2 simple_spread (N = 6).
 
 Run: ``python benchmarks/bench_env.py [--steps 3000] [--episodes 100]``. Every env is
 measured in this process, the same way: ``parallel_env()``, reset with a seed, then
@@ -54,14 +54,16 @@ def main() -> None:
     env = fm.parallel_env(task="track", followers="agents", follower_law="ff1")
     rows.append(("formation_maneuver_v0 track (3 leaders + 3 followers)", "baseline",
                  steps_per_second(env, args.steps, make_baseline_policies(env))))
-    try:
-        from mpe2 import simple_spread_v3
-    except ImportError:  # pragma: no cover
-        rows.append(("mpe2 simple_spread_v3 (N=6)", "random", float("nan")))
-    else:
-        mpe = simple_spread_v3.parallel_env(N=6, max_cycles=25, continuous_actions=True)
-        rows.append(("mpe2 simple_spread_v3 (N=6, continuous)", "random",
-                     steps_per_second(mpe, args.steps)))
+    # The installed MPE2's simple_spread, whatever its version (v3 in mpe2 1.1, v4 in 1.2); a
+    # missing anchor is an error, not a NaN row.
+    import importlib
+
+    from cplx_marl.training.bench import mpe2_simple_spread
+
+    name = mpe2_simple_spread()
+    mpe = importlib.import_module(f"mpe2.{name}").parallel_env(N=6, max_cycles=25,
+                                                              continuous_actions=True)
+    rows.append((f"mpe2 {name} (N=6, continuous)", "random", steps_per_second(mpe, args.steps)))
 
     print(f"\n{'environment':58s} {'actions':9s} {'env steps/s':>12s}")
     print("-" * 81)
