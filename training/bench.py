@@ -25,6 +25,12 @@ Sections (all on this machine, in this process unless stated):
    SuperSuit's ``pettingzoo_env_to_vec_env_v1`` + ``concat_vec_envs_v1`` (with the seed and
    truncation fixes of :func:`cplx_marl.envs.vector.supersuit_vec_env`).
 
+6. ``--benchmarl`` (this section alone): BenchMARL MAPPO collection frames/s on our batched
+   TorchRL env, on VMAS ``navigation`` and ``simple_spread`` and on our env through
+   ``PettingZooWrapper`` in a ``SerialEnv``, same BenchMARL config and ``num_envs``
+   (:mod:`cplx_marl.training.bench_benchmarl`; needs the ``[benchmarl]`` extra, and its
+   anchors benchmarl and vmas are required as the others are).
+
 Run ``cplx-marl bench`` (or ``python -m cplx_marl.training.bench``); ``--quick`` for a smoke
 run. The anchors are the ``[bench]`` extra (mpe2, vmas, supersuit): if one cannot be imported
 or measured the command stops with a message naming it and exit code 2 (before the run when
@@ -487,6 +493,24 @@ def run(quick: bool = False, seconds: float | None = None) -> dict:
             "ppo": ppo}
 
 
+def run_benchmarl(quick: bool = False, num_envs: int | None = None) -> dict:
+    """The ``--benchmarl`` section (:mod:`.bench_benchmarl`); AnchorError if an anchor is
+    missing (before the run) or fails."""
+    versions = {}
+    for name in ("benchmarl", "vmas"):
+        try:
+            _import_anchor(name)
+        except AnchorError as exc:
+            raise AnchorError(f"{exc} (the --benchmarl section needs the [benchmarl] extra: "
+                              "pip install -c constraints/torch-cpu.txt -e '.[benchmarl]')"
+                              ) from exc
+    from . import bench_benchmarl
+
+    for name in bench_benchmarl.PACKAGES:
+        versions[name] = _version(name)
+    return bench_benchmarl.run(versions, _measure, quick=quick, num_envs=num_envs)
+
+
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     """The ``cplx-marl bench`` arguments (on ``parser`` if given, for a sub-command)."""
     ap = parser or argparse.ArgumentParser(prog="cplx-marl bench",
@@ -495,6 +519,12 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     ap.add_argument("--seconds", type=float, default=None,
                     help="time budget per cell (default 2, --quick 0.3)")
     ap.add_argument("--json", type=Path, default=None, help="also write the results here")
+    ap.add_argument("--benchmarl", action="store_true",
+                    help="only the BenchMARL section: MAPPO collection frames/s of our batched "
+                    "env beside VMAS navigation / simple_spread and our serial wrapper "
+                    "(needs the [benchmarl] extra)")
+    ap.add_argument("--num-envs", type=int, default=None,
+                    help="--benchmarl: envs per collector (default 64, --quick 16)")
     return ap
 
 
@@ -514,6 +544,10 @@ def _argv(args: argparse.Namespace) -> list[str]:
         out += ["--seconds", repr(args.seconds)]
     if args.json is not None:
         out += ["--json", str(args.json)]
+    if getattr(args, "benchmarl", False):
+        out += ["--benchmarl"]
+    if getattr(args, "num_envs", None) is not None:
+        out += ["--num-envs", str(args.num_envs)]
     return out
 
 
@@ -530,7 +564,10 @@ def command(args: argparse.Namespace) -> int:
 
     warnings.filterwarnings("ignore")
     try:
-        res = run(quick=args.quick, seconds=args.seconds)
+        if getattr(args, "benchmarl", False):
+            res = run_benchmarl(quick=args.quick, num_envs=args.num_envs)
+        else:
+            res = run(quick=args.quick, seconds=args.seconds)
     except AnchorError as exc:
         print(f"cplx-marl bench: {exc}", file=sys.stderr)
         return EXIT_ANCHOR
