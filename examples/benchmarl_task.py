@@ -1,98 +1,41 @@
-"""A BenchMARL task for ``formation_maneuver_v0`` (copy this file), and a short MAPPO run.
+"""A short BenchMARL MAPPO run on ``formation_maneuver_v0`` with BenchMARL's own API.
 
-BenchMARL finds tasks through ``Task`` enums whose ``associated_class`` builds the TorchRL
-env; :class:`FormationManeuverClass` is a ``PettingZooClass``-style task whose env function
-wraps our env with :func:`cplx_marl.envs.torchrl.make_torchrl_env` (continuous actions,
-the global ``state()`` for centralised critics, groups ``leader`` / ``commander`` /
-``follower``). The task config is a dict of ``formation_maneuver_v0`` arguments plus an
-optional ``group_map`` (``"default"`` or ``"leader_follower"``)::
+The task family lives in :mod:`cplx_marl.envs.benchmarl`: ``FormationManeuverTask`` (``TRACK``,
+``TRACK_LEADERS``, ``TRACK_FOLLOWERS``, ``PASSAGE``, ``PASSAGE_LEADERS``,
+``PASSAGE_FOLLOWERS``, ``PASSAGE_COMMANDER``) builds the native batched TorchRL env with
+BenchMARL's ``num_envs``. This file wires one task into a BenchMARL ``Experiment`` by hand,
+as a starting point for other algorithms, models or configs; for a ready-made command see
+``python -m cplx_marl.envs.benchmarl --help``.
 
-    task = FormationManeuverTask.TRACK.get_task(
-        config={"task": "track", "followers": "agents", "max_cycles": 100})
+Needs the ``[benchmarl]`` extra::
 
-Run the example (needs ``benchmarl``, which pins ``torchrl<0.12``: install it in its own
-venv, see the README section "Using TorchRL / BenchMARL")::
-
+    pip install -c constraints/torch-cpu.txt -e ".[rl,benchmarl]"
     python examples/benchmarl_task.py --frames 6000
 """
 
 from __future__ import annotations
 
 import argparse
-import copy
 import tempfile
-from collections.abc import Callable
-
-from benchmarl.environments.common import Task
-from benchmarl.environments.pettingzoo.common import PettingZooClass
-from torchrl.envs import EnvBase
-
-from cplx_marl.envs import formation_maneuver_v0
-from cplx_marl.envs.torchrl import make_torchrl_env
-
-
-class FormationManeuverClass(PettingZooClass):
-    """BenchMARL task class of ``formation_maneuver_v0``; ``config`` = env arguments."""
-
-    def _env_kwargs(self) -> tuple[str, dict]:
-        config = copy.deepcopy(dict(self.config))
-        return config.pop("group_map", "default"), config
-
-    def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None,
-                    device) -> Callable[[], EnvBase]:
-        group_map, kwargs = self._env_kwargs()
-        return lambda: make_torchrl_env(group_map=group_map, return_state=True, seed=seed,
-                                        device=device, **kwargs)
-
-    def supports_continuous_actions(self) -> bool:
-        return True
-
-    def supports_discrete_actions(self) -> bool:
-        return False
-
-    def has_state(self) -> bool:
-        return True
-
-    def has_render(self, env: EnvBase) -> bool:
-        return False
-
-    def max_steps(self, env: EnvBase) -> int:
-        _, kwargs = self._env_kwargs()
-        return formation_maneuver_v0.parallel_env(**kwargs).max_cycles
-
-    @staticmethod
-    def env_name() -> str:
-        return "formation_maneuver"
-
-
-class FormationManeuverTask(Task):
-    """Tasks of ``formation_maneuver_v0``; build one with ``get_task(config={...})``."""
-
-    TRACK = None
-    PASSAGE = None
-
-    @staticmethod
-    def associated_class():
-        return FormationManeuverClass
 
 
 def main(frames: int = 6000, seed: int = 0) -> dict:
-    """A short MAPPO run: leaders and followers learn ``track``; returns the last rewards."""
+    """MAPPO on ``TRACK_FOLLOWERS`` (scripted leaders, 3 follower agents); returns a summary."""
     import torch
     from benchmarl.algorithms import MappoConfig
     from benchmarl.experiment import Experiment, ExperimentConfig
     from benchmarl.models.mlp import MlpConfig
 
+    from cplx_marl.envs.benchmarl import FormationManeuverTask
+
     torch.set_num_threads(1)
-    task = FormationManeuverTask.TRACK.get_task(
-        config={"task": "track", "followers": "agents", "max_cycles": 100})
+    task = FormationManeuverTask.TRACK_FOLLOWERS.get_task({"max_steps": 100})
     cfg = ExperimentConfig.get_from_yaml()
     cfg.max_n_frames = frames
     cfg.on_policy_collected_frames_per_batch = 1000
-    cfg.on_policy_n_envs_per_worker = 2
-    cfg.on_policy_n_minibatch_iters = 2
+    cfg.on_policy_n_envs_per_worker = 10      # the batched env's num_envs (batch size (10,))
+    cfg.on_policy_n_minibatch_iters = 4
     cfg.on_policy_minibatch_size = 250
-    cfg.share_policy_params = True
     cfg.evaluation = False
     cfg.render = False
     cfg.loggers = ["csv"]

@@ -72,3 +72,13 @@ def test_anchor_failing_during_measurement_is_named(monkeypatch):
     monkeypatch.setattr(bench, "_vmas", broken)
     with pytest.raises(bench.AnchorError, match=r"'vmas' \(navigation, num_envs=1\).*gone"):
         bench._measure("'vmas' (navigation, num_envs=1)", lambda: bench._vmas(1, 0.1))
+
+
+@pytest.mark.parametrize("missing", ["benchmarl", "vmas"])
+def test_benchmarl_section_without_an_anchor_exits_non_zero(missing, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, missing, None)  # import raises ImportError
+    for var in bench.THREAD_VARS:  # no re-exec in a subprocess
+        monkeypatch.setenv(var, "1")
+    assert bench.main(["--benchmarl", "--quick"]) == bench.EXIT_ANCHOR
+    err = capsys.readouterr().err
+    assert f"anchor {missing!r} cannot be imported" in err and "[benchmarl]" in err

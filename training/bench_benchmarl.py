@@ -82,7 +82,8 @@ def collection_rate(kind: str, num_envs: int, steps: int, batches: int,
     batch_size = list(env.batch_size)
     experiment.collector.shutdown()
     return {"frames": frames, "wall_fps": frames / wall, "cpu_fps": frames / cpu,
-            "env_share": env_cpu[0] / cpu, "batch_size": batch_size}
+            "env_share": env_cpu[0] / cpu, "env_cpu_fps": frames / max(env_cpu[0], 1e-9),
+            "batch_size": batch_size}
 
 
 #: Packages whose versions the section prints (benchmarl and vmas are the anchors).
@@ -122,16 +123,20 @@ def run(versions: dict[str, str], measure: Callable[[str, Callable[[], Any]], An
                      "steps_per_batch": n, **r})
     by = {r["kind"]: r for r in rows}
     print("\n## BenchMARL MAPPO collection (frames/s; a frame = one env advanced one step)\n")
-    print("| env | agents | envs | frames/s (wall) | frames/s (CPU) | env share of CPU | "
-          "vs VMAS navigation | vs VMAS simple_spread | vs ours serial |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("| env | agents | envs | frames/s (wall) | frames/s (CPU) | vs VMAS navigation | "
+          "vs VMAS simple_spread | vs ours serial | env share of CPU | env-only frames/s "
+          "(CPU) | env-only vs VMAS navigation |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    nav = by["navigation"]
     for r in rows:
         c = r["cpu_fps"]
         print(f"| {r['env']} | {r['agents']} | {r['num_envs']} | {_fmt(r['wall_fps'])} | "
-              f"{_fmt(c)} | {r['env_share']:.0%} | {_ratio(c, by['navigation']['cpu_fps'])} | "
+              f"{_fmt(c)} | {_ratio(c, nav['cpu_fps'])} | "
               f"{_ratio(c, by['simple_spread']['cpu_fps'])} | "
-              f"{_ratio(c, by['serial']['cpu_fps'])} |")
+              f"{_ratio(c, by['serial']['cpu_fps'])} | {r['env_share']:.0%} | "
+              f"{_fmt(r['env_cpu_fps'])} | {_ratio(r['env_cpu_fps'], nav['env_cpu_fps'])} |")
     print("\nRatios are of CPU frames/s (this process's CPU time: robust to other load on a "
-          "shared machine). The rest of the CPU is the policy (the same MAPPO actor for "
-          "all rows) and the collector.")
+          "shared machine). 'env share' is the CPU in the env's step_and_maybe_reset (step, "
+          "partial resets, RewardSum); the rest is the policy (the same MAPPO actor for all "
+          "rows) and the collector. 'env-only' divides the frames by the env's CPU alone.")
     return {"versions": versions, "num_envs": num_envs, "batches": batches, "rows": rows}
