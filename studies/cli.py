@@ -12,6 +12,8 @@ command           what it does                                 registered by
 ``evaluate``      runs, models, baselines on fixed seeds       :mod:`cplx_marl.training.cli`
 ``compare``       the training studies' report                 :mod:`cplx_marl.training.cli`
 ``render``        an episode of any policy as a GIF or MP4     :mod:`.render`
+``benchmarl``     BenchMARL training on the batched TorchRL    :mod:`.benchmarl_cmd`
+                  env (the ``[benchmarl]`` extra)
 ================  ===========================================  ==============================
 
 Building the parser imports only the standard library (and numpy for ``simulate``'s
@@ -30,10 +32,11 @@ from cplx_marl.errors import FormationError
 from cplx_marl.training import bench
 from cplx_marl.training import cli as training_cli
 
-from . import compare_laws, orientation_drift, render, simulate_cmd
+from . import benchmarl_cmd, compare_laws, orientation_drift, render, simulate_cmd
 
 #: The modules whose ``register(sub)`` adds their commands, in the order of ``--help``.
-COMMANDS = (simulate_cmd, orientation_drift, compare_laws, bench, training_cli, render)
+COMMANDS = (simulate_cmd, orientation_drift, compare_laws, bench, training_cli, render,
+            benchmarl_cmd)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -94,3 +94,24 @@ def test_short_mappo_run_trains_on_the_batched_env(tmp_path):
     assert res["groups"] == {"follower": 3}
     assert len(res["mean_reward"]) == 2
     assert all(torch.isfinite(torch.tensor(r["follower"])) for r in res["mean_reward"])
+
+
+def test_cli_names_match_the_task_family():
+    from cplx_marl.envs.benchmarl import ALGORITHMS
+    from cplx_marl.studies import benchmarl_cmd
+
+    assert benchmarl_cmd.TASKS == tuple(t.name.lower() for t in FormationManeuverTask)
+    assert benchmarl_cmd.ALGORITHMS == tuple(ALGORITHMS)
+
+
+def test_cli_command_trains(tmp_path, capsys):
+    import json
+
+    from cplx_marl.studies import cli
+
+    assert cli.main(["benchmarl", "--algorithm", "ippo", "--task", "passage_commander",
+                     "--frames", "200", "--num-envs", "4", "--frames-per-batch", "100",
+                     "--max-steps", "25", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    res = json.loads(out[out.index("{\n"):])
+    assert res["frames"] == 200 and res["groups"] == {"commander": 1}
