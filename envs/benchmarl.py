@@ -67,8 +67,14 @@ from torchrl.envs import EnvBase
 
 from .torchrl import make_torchrl_env
 
-__all__ = ["ALGORITHMS", "TASK_DEFAULTS", "FormationManeuverClass", "FormationManeuverTask",
-           "experiment_config", "run_experiment"]
+__all__ = [
+    "ALGORITHMS",
+    "TASK_DEFAULTS",
+    "FormationManeuverClass",
+    "FormationManeuverTask",
+    "experiment_config",
+    "run_experiment",
+]
 
 #: The env arguments of every task (the user's config goes over them).
 TASK_DEFAULTS: dict[str, dict[str, Any]] = {
@@ -78,8 +84,12 @@ TASK_DEFAULTS: dict[str, dict[str, Any]] = {
     "PASSAGE": {"task": "passage", "leaders": "agents", "followers": "agents"},
     "PASSAGE_LEADERS": {"task": "passage", "leaders": "agents", "followers": "analytical"},
     "PASSAGE_FOLLOWERS": {"task": "passage", "leaders": "scripted", "followers": "agents"},
-    "PASSAGE_COMMANDER": {"task": "passage", "leaders": "agents", "leader_action": "maneuver",
-                          "followers": "analytical"},
+    "PASSAGE_COMMANDER": {
+        "task": "passage",
+        "leaders": "agents",
+        "leader_action": "maneuver",
+        "followers": "analytical",
+    },
 }
 #: Keys of a task config that are not ``formation_maneuver_v0`` arguments.
 TASK_KEYS = ("max_steps", "group_map", "batched")
@@ -99,8 +109,9 @@ class FormationManeuverClass(TaskClass):
         config["max_cycles"] = int(opts["max_steps"])
         return opts, config
 
-    def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None,
-                    device) -> Callable[[], EnvBase]:
+    def get_env_fun(
+        self, num_envs: int, continuous_actions: bool, seed: int | None, device
+    ) -> Callable[[], EnvBase]:
         if not continuous_actions:
             raise ValueError("formation_maneuver_v0 has continuous actions only")
         opts, kwargs = self._split()
@@ -108,9 +119,14 @@ class FormationManeuverClass(TaskClass):
         group_map = opts["group_map"]
 
         def make() -> EnvBase:
-            return make_torchrl_env(group_map=group_map, return_state=True, seed=seed,
-                                    device=device, num_envs=num_envs if batched else None,
-                                    **kwargs)
+            return make_torchrl_env(
+                group_map=group_map,
+                return_state=True,
+                seed=seed,
+                device=device,
+                num_envs=num_envs if batched else None,
+                **kwargs,
+            )
 
         return make
 
@@ -202,8 +218,14 @@ class FormationManeuverTask(Task):
 
 # ---------------------------------------------------------------------- experiments
 #: ``--algorithm`` name -> BenchMARL config class name (continuous-action algorithms).
-ALGORITHMS = {"mappo": "MappoConfig", "ippo": "IppoConfig", "masac": "MasacConfig",
-              "maddpg": "MaddpgConfig", "isac": "IsacConfig", "iddpg": "IddpgConfig"}
+ALGORITHMS = {
+    "mappo": "MappoConfig",
+    "ippo": "IppoConfig",
+    "masac": "MasacConfig",
+    "maddpg": "MaddpgConfig",
+    "isac": "IsacConfig",
+    "iddpg": "IddpgConfig",
+}
 ON_POLICY = ("mappo", "ippo")
 
 
@@ -216,9 +238,15 @@ def algorithm_config(name: str):
     return getattr(algos, ALGORITHMS[name]).get_from_yaml()
 
 
-def experiment_config(frames: int, num_envs: int = 10, frames_per_batch: int = 1000,
-                      on_policy_iters: int = 4, minibatch_size: int = 250,
-                      off_policy_steps: int = 20, save_folder: str | None = None):
+def experiment_config(
+    frames: int,
+    num_envs: int = 10,
+    frames_per_batch: int = 1000,
+    on_policy_iters: int = 4,
+    minibatch_size: int = 250,
+    off_policy_steps: int = 20,
+    save_folder: str | None = None,
+):
     """A short BenchMARL ``ExperimentConfig``: CPU, no evaluation, render, JSON or checkpoints.
 
     ``num_envs`` formations per batch (on- and off-policy), ``frames_per_batch`` frames
@@ -254,10 +282,15 @@ def _make_experiment(task: TaskClass, algorithm: str, cfg, seed: int, callbacks=
     from benchmarl.experiment import Experiment
     from benchmarl.models.mlp import MlpConfig
 
-    return Experiment(task=task, algorithm_config=algorithm_config(algorithm),
-                      model_config=MlpConfig.get_from_yaml(),
-                      critic_model_config=MlpConfig.get_from_yaml(), seed=seed, config=cfg,
-                      callbacks=list(callbacks))
+    return Experiment(
+        task=task,
+        algorithm_config=algorithm_config(algorithm),
+        model_config=MlpConfig.get_from_yaml(),
+        critic_model_config=MlpConfig.get_from_yaml(),
+        seed=seed,
+        config=cfg,
+        callbacks=list(callbacks),
+    )
 
 
 class RewardsCallback(Callback):
@@ -268,14 +301,22 @@ class RewardsCallback(Callback):
         self.history: list[dict[str, float]] = []
 
     def on_batch_collected(self, batch) -> None:
-        self.history.append({g: float(batch.get(("next", g, "reward")).mean())
-                             for g in self.experiment.group_map})
+        self.history.append(
+            {g: float(batch.get(("next", g, "reward")).mean()) for g in self.experiment.group_map}
+        )
 
 
-def run_experiment(algorithm: str = "mappo", task: str = "track_followers", frames: int = 6000,
-                   num_envs: int = 10, frames_per_batch: int = 1000, seed: int = 0,
-                   task_config: Mapping[str, Any] | None = None,
-                   save_folder: str | None = None, **config: Any) -> dict[str, Any]:
+def run_experiment(
+    algorithm: str = "mappo",
+    task: str = "track_followers",
+    frames: int = 6000,
+    num_envs: int = 10,
+    frames_per_batch: int = 1000,
+    seed: int = 0,
+    task_config: Mapping[str, Any] | None = None,
+    save_folder: str | None = None,
+    **config: Any,
+) -> dict[str, Any]:
     """Train ``algorithm`` on ``task`` for ``frames`` frames; returns a summary.
 
     Parameters
@@ -302,55 +343,70 @@ def run_experiment(algorithm: str = "mappo", task: str = "track_followers", fram
     try:
         member = FormationManeuverTask[task.upper()]
     except KeyError:
-        raise ValueError(f"task must be one of "
-                         f"{', '.join(t.name.lower() for t in FormationManeuverTask)}, "
-                         f"got {task!r}") from None
+        raise ValueError(
+            f"task must be one of "
+            f"{', '.join(t.name.lower() for t in FormationManeuverTask)}, "
+            f"got {task!r}"
+        ) from None
     if algorithm not in ALGORITHMS:
-        raise ValueError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got "
-                         f"{algorithm!r}")
-    cfg = experiment_config(frames, num_envs, frames_per_batch, save_folder=save_folder,
-                            **config)
+        raise ValueError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
+    cfg = experiment_config(frames, num_envs, frames_per_batch, save_folder=save_folder, **config)
     rewards = RewardsCallback()
     t0 = time.perf_counter()
-    experiment = _make_experiment(member.get_task(task_config), algorithm, cfg, seed,
-                                  [rewards])
+    experiment = _make_experiment(member.get_task(task_config), algorithm, cfg, seed, [rewards])
     experiment.run()
     wall = time.perf_counter() - t0
-    return {"algorithm": algorithm, "task": member.name.lower(),
-            "groups": {g: len(a) for g, a in experiment.group_map.items()},
-            "frames": int(experiment.total_frames),
-            "iterations": int(experiment.n_iters_performed), "wall_s": round(wall, 2),
-            "mean_reward": rewards.history, "folder": str(experiment.folder_name)}
+    return {
+        "algorithm": algorithm,
+        "task": member.name.lower(),
+        "groups": {g: len(a) for g, a in experiment.group_map.items()},
+        "frames": int(experiment.total_frames),
+        "iterations": int(experiment.n_iters_performed),
+        "wall_s": round(wall, 2),
+        "mean_reward": rewards.history,
+        "folder": str(experiment.folder_name),
+    }
 
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="python -m cplx_marl.envs.benchmarl",
         description="Train a BenchMARL algorithm on a formation_maneuver_v0 task (batched "
-        "TorchRL env, CPU, one torch thread).")
+        "TorchRL env, CPU, one torch thread).",
+    )
     ap.add_argument("--algorithm", default="mappo", choices=list(ALGORITHMS))
-    ap.add_argument("--task", default="track_followers",
-                    choices=[t.name.lower() for t in FormationManeuverTask])
+    ap.add_argument(
+        "--task", default="track_followers", choices=[t.name.lower() for t in FormationManeuverTask]
+    )
     ap.add_argument("--frames", type=int, default=6000, help="frames (formation steps) in all")
     ap.add_argument("--num-envs", type=int, default=10, help="formations per batch")
-    ap.add_argument("--frames-per-batch", type=int, default=1000,
-                    help="frames collected per iteration")
-    ap.add_argument("--max-steps", type=int, default=DEFAULT_MAX_STEPS,
-                    help="episode length")
+    ap.add_argument(
+        "--frames-per-batch", type=int, default=1000, help="frames collected per iteration"
+    )
+    ap.add_argument("--max-steps", type=int, default=DEFAULT_MAX_STEPS, help="episode length")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default=None, help="BenchMARL's output folder (default: a temp "
-                    "folder)")
+    ap.add_argument(
+        "--out", default=None, help="BenchMARL's output folder (default: a temp folder)"
+    )
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    res = run_experiment(args.algorithm, args.task, args.frames, args.num_envs,
-                         args.frames_per_batch, args.seed,
-                         task_config={"max_steps": args.max_steps}, save_folder=args.out)
+    res = run_experiment(
+        args.algorithm,
+        args.task,
+        args.frames,
+        args.num_envs,
+        args.frames_per_batch,
+        args.seed,
+        task_config={"max_steps": args.max_steps},
+        save_folder=args.out,
+    )
     hist = res.pop("mean_reward")
-    res["mean_reward_first"], res["mean_reward_last"] = (hist[0], hist[-1]) if hist else (
-        None, None)
+    res["mean_reward_first"], res["mean_reward_last"] = (
+        (hist[0], hist[-1]) if hist else (None, None)
+    )
     print(json.dumps(res, indent=2))
     return 0
 

@@ -18,26 +18,36 @@ import json
 import sys
 
 #: :class:`cplx_marl.envs.benchmarl.FormationManeuverTask` members, lower case.
-TASKS = ("track", "track_leaders", "track_followers", "passage", "passage_leaders",
-         "passage_followers", "passage_commander")
+TASKS = (
+    "track",
+    "track_leaders",
+    "track_followers",
+    "passage",
+    "passage_leaders",
+    "passage_followers",
+    "passage_commander",
+)
 #: Keys of :data:`cplx_marl.envs.benchmarl.ALGORITHMS`.
 ALGORITHMS = ("mappo", "ippo", "masac", "maddpg", "isac", "iddpg")
 
 
 def register(sub) -> argparse.ArgumentParser:
     """Add the ``benchmarl`` sub-command to ``sub`` (an argparse sub-parser action)."""
-    p = sub.add_parser("benchmarl", help="BenchMARL training (MAPPO, IPPO, MASAC, MADDPG) on "
-                       "the batched TorchRL env", description=__doc__.splitlines()[0])
+    p = sub.add_parser(
+        "benchmarl",
+        help="BenchMARL training (MAPPO, IPPO, MASAC, MADDPG) on the batched TorchRL env",
+        description=__doc__.splitlines()[0],
+    )
     p.add_argument("--algorithm", default="mappo", choices=ALGORITHMS)
     p.add_argument("--task", default="track_followers", choices=TASKS)
     p.add_argument("--frames", type=int, default=6000, help="frames (formation steps) in all")
     p.add_argument("--num-envs", type=int, default=10, help="formations per batch")
-    p.add_argument("--frames-per-batch", type=int, default=1000,
-                   help="frames collected per iteration")
+    p.add_argument(
+        "--frames-per-batch", type=int, default=1000, help="frames collected per iteration"
+    )
     p.add_argument("--max-steps", type=int, default=100, help="episode length")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default=None, help="BenchMARL's output folder (default: a temp "
-                   "folder)")
+    p.add_argument("--out", default=None, help="BenchMARL's output folder (default: a temp folder)")
     p.set_defaults(func=command)
     return p
 
@@ -47,15 +57,25 @@ def command(args: argparse.Namespace) -> int:
     try:
         from cplx_marl.envs.benchmarl import run_experiment
     except ImportError as exc:
-        print(f"cplx-marl benchmarl: BenchMARL cannot be imported ({exc}); install the "
-              "[benchmarl] extra: pip install -c constraints/torch-cpu.txt -e '.[benchmarl]'",
-              file=sys.stderr)
+        print(
+            f"cplx-marl benchmarl: BenchMARL cannot be imported ({exc}); install the "
+            "[benchmarl] extra: pip install -c constraints/torch-cpu.txt -e '.[benchmarl]'",
+            file=sys.stderr,
+        )
         return 2
-    res = run_experiment(args.algorithm, args.task, args.frames, args.num_envs,
-                         args.frames_per_batch, args.seed,
-                         task_config={"max_steps": args.max_steps}, save_folder=args.out)
+    res = run_experiment(
+        args.algorithm,
+        args.task,
+        args.frames,
+        args.num_envs,
+        args.frames_per_batch,
+        args.seed,
+        task_config={"max_steps": args.max_steps},
+        save_folder=args.out,
+    )
     hist = res.pop("mean_reward")
-    res["mean_reward_first"], res["mean_reward_last"] = (hist[0], hist[-1]) if hist else (
-        None, None)
+    res["mean_reward_first"], res["mean_reward_last"] = (
+        (hist[0], hist[-1]) if hist else (None, None)
+    )
     print(json.dumps(res, indent=2))
     return 0

@@ -35,8 +35,15 @@ from cplx_marl.training import cli as training_cli
 from . import benchmarl_cmd, compare_laws, orientation_drift, render, simulate_cmd
 
 #: The modules whose ``register(sub)`` adds their commands, in the order of ``--help``.
-COMMANDS = (simulate_cmd, orientation_drift, compare_laws, bench, training_cli, render,
-            benchmarl_cmd)
+COMMANDS = (
+    simulate_cmd,
+    orientation_drift,
+    compare_laws,
+    bench,
+    training_cli,
+    render,
+    benchmarl_cmd,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

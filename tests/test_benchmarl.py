@@ -67,8 +67,7 @@ def test_discrete_actions_are_refused():
 
 
 def test_serial_variant_is_stacked_by_benchmarl_in_a_serial_env():
-    task = FormationManeuverTask.TRACK_FOLLOWERS.get_task({"batched": False,
-                                                           "max_steps": 20})
+    task = FormationManeuverTask.TRACK_FOLLOWERS.get_task({"batched": False, "max_steps": 20})
     cfg = experiment_config(frames=40, num_envs=2, frames_per_batch=40, on_policy_iters=1)
     exp = _make_experiment(task, "mappo", cfg, seed=0)
     assert exp.test_env.batch_size == ()
@@ -87,9 +86,18 @@ def test_batched_task_is_used_by_benchmarl_without_a_serial_env():
 
 @pytest.mark.slow
 def test_short_mappo_run_trains_on_the_batched_env(tmp_path):
-    res = run_experiment("mappo", "track_followers", frames=800, num_envs=8,
-                         frames_per_batch=400, seed=0, task_config={"max_steps": 50},
-                         save_folder=str(tmp_path), on_policy_iters=2, minibatch_size=200)
+    res = run_experiment(
+        "mappo",
+        "track_followers",
+        frames=800,
+        num_envs=8,
+        frames_per_batch=400,
+        seed=0,
+        task_config={"max_steps": 50},
+        save_folder=str(tmp_path),
+        on_policy_iters=2,
+        minibatch_size=200,
+    )
     assert res["frames"] == 800 and res["iterations"] == 2
     assert res["groups"] == {"follower": 3}
     assert len(res["mean_reward"]) == 2
@@ -109,9 +117,28 @@ def test_cli_command_trains(tmp_path, capsys):
 
     from cplx_marl.studies import cli
 
-    assert cli.main(["benchmarl", "--algorithm", "ippo", "--task", "passage_commander",
-                     "--frames", "200", "--num-envs", "4", "--frames-per-batch", "100",
-                     "--max-steps", "25", "--out", str(tmp_path)]) == 0
+    assert (
+        cli.main(
+            [
+                "benchmarl",
+                "--algorithm",
+                "ippo",
+                "--task",
+                "passage_commander",
+                "--frames",
+                "200",
+                "--num-envs",
+                "4",
+                "--frames-per-batch",
+                "100",
+                "--max-steps",
+                "25",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
-    res = json.loads(out[out.index("{\n"):])
+    res = json.loads(out[out.index("{\n") :])
     assert res["frames"] == 200 and res["groups"] == {"commander": 1}

@@ -9,8 +9,9 @@ from cplx_marl.studies import benchmarl_cmd, cli
 
 def test_parser_builds_without_benchmarl(monkeypatch):
     monkeypatch.setitem(sys.modules, "benchmarl", None)
-    args = cli.build_parser().parse_args(["benchmarl", "--algorithm", "masac", "--task",
-                                          "passage_commander", "--frames", "100"])
+    args = cli.build_parser().parse_args(
+        ["benchmarl", "--algorithm", "masac", "--task", "passage_commander", "--frames", "100"]
+    )
     assert (args.algorithm, args.task, args.frames) == ("masac", "passage_commander", 100)
     assert args.func is benchmarl_cmd.command
 

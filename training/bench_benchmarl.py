@@ -28,10 +28,12 @@ from collections.abc import Callable
 from typing import Any
 
 #: Rows of the table: (label, kind, agents per env).
-ROWS = (("ours batched (FormationTorchRLEnv), track", "ours", 6),
-        ("ours serial (PettingZooWrapper in SerialEnv), track", "serial", 6),
-        ("VMAS navigation (CPU)", "navigation", 6),
-        ("VMAS simple_spread (CPU)", "simple_spread", 6))
+ROWS = (
+    ("ours batched (FormationTorchRLEnv), track", "ours", 6),
+    ("ours serial (PettingZooWrapper in SerialEnv), track", "serial", 6),
+    ("VMAS navigation (CPU)", "navigation", 6),
+    ("VMAS simple_spread (CPU)", "simple_spread", 6),
+)
 
 
 def _task(kind: str, max_steps: int):
@@ -39,7 +41,8 @@ def _task(kind: str, max_steps: int):
         from cplx_marl.envs.benchmarl import FormationManeuverTask
 
         return FormationManeuverTask.TRACK.get_task(
-            {"max_steps": max_steps, "batched": kind == "ours"})
+            {"max_steps": max_steps, "batched": kind == "ours"}
+        )
     from benchmarl.environments import VmasTask
 
     task = getattr(VmasTask, kind.upper()).get_from_yaml()
@@ -47,8 +50,9 @@ def _task(kind: str, max_steps: int):
     return task
 
 
-def collection_rate(kind: str, num_envs: int, steps: int, batches: int,
-                    max_steps: int = 100) -> dict[str, float]:
+def collection_rate(
+    kind: str, num_envs: int, steps: int, batches: int, max_steps: int = 100
+) -> dict[str, float]:
     """Frames/s (wall and CPU) of BenchMARL MAPPO collection on one row's env."""
     import torch
 
@@ -56,8 +60,11 @@ def collection_rate(kind: str, num_envs: int, steps: int, batches: int,
 
     torch.set_num_threads(1)
     frames_per_batch = num_envs * steps
-    cfg = experiment_config(frames=frames_per_batch * (batches + 1), num_envs=num_envs,
-                            frames_per_batch=frames_per_batch)
+    cfg = experiment_config(
+        frames=frames_per_batch * (batches + 1),
+        num_envs=num_envs,
+        frames_per_batch=frames_per_batch,
+    )
     cfg.loggers = []
     experiment = _make_experiment(_task(kind, max_steps), "mappo", cfg, seed=0)
     env = experiment.collector.env
@@ -81,9 +88,14 @@ def collection_rate(kind: str, num_envs: int, steps: int, batches: int,
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     batch_size = list(env.batch_size)
     experiment.collector.shutdown()
-    return {"frames": frames, "wall_fps": frames / wall, "cpu_fps": frames / cpu,
-            "env_share": env_cpu[0] / cpu, "env_cpu_fps": frames / max(env_cpu[0], 1e-9),
-            "batch_size": batch_size}
+    return {
+        "frames": frames,
+        "wall_fps": frames / wall,
+        "cpu_fps": frames / cpu,
+        "env_share": env_cpu[0] / cpu,
+        "env_cpu_fps": frames / max(env_cpu[0], 1e-9),
+        "batch_size": batch_size,
+    }
 
 
 #: Packages whose versions the section prints (benchmarl and vmas are the anchors).
@@ -98,8 +110,12 @@ def _ratio(a: float, b: float) -> str:
     return f"{a / b:.1f}x"
 
 
-def run(versions: dict[str, str], measure: Callable[[str, Callable[[], Any]], Any],
-        quick: bool = False, num_envs: int | None = None) -> dict[str, Any]:
+def run(
+    versions: dict[str, str],
+    measure: Callable[[str, Callable[[], Any]], Any],
+    quick: bool = False,
+    num_envs: int | None = None,
+) -> dict[str, Any]:
     """Measure every row of :data:`ROWS`; prints the table, returns the numbers.
 
     ``measure(anchor, fn)`` runs an anchor's row (``bench._measure``: a failure becomes an
@@ -109,34 +125,52 @@ def run(versions: dict[str, str], measure: Callable[[str, Callable[[], Any]], An
     steps, batches = (10, 1) if quick else (50, 2)
     serial_steps = max(2, steps // 10)  # ~300 frames/s: a shorter batch, same per-frame cost
     print("BenchMARL section: " + "; ".join(f"{k} {v}" for k, v in versions.items()))
-    print(f"MAPPO collection, num_envs={num_envs}, {steps} steps per batch ({serial_steps} "
-          f"for the serial path), {batches} timed batch(es) after a warm-up, one torch thread")
+    print(
+        f"MAPPO collection, num_envs={num_envs}, {steps} steps per batch ({serial_steps} "
+        f"for the serial path), {batches} timed batch(es) after a warm-up, one torch thread"
+    )
     rows = []
     for label, kind, agents in ROWS:
         n = serial_steps if kind == "serial" else steps
         if kind in ("ours", "serial"):
             r = collection_rate(kind, num_envs, n, batches)
         else:
-            r = measure(f"'vmas' ({kind} through BenchMARL)",
-                        lambda kind=kind, n=n: collection_rate(kind, num_envs, n, batches))
-        rows.append({"env": label, "kind": kind, "agents": agents, "num_envs": num_envs,
-                     "steps_per_batch": n, **r})
+            r = measure(
+                f"'vmas' ({kind} through BenchMARL)",
+                lambda kind=kind, n=n: collection_rate(kind, num_envs, n, batches),
+            )
+        rows.append(
+            {
+                "env": label,
+                "kind": kind,
+                "agents": agents,
+                "num_envs": num_envs,
+                "steps_per_batch": n,
+                **r,
+            }
+        )
     by = {r["kind"]: r for r in rows}
     print("\n## BenchMARL MAPPO collection (frames/s; a frame = one env advanced one step)\n")
-    print("| env | agents | envs | frames/s (wall) | frames/s (CPU) | vs VMAS navigation | "
-          "vs VMAS simple_spread | vs ours serial | env share of CPU | env-only frames/s "
-          "(CPU) | env-only vs VMAS navigation |")
+    print(
+        "| env | agents | envs | frames/s (wall) | frames/s (CPU) | vs VMAS navigation | "
+        "vs VMAS simple_spread | vs ours serial | env share of CPU | env-only frames/s "
+        "(CPU) | env-only vs VMAS navigation |"
+    )
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     nav = by["navigation"]
     for r in rows:
         c = r["cpu_fps"]
-        print(f"| {r['env']} | {r['agents']} | {r['num_envs']} | {_fmt(r['wall_fps'])} | "
-              f"{_fmt(c)} | {_ratio(c, nav['cpu_fps'])} | "
-              f"{_ratio(c, by['simple_spread']['cpu_fps'])} | "
-              f"{_ratio(c, by['serial']['cpu_fps'])} | {r['env_share']:.0%} | "
-              f"{_fmt(r['env_cpu_fps'])} | {_ratio(r['env_cpu_fps'], nav['env_cpu_fps'])} |")
-    print("\nRatios are of CPU frames/s (this process's CPU time: robust to other load on a "
-          "shared machine). 'env share' is the CPU in the env's step_and_maybe_reset (step, "
-          "partial resets, RewardSum); the rest is the policy (the same MAPPO actor for all "
-          "rows) and the collector. 'env-only' divides the frames by the env's CPU alone.")
+        print(
+            f"| {r['env']} | {r['agents']} | {r['num_envs']} | {_fmt(r['wall_fps'])} | "
+            f"{_fmt(c)} | {_ratio(c, nav['cpu_fps'])} | "
+            f"{_ratio(c, by['simple_spread']['cpu_fps'])} | "
+            f"{_ratio(c, by['serial']['cpu_fps'])} | {r['env_share']:.0%} | "
+            f"{_fmt(r['env_cpu_fps'])} | {_ratio(r['env_cpu_fps'], nav['env_cpu_fps'])} |"
+        )
+    print(
+        "\nRatios are of CPU frames/s (this process's CPU time: robust to other load on a "
+        "shared machine). 'env share' is the CPU in the env's step_and_maybe_reset (step, "
+        "partial resets, RewardSum); the rest is the policy (the same MAPPO actor for all "
+        "rows) and the collector. 'env-only' divides the frames by the env's CPU alone."
+    )
     return {"versions": versions, "num_envs": num_envs, "batches": batches, "rows": rows}
