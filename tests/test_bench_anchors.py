@@ -79,6 +79,9 @@ def test_benchmarl_section_without_an_anchor_exits_non_zero(missing, monkeypatch
     monkeypatch.setitem(sys.modules, missing, None)  # import raises ImportError
     for var in bench.THREAD_VARS:  # no re-exec in a subprocess
         monkeypatch.setenv(var, "1")
+    monkeypatch.setattr(bench, "_measure", None)  # nothing is measured
     assert bench.main(["--benchmarl", "--quick"]) == bench.EXIT_ANCHOR
     err = capsys.readouterr().err
-    assert f"anchor {missing!r} cannot be imported" in err and "[benchmarl]" in err
+    # the first anchor that cannot be imported is named (benchmarl may be missing too)
+    assert "cannot be imported" in err and "[benchmarl]" in err
+    assert f"anchor {missing!r}" in err or "anchor 'benchmarl'" in err

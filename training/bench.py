@@ -499,11 +499,12 @@ def run_benchmarl(quick: bool = False, num_envs: int | None = None) -> dict:
     versions = {}
     for name in ("benchmarl", "vmas"):
         try:
-            _import_anchor(name)
-        except AnchorError as exc:
-            raise AnchorError(f"{exc} (the --benchmarl section needs the [benchmarl] extra: "
-                              "pip install -c constraints/torch-cpu.txt -e '.[benchmarl]')"
-                              ) from exc
+            importlib.import_module(name)
+        except Exception as exc:  # ImportError, or a broken install failing at import
+            raise AnchorError(f"anchor {name!r} cannot be imported ({type(exc).__name__}: "
+                              f"{exc}); the --benchmarl section needs the [bench] and "
+                              "[benchmarl] extras: pip install -c constraints/torch-cpu.txt "
+                              "-e '.[bench,benchmarl]'") from exc
     from . import bench_benchmarl
 
     for name in bench_benchmarl.PACKAGES:
