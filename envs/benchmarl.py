@@ -41,7 +41,8 @@ over the variant's defaults, plus
     task = FormationManeuverTask.PASSAGE_COMMANDER.get_task({"max_steps": 200})
 
 :func:`run_experiment` trains one of MAPPO, IPPO, MASAC, MADDPG (or IDDPG, ISAC) on a task
-for a few frames; the command line is::
+for a few frames; the command line is ``cplx-marl benchmarl`` (:mod:`cplx_marl.studies.
+benchmarl_cmd`) or, the same, ::
 
     python -m cplx_marl.envs.benchmarl --algorithm mappo --task track_followers --frames 6000
 
