@@ -525,7 +525,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                     "env beside VMAS navigation / simple_spread and our serial wrapper "
                     "(needs the [benchmarl] extra)")
     ap.add_argument("--num-envs", type=int, default=None,
-                    help="--benchmarl: envs per collector (default 64, --quick 16)")
+                    help="--benchmarl: envs per collector (default 1024, --quick 64)")
     return ap
 
 
