@@ -5,14 +5,17 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV   ?= .venv
 PY      = $(VENV)/bin/python
 PIP     = $(PY) -m pip
-STAMP   = $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
+STAMP   = $(VENV)/.installed-$(shell cat pyproject.toml constraints/torch-cpu.txt | cksum | cut -d' ' -f1)
+# torch (CPU build) and torchvision pinned for every install: otherwise pip may pick a
+# torchvision that pulls a newer, CUDA torch (several GB).
+CONSTRAINTS = constraints/torch-cpu.txt
 OUT    ?= out
 # One BLAS thread: on small shared machines OpenBLAS's threads spin against each other.
 export OPENBLAS_NUM_THREADS ?= 1
 
 RLLIB_VENV  ?= .venv-rllib
 RLLIB_PY     = $(RLLIB_VENV)/bin/python
-RLLIB_STAMP  = $(RLLIB_VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
+RLLIB_STAMP  = $(RLLIB_VENV)/.installed-$(shell cat pyproject.toml constraints/torch-cpu.txt | cksum | cut -d' ' -f1)
 
 CORE_VENV ?= .venv-core
 # Test files that need nothing but the core (numpy, scipy) plus pytest and hypothesis.
@@ -20,24 +23,24 @@ CORE_TESTS = tests/test_core_imports.py $(shell grep -L -E \
 	"cplx_marl\.(envs|baselines|training|studies)|gymnasium|pettingzoo|matplotlib|torch|stable_baselines3|\bray\b" \
 	tests/test_*.py)
 
-.PHONY: demo test test-core test-rllib test-no-extras install bench bench-rllib lint clean
+.PHONY: demo test test-core test-rllib test-no-extras install bench bench-benchmarl bench-rllib lint clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
 	$(PIP) install --quiet --upgrade pip
 	# CPU build of torch first: a bare `torch` requirement can pull a multi-GB CUDA build.
 	$(PIP) install --quiet torch==2.13.0
-	$(PIP) install --quiet -e ".[plot,rl,train,bench,dev]"
+	$(PIP) install --quiet -c $(CONSTRAINTS) -e ".[plot,rl,train,bench,dev,benchmarl]"
 	rm -f $(VENV)/.installed-*
 	touch $@
 
 # ray[rllib] pins gymnasium==1.2.2, so RLlib and TorchRL get their own venv; the main one
 # keeps the newest gymnasium. CPU torch first here too.
-$(RLLIB_STAMP): pyproject.toml
+$(RLLIB_STAMP): pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(RLLIB_VENV)
 	$(RLLIB_PY) -m pip install --quiet --upgrade pip
 	$(RLLIB_PY) -m pip install --quiet torch==2.13.0
-	$(RLLIB_PY) -m pip install --quiet -e ".[plot,rl,train,dev,rllib,torchrl]"
+	$(RLLIB_PY) -m pip install --quiet -c $(CONSTRAINTS) -e ".[plot,rl,train,dev,rllib,torchrl]"
 	rm -f $(RLLIB_VENV)/.installed-*
 	touch $@
 
@@ -87,6 +90,9 @@ bench-rllib: $(RLLIB_STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_core.py
+
+bench-benchmarl: $(STAMP)
+	$(VENV)/bin/cplx-marl bench --benchmarl
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
