@@ -31,16 +31,28 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cplx_marl.envs.config import GROUP_ENV, GROUPS, TASKS
 from cplx_marl.errors import FormationError
 
 ALGOS = ("ppo", "sac", "td3")
 SHARINGS = ("shared", "joint")
 
 # TASKS, GROUPS and GROUP_ENV (the env arguments that ``group`` sets; giving them in ``env``
-# would contradict it) are the env's own lists (cplx_marl.envs.config), imported here.
-__all__ = ["ALGOS", "GROUPS", "GROUP_ENV", "SHARINGS", "TASKS", "TrainConfig",
-           "TrainConfigError"]
+# would contradict it) are the env's own lists (cplx_marl.envs.config), read when needed:
+# importing cplx_marl.envs loads PettingZoo, and this module must stay light for the command
+# line's parser and the RLlib adapter.
+def _env_lists():
+    from cplx_marl.envs import config
+
+    return config.TASKS, config.GROUPS, config.GROUP_ENV
+
+
+def __getattr__(name: str):
+    if name in ("TASKS", "GROUPS", "GROUP_ENV"):
+        return dict(zip(("TASKS", "GROUPS", "GROUP_ENV"), _env_lists(), strict=True))[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = ["ALGOS", "SHARINGS", "TrainConfig", "TrainConfigError"]  # + TASKS, GROUPS, GROUP_ENV
 
 
 class TrainConfigError(FormationError):
@@ -129,7 +141,8 @@ class TrainConfig:
     # ------------------------------------------------------------------ validation
     def validate(self) -> None:
         """Check every field; raise :class:`TrainConfigError` naming the first bad one."""
-        for name, allowed in (("task", TASKS), ("group", GROUPS), ("algo", ALGOS),
+        tasks, groups, _ = _env_lists()
+        for name, allowed in (("task", tasks), ("group", groups), ("algo", ALGOS),
                               ("sharing", SHARINGS)):
             value = getattr(self, name)
             if isinstance(value, str):
@@ -183,8 +196,8 @@ class TrainConfig:
         if not isinstance(self.env, dict):
             raise _err("env", f"must be a table of formation_maneuver_v0 arguments, got "
                        f"{type(self.env).__name__}")
-        clash = sorted(k for k in GROUP_ENV[self.group] if k in self.env
-                       and self.env[k] != GROUP_ENV[self.group][k])
+        group_env = _env_lists()[2][self.group]
+        clash = sorted(k for k in group_env if k in self.env and self.env[k] != group_env[k])
         if clash or "task" in self.env:
             key = clash[0] if clash else "task"
             raise _err("env", f"{key!r} is set by TrainConfig.{'group' if clash else 'task'}"
@@ -201,7 +214,7 @@ class TrainConfig:
     # ------------------------------------------------------------------ derived
     def env_kwargs(self) -> dict[str, Any]:
         """All ``formation_maneuver_v0`` arguments of this run (task, group's modes, env)."""
-        return {"task": self.task, **GROUP_ENV[self.group], **self.env}
+        return {"task": self.task, **_env_lists()[2][self.group], **self.env}
 
     @property
     def label(self) -> str:
