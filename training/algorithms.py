@@ -8,4 +8,5 @@ from __future__ import annotations
 
 from stable_baselines3 import PPO, SAC, TD3
 
-ALGORITHMS = {"ppo": PPO, "sac": SAC, "td3": TD3}
+#: ``"mappo"`` is SB3's PPO with :class:`~cplx_marl.training.mappo.MAPPOPolicy`.
+ALGORITHMS = {"ppo": PPO, "sac": SAC, "td3": TD3, "mappo": PPO}

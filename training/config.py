@@ -35,7 +35,7 @@ from cplx_marl.errors import FormationError
 
 TASKS = ("passage", "track")
 GROUPS = ("leader", "commander", "follower")
-ALGOS = ("ppo", "sac", "td3")
+ALGOS = ("ppo", "sac", "td3", "mappo")
 SHARINGS = ("shared", "joint")
 
 #: Env arguments that ``group`` sets; giving them in ``env`` would contradict it.
@@ -64,7 +64,9 @@ class TrainConfig:
     """Agents that learn: ``"leader"`` (one velocity agent per leader), ``"commander"`` (the
     maneuver agent that sets beta, h, theta rates) or ``"follower"`` (leaders scripted)."""
     algo: str = "ppo"
-    """``"ppo"``, ``"sac"`` or ``"td3"`` (stable-baselines3)."""
+    """``"ppo"``, ``"sac"`` or ``"td3"`` (stable-baselines3), or ``"mappo"``: SB3's PPO with a
+    centralised critic on the global state and decentralised actors shared by the group's
+    agents (:mod:`cplx_marl.training.mappo`; a group of several agents, ``sharing="shared"``)."""
     sharing: str = "shared"
     """``"shared"``: one per-agent policy shared by the group's agents (sub-envs are
     (formation, agent) pairs); ``"joint"``: one policy over the whole leader group's joint
@@ -125,6 +127,10 @@ class TrainConfig:
     """Torch device (``"cpu"``, ``"cuda"``, ``"auto"``)."""
     verbose: int = 0
     """SB3 verbosity (0, 1 or 2)."""
+    env_version: int = 0
+    """0: ``formation_maneuver_v0``; 1: ``formation_maneuver_v1`` (leader observations for
+    cooperation; its arguments ``reward_sharing``, ``sensing_radius``, ``k_nearest``,
+    ``comm_graph`` go in ``env``)."""
 
     def __post_init__(self) -> None:
         self.validate()
@@ -141,6 +147,14 @@ class TrainConfig:
             if value not in allowed:
                 raise _err(name, f"must be one of {', '.join(map(repr, allowed))}, "
                            f"got {value!r}")
+        if self.algo == "mappo" and self.sharing == "joint":
+            raise _err("algo", "'mappo' trains one actor shared by the group's agents with a "
+                       "centralised critic; it needs sharing='shared', got sharing='joint'")
+        if self.algo == "mappo" and self.group == "commander":
+            raise _err("algo", "'mappo' needs a group of several agents; group 'commander' is "
+                       "one agent per formation (use algo 'ppo')")
+        if isinstance(self.env_version, bool) or self.env_version not in (0, 1):
+            raise _err("env_version", f"must be 0 or 1, got {self.env_version!r}")
         if self.sharing == "joint" and self.group == "follower":
             raise _err("sharing", "'joint' is the leader group's joint policy "
                        "(LeaderGroupEnv); followers learn with sharing='shared'")
@@ -195,16 +209,26 @@ class TrainConfig:
         if "render_mode" in self.env:
             raise _err("env", "'render_mode' is not a training argument")
         from cplx_marl.envs.config import FormationManeuverConfig
+        from cplx_marl.envs.cooperation import CooperationConfig, split_v1_kwargs
 
+        v0, v1 = split_v1_kwargs(self.env_kwargs())
+        if v1 and self.env_version != 1:
+            raise _err("env", f"{sorted(v1)[0]!r} is a formation_maneuver_v1 argument; set "
+                       f"env_version = 1")
         try:
-            FormationManeuverConfig.from_kwargs(**self.env_kwargs())
+            FormationManeuverConfig.from_kwargs(**v0)
+            CooperationConfig.from_kwargs(**v1)
         except FormationError as exc:
             raise _err("env", str(exc)) from None
 
     # ------------------------------------------------------------------ derived
     def env_kwargs(self) -> dict[str, Any]:
-        """All ``formation_maneuver_v0`` arguments of this run (task, group's modes, env)."""
-        return {"task": self.task, **GROUP_ENV[self.group], **self.env}
+        """All env arguments of this run (task, group's modes, env); a v1 run always has
+        ``reward_sharing``, which is how the env builders tell v1 (v0 has no such argument)."""
+        kw = {"task": self.task, **GROUP_ENV[self.group], **self.env}
+        if self.env_version == 1:
+            kw.setdefault("reward_sharing", "individual")
+        return kw
 
     @property
     def label(self) -> str:

@@ -52,6 +52,15 @@ def make_vec_env(cfg: TrainConfig, num_envs: int, seed: int,
         venv = DummyVecEnv([functools.partial(_leader_group_env, kw) for _ in range(num_envs)])
         venv.seed(seed)
         return venv
+    if cfg.algo == "mappo":
+        from .mappo import make_mappo_vec_env
+
+        return make_mappo_vec_env(cfg.group, num_envs, seed=seed, infos="episode",
+                                  env_version=cfg.env_version, **kw)
+    if cfg.env_version == 1:
+        from .mappo import make_v1_vec_env
+
+        return make_v1_vec_env(cfg.group, num_envs, seed=seed, infos="episode", **kw)
     from cplx_marl.envs.vector import make_sb3_vec_env
 
     return make_sb3_vec_env(cfg.group, num_envs, seed=seed, infos="episode", **kw)

@@ -69,9 +69,15 @@ class EpisodeMetrics:
 
 
 def make_env(env_kwargs: dict[str, Any]) -> ObservationTap:
-    """The PettingZoo env of ``env_kwargs`` under an :class:`ObservationTap`."""
+    """The PettingZoo env of ``env_kwargs`` under an :class:`ObservationTap`
+    (``formation_maneuver_v1`` when they hold a v1 argument, else v0)."""
     from cplx_marl.envs import formation_maneuver_v0
+    from cplx_marl.envs.cooperation import split_v1_kwargs
 
+    if split_v1_kwargs(env_kwargs)[1]:
+        from cplx_marl.envs import formation_maneuver_v1
+
+        return ObservationTap(formation_maneuver_v1.parallel_env(**env_kwargs))
     return ObservationTap(formation_maneuver_v0.parallel_env(**env_kwargs))
 
 

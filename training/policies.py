@@ -109,6 +109,11 @@ class LoadedRun:
         """``{agent: policy}`` for the learning group of the env under ``tap``."""
         env = tap.unwrapped
         group = _group_agents(env, self.config.group)
+        if self.config.algo == "mappo":
+            from .mappo import MAPPOActor, MAPPOMember
+
+            actor = MAPPOActor(self.policy.model, self.policy.normalize)
+            return {a: MAPPOMember(actor, i) for i, a in enumerate(group)}
         if self.config.sharing == "joint" and len(group) > 1:
             sizes = [env.action_space(a).shape[0] for a in group]
             return {a: JointMember(self.policy, tap, group, sizes, i)

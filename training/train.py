@@ -94,6 +94,12 @@ def build_model(cfg: TrainConfig, venv, run_dir: Path):
     common = dict(learning_rate=cfg.learning_rate, gamma=cfg.gamma, seed=cfg.seed,
                   device=cfg.device, verbose=cfg.verbose,
                   policy_kwargs={"net_arch": list(cfg.net_arch)})
+    if cfg.algo == "mappo":
+        from .mappo import MAPPOPolicy, mappo_policy_kwargs
+
+        common["policy_kwargs"] = mappo_policy_kwargs(venv, cfg.net_arch)
+        return PPO(MAPPOPolicy, venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size,
+                   n_epochs=cfg.n_epochs, ent_coef=cfg.ent_coef, **common)
     if cfg.algo == "ppo":
         return PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size,
                    n_epochs=cfg.n_epochs, ent_coef=cfg.ent_coef, **common)
@@ -107,7 +113,7 @@ def build_model(cfg: TrainConfig, venv, run_dir: Path):
 
 
 def _check_rollout(cfg: TrainConfig, venv) -> None:
-    if cfg.algo == "ppo" and (cfg.n_steps * venv.num_envs) % cfg.batch_size:
+    if cfg.algo in ("ppo", "mappo") and (cfg.n_steps * venv.num_envs) % cfg.batch_size:
         from .config import _err
 
         raise _err("batch_size", f"must divide the PPO rollout n_steps * sub-envs = "

@@ -1,0 +1,88 @@
+r"""``formation_maneuver_v1``: v0 plus what cooperating leaders sense, and team rewards.
+
+Everything of :mod:`cplx_marl.envs.formation_maneuver_v0` holds (agents, actions, dynamics,
+tasks, follower and commander observations, ``state()``), with these changes:
+
+* every ``leader_*`` observation is v0's followed by the blocks ``other_leaders``
+  (``(m - 1) (2 d + 1)``), ``nearest_agents`` (``k_nearest (2 d + 1)``) and, in ``passage``,
+  ``wall_geometry`` (``4 d``) -- see :mod:`cplx_marl.envs.cooperation`;
+* new arguments ``reward_sharing`` ("individual" | "team" | a mix weight in [0, 1], default
+  "individual"), ``sensing_radius`` (> 0, default twice the formation radius), ``k_nearest``
+  (>= 0, default 3) and ``comm_graph`` ("complete" | "ring" | "none" | list of leader index
+  pairs, default "complete"), each range-checked with an error naming it;
+* with ``reward_sharing`` other than "individual", every leader and follower agent has the
+  info key ``reward_team_collision`` (the weighted team collision term) beside its weighted
+  individual ``reward_collision``.
+
+Quick start::
+
+    from cplx_marl.envs import formation_maneuver_v1
+
+    env = formation_maneuver_v1.parallel_env(task="passage", reward_sharing="team")
+    obs, infos = env.reset(seed=0)
+
+Version history
+---------------
+* v1: leader observations for cooperation (other leaders over a communication graph, the k
+  nearest agents within a sensing radius with a mask, wall geometry relative to the leader);
+  ``reward_sharing``. v0 stays importable and unchanged.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo.utils.conversions import parallel_to_aec
+
+from .config import FormationManeuverConfig
+from .cooperation import CooperationConfig, CooperativeBatch, split_v1_kwargs
+from .formation_maneuver import FormationManeuverEnv
+
+__all__ = ["FormationManeuverV1Env", "env", "parallel_env", "raw_env"]
+
+#: Engine attributes mirrored on the env (as ``FormationManeuverEnv._build`` does).
+_MIRRORED = ("scenario", "ch", "dim", "n", "m", "n_f", "follower_law", "follower_gain", "dt",
+             "max_leader_speed", "max_follower_speed", "safety_radius", "agent_radius", "task",
+             "max_cycles", "physics", "commander", "shape_actions", "obs_model", "nominal",
+             "real_law")
+
+
+class FormationManeuverV1Env(FormationManeuverEnv):
+    """The v1 ParallelEnv (module docstring); ``coop`` or the v1 keyword arguments."""
+
+    metadata = {**FormationManeuverEnv.metadata, "name": "formation_maneuver_v1"}
+
+    def __init__(self, config: FormationManeuverConfig | None = None,
+                 coop: CooperationConfig | None = None, **kwargs: Any) -> None:
+        v0, v1 = split_v1_kwargs(kwargs)
+        if coop is not None and v1:
+            raise ValueError("formation_maneuver_v1: give either coop= or the v1 keyword "
+                             f"arguments, not both (got coop and {sorted(v1)})")
+        self.coop = coop if coop is not None else CooperationConfig.from_kwargs(**v1)
+        super().__init__(config, **v0)
+
+    def _build(self) -> None:
+        super()._build()
+        eng = self.engine = CooperativeBatch(self.config, 1, self.coop)
+        for name in _MIRRORED:
+            setattr(self, name, getattr(eng, name))
+        for a in self.possible_agents:
+            if a.startswith("leader_"):
+                self.observation_spaces[a] = spaces.Box(-np.inf, np.inf,
+                                                        (eng.obs_size("leader"),), np.float32)
+
+
+def raw_env(**kwargs: Any) -> FormationManeuverV1Env:
+    return FormationManeuverV1Env(**kwargs)
+
+
+def parallel_env(**kwargs: Any) -> FormationManeuverV1Env:
+    """The v1 ``ParallelEnv``; v0's keyword arguments plus the v1 ones (module docstring)."""
+    return raw_env(**kwargs)
+
+
+def env(**kwargs: Any):
+    """The AEC version (``parallel_to_aec``)."""
+    return parallel_to_aec(raw_env(**kwargs))
