@@ -235,6 +235,10 @@ Version history
   followers, 2-D and 3-D). Later additions that leave every existing configuration's spaces,
   rewards and dynamics unchanged: the real-Laplacian ``follower_law`` values (new
   configurations only).
+* v1 (:mod:`cplx_marl.envs.formation_maneuver_v1`, a separate env; v0 is unchanged): leader
+  observations for cooperation (the other leaders over a communication graph, the k nearest
+  agents within a sensing radius with a mask, wall geometry relative to the leader) and the
+  ``reward_sharing`` argument (team collision term).
 """
 
 from __future__ import annotations

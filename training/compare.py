@@ -2,7 +2,8 @@ r"""``cplx-marl compare``: the two training studies on the shipped models, as a 
 
 Study 1 -- learned leader maneuvers on ``passage`` (followers analytical, ff1 and ff3): the
 scripted leaders (eq. vi2 on the keyframed plan), the scripted commander, the learned
-commander and the learned shared-parameter leaders, on the same seeds; learning curves;
+commander, the learned shared-parameter leaders (IPPO) and the MAPPO leaders
+(``formation_maneuver_v1`` observations, centralised critic), on the same seeds; learning curves;
 trajectories of one episode through the gap.
 
 Study 2 -- learned vs analytical followers on ``track`` with scripted leaders: the shared
@@ -11,7 +12,8 @@ the core's exact ff1 / implicit ff3 steps (analytical followers) as references;
 tracking error over time, steady state, collisions; sweeps of observation noise and an
 unseen formation (``models/unseen_2d.toml``).
 
-Model folders (``--models``): ``passage_commander``, ``passage_leader``, ``track_follower``
+Model folders (``--models``): ``passage_commander``, ``passage_leader``,
+``passage_leaders_mappo``, ``track_follower``
 (run folders as written by ``cplx-marl train``; missing ones are skipped with a note).
 """
 
@@ -67,7 +69,8 @@ def study1(models: Path, out: Path, episodes: int, seed: int) -> list[str]:
     """Markdown lines of study 1; writes its figures into ``out``."""
     notes: list[str] = []
     learned = {"learned commander (PPO)": _load(models, "passage_commander", notes),
-               "learned leaders (PPO, shared)": _load(models, "passage_leader", notes)}
+               "learned leaders (PPO, shared)": _load(models, "passage_leader", notes),
+               "learned leaders (MAPPO)": _load(models, "passage_leaders_mappo", notes)}
     learned = {k: v for k, v in learned.items() if v is not None}
     base_env = next(iter(learned.values())).config.env_kwargs() if learned else {
         "task": "passage", "dt": 0.1}
