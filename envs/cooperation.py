@@ -157,18 +157,14 @@ def other_leaders_block(x: np.ndarray, v: np.ndarray, m: int, adjacency: np.ndar
     """``(B, m, (m - 1) (2 d + 1))``: for each leader i and each other leader j (index order),
     ``[p_j - p_i, v_j - v_i, mask_ij]``, zeros where the graph has no edge i-j."""
     B, _, d = x.shape
-    xl, vl = x[:, :m], v[:, :m]
-    others = np.array([[j for j in range(m) if j != i] for i in range(m)], dtype=np.intp)
-    out = np.zeros((B, m, max(m - 1, 0), 2 * d + 1))
     if m < 2:
-        return out.reshape(B, m, 0)
-    rows = np.arange(m)[:, None]
-    mask = adjacency[rows, others].astype(float)  # (m, m - 1)
-    out[..., :d] = xl[:, others] - xl[:, :, None]
-    out[..., d:2 * d] = vl[:, others] - vl[:, :, None]
-    out[..., 2 * d] = 1.0
-    out *= mask[None, :, :, None]
-    return out.reshape(B, m, -1)
+        return np.zeros((B, m, 0))
+    others = np.array([[j for j in range(m) if j != i] for i in range(m)], dtype=np.intp)
+    mask = adjacency[np.arange(m)[:, None], others].astype(float)[None, :, :, None]
+    xl, vl = x[:, :m], v[:, :m]
+    rel = np.concatenate([xl[:, others] - xl[:, :, None], vl[:, others] - vl[:, :, None],
+                          np.ones((B, m, m - 1, 1))], axis=-1)
+    return (rel * mask).reshape(B, m, -1)
 
 
 def nearest_agents_block(x: np.ndarray, v: np.ndarray, m: int, k: int, radius: float
@@ -178,20 +174,19 @@ def nearest_agents_block(x: np.ndarray, v: np.ndarray, m: int, k: int, radius: f
     B, n, d = x.shape
     if k == 0:
         return np.zeros((B, m, 0))
-    rel = x[:, None, :, :] - x[:, :m, None, :]  # (B, m, n, d)
-    dist = np.sqrt(np.einsum("bink,bink->bin", rel, rel))
-    dist[:, np.arange(m), np.arange(m)] = np.inf
-    dist[dist > radius] = np.inf
+    rel = np.concatenate([x[:, None, :, :] - x[:, :m, None, :],
+                          v[:, None, :, :] - v[:, :m, None, :]], axis=-1)  # (B, m, n, 2d)
+    d2 = np.einsum("bink,bink->bin", rel[..., :d], rel[..., :d])
+    d2[:, np.arange(m), np.arange(m)] = np.inf
+    d2[d2 > radius * radius] = np.inf
     kk = min(k, n - 1)
-    order = np.argsort(dist, axis=2, kind="stable")[:, :, :kk]  # (B, m, kk)
-    near = np.take_along_axis(dist, order, axis=2)
-    mask = np.isfinite(near)
-    out = np.zeros((B, m, k, 2 * d + 1))
-    bi = np.arange(B)[:, None, None]
-    out[:, :, :kk, :d] = rel[bi, np.arange(m)[None, :, None], order]
-    out[:, :, :kk, d:2 * d] = v[bi, order] - v[:, :m, None, :]
-    out[:, :, :kk, 2 * d] = 1.0
-    out[:, :, :kk] *= mask[..., None]
+    order = np.argsort(d2, axis=2, kind="stable")[:, :, :kk]  # (B, m, kk)
+    flat = (order + (np.arange(B * m) * n).reshape(B, m, 1)).reshape(-1)
+    mask = np.isfinite(d2.reshape(-1)[flat]).reshape(B, m, kk, 1)
+    near = rel.reshape(B * m * n, 2 * d)[flat].reshape(B, m, kk, 2 * d)
+    out = np.concatenate([near, np.ones((B, m, kk, 1))], axis=-1) * mask
+    if kk < k:
+        out = np.concatenate([out, np.zeros((B, m, k - kk, 2 * d + 1))], axis=2)
     return out.reshape(B, m, -1)
 
 
@@ -203,18 +198,52 @@ def wall_block(xl: np.ndarray, rects: np.ndarray) -> np.ndarray:
     as rows ``(x0, x1, y0, y1)`` (upper wall first, :meth:`PassageGeometry.rectangles`).
     """
     B, m, d = xl.shape
-    out = np.zeros((B, m, 4, d))
-    for w in range(2):
-        x0, x1, y0, y1 = (rects[:, w, c, None] for c in range(4))
-        out[:, :, w, 0] = np.clip(xl[..., 0], x0, x1) - xl[..., 0]
-        out[:, :, w, 1] = np.clip(xl[..., 1], y0, y1) - xl[..., 1]
-    x0 = rects[:, 0, 0, None]
-    top, bot = rects[:, 0, 2, None], rects[:, 1, 3, None]
-    out[:, :, 2, 0] = x0 - xl[..., 0]
-    out[:, :, 2, 1] = top - xl[..., 1]
-    out[:, :, 3, 0] = x0 - xl[..., 0]
-    out[:, :, 3, 1] = bot - xl[..., 1]
-    return out.reshape(B, m, 4 * d)
+    px, py = xl[..., 0, None], xl[..., 1, None]  # (B, m, 1)
+    r = rects[:, None]  # (B, 1, 2, 4)
+    near_x = np.minimum(np.maximum(px, r[..., 0]), r[..., 1]) - px  # (B, m, 2)
+    near_y = np.minimum(np.maximum(py, r[..., 2]), r[..., 3]) - py
+    corner_x = np.broadcast_to(r[:, :, 0:1, 0] - px, near_x.shape)
+    corner_y = np.concatenate([r[:, :, 0:1, 2] - py, r[:, :, 1:2, 3] - py], axis=-1)
+    pts = np.stack([np.concatenate([near_x, corner_x], axis=-1),
+                    np.concatenate([near_y, corner_y], axis=-1)], axis=-1)  # (B, m, 4, 2)
+    if d > 2:
+        pts = np.concatenate([pts, np.zeros((B, m, 4, d - 2))], axis=-1)
+    return pts.reshape(B, m, 4 * d)
+
+
+def leader_blocks(x: np.ndarray, v: np.ndarray, m: int, adjacency: np.ndarray, k: int,
+                  radius: float, rects: np.ndarray | None) -> np.ndarray:
+    """``other_leaders | nearest_agents [| wall_geometry]`` of every leader, ``(B, m, size)``.
+
+    Equal to concatenating :func:`other_leaders_block`, :func:`nearest_agents_block` and
+    :func:`wall_block` (``rects`` None: no walls), with the relative positions and velocities
+    formed once (what the engine calls every step).
+    """
+    B, n, d = x.shape
+    rel = np.concatenate([x[:, None, :, :] - x[:, :m, None, :],
+                          v[:, None, :, :] - v[:, :m, None, :]], axis=-1)  # (B, m, n, 2d)
+    ones = np.ones((B, m, n, 1))
+    rel1 = np.concatenate([rel, ones], axis=-1)  # (B, m, n, 2d + 1)
+    parts = []
+    if m > 1:
+        others = np.array([[j for j in range(m) if j != i] for i in range(m)], dtype=np.intp)
+        mask = adjacency[np.arange(m)[:, None], others].astype(float)[None, :, :, None]
+        parts.append((rel1[:, np.arange(m)[:, None], others] * mask).reshape(B, m, -1))
+    if k > 0:
+        d2 = np.einsum("bink,bink->bin", rel[..., :d], rel[..., :d])
+        d2[:, np.arange(m), np.arange(m)] = np.inf
+        d2[d2 > radius * radius] = np.inf
+        kk = min(k, n - 1)
+        order = np.argsort(d2, axis=2, kind="stable")[:, :, :kk]
+        flat = (order + (np.arange(B * m) * n).reshape(B, m, 1)).reshape(-1)
+        mask = np.isfinite(d2.reshape(-1)[flat]).reshape(B, m, kk, 1)
+        near = rel1.reshape(B * m * n, 2 * d + 1)[flat].reshape(B, m, kk, 2 * d + 1) * mask
+        parts.append(near.reshape(B, m, -1))
+        if kk < k:
+            parts.append(np.zeros((B, m, (k - kk) * (2 * d + 1))))
+    if rects is not None:
+        parts.append(wall_block(x[:, :m], rects))
+    return np.concatenate(parts, axis=-1) if parts else np.zeros((B, m, 0))
 
 
 def cooperation_layout(m: int, d: int, k: int, passage: bool) -> list[tuple[str, int]]:
@@ -286,13 +315,10 @@ class CooperativeBatch(FormationBatch):
         if self.coop is None or "leader" not in obs:
             return obs
         sl = slice(None) if idx is None else idx
-        x, v = self.x[sl], self.v[sl]
-        blocks = [obs["leader"],
-                  other_leaders_block(x, v, self.m, self.comm),
-                  nearest_agents_block(x, v, self.m, self.k_nearest, self.sensing_radius)]
-        if self.missions is not None:
-            blocks.append(wall_block(x[:, :self.m], self.missions.rects[sl]))
-        obs["leader"] = np.concatenate(blocks, axis=-1).astype(np.float32)
+        rects = None if self.missions is None else self.missions.rects[sl]
+        extra = leader_blocks(self.x[sl], self.v[sl], self.m, self.comm, self.k_nearest,
+                              self.sensing_radius, rects)
+        obs["leader"] = np.concatenate([obs["leader"], extra.astype(np.float32)], axis=-1)
         return obs
 
     # ------------------------------------------------------------ rewards

@@ -18,6 +18,7 @@ from cplx_marl.envs.config import ConfigError  # noqa: E402
 from cplx_marl.envs.cooperation import (  # noqa: E402
     CooperationConfig,
     comm_adjacency,
+    leader_blocks,
     nearest_agents_block,
     other_leaders_block,
     reward_sharing_weight,
@@ -246,3 +247,15 @@ def test_team_reward_penalises_every_leader_when_one_agent_collides():
     assert infos["leader_0"]["collision"]
     assert all(i["reward_team_collision"] == -10.0 for i in infos.values())
     assert all(i["reward_collision"] == 0.0 for i in infos.values())
+
+
+@pytest.mark.parametrize("k", [0, 2, 7])
+def test_fused_leader_blocks_equal_the_pure_blocks(k):
+    rng = np.random.default_rng(k)
+    x, v = rng.normal(size=(4, 6, 2)) * 3, rng.normal(size=(4, 6, 2))
+    rects = np.sort(rng.normal(size=(4, 2, 4)), axis=-1)
+    A = comm_adjacency([[0, 2]], 3)
+    want = np.concatenate([other_leaders_block(x, v, 3, A),
+                           nearest_agents_block(x, v, 3, k, 4.0),
+                           wall_block(x[:, :3], rects)], axis=-1)
+    np.testing.assert_array_equal(leader_blocks(x, v, 3, A, k, 4.0, rects), want)
