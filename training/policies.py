@@ -128,6 +128,11 @@ class LoadedRun:
         """
         env = tap.unwrapped
         group = _group_agents(env, self.config.group)
+        if self.config.algo == "mappo":
+            from .mappo import MAPPOActor, MAPPOMember
+
+            actor = MAPPOActor(self.policy.model, self.policy.normalize)
+            return {a: MAPPOMember(actor, i) for i, a in enumerate(group)}
         check_model_env(self, env)
         if self.config.sharing == "joint" and len(group) > 1:
             sizes = [env.action_space(a).shape[0] for a in group]
