@@ -131,7 +131,8 @@ def repair(
             "leaders (two-reachability), so the formation is no longer localizable"
         )
     if not live_followers:
-        raise FormationError(f"repair: no follower is alive after the failures {sorted(dead)}")
+        raise FormationError(f"repair: no repair exists, no follower is alive after the failures "
+                             f"{sorted(dead)}")
     r = formation.r
     nbr = {m + g: tuple(int(x) for x in formation.neighbors[g]) for g in range(formation.n_f)}
     broken = [i for i in live_followers if dead & set(nbr[i])]
