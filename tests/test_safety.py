@@ -70,3 +70,21 @@ def test_cbf_filter_keeps_a_safe_nominal_input() -> None:
 def test_cbf_filter_bad_arguments(kwargs, name) -> None:
     with pytest.raises(ValueError, match=f"argument '{name}'"):
         CBFSafetyFilter(**kwargs)
+
+
+def test_cbf_filter_two_active_constraints_go_to_the_qp() -> None:
+    cbf = CBFSafetyFilter(0.5, gamma=5.0)
+    p = np.array([0.0, 0.6, 0.6j])
+    out = cbf.filter(p, np.array([1 + 1j]), np.array([0]))
+    assert cbf.stats.qp == 1
+    rows, b = cbf.constraints(0, p, np.array([True, False, False]), np.zeros(3, complex),
+                              np.zeros((0, 4)))
+    x = np.array([out[0].real, out[0].imag])
+    assert np.all(rows @ x >= b - 1e-9)
+    # optimal: no feasible point of a fine grid is closer to the nominal input
+    g = np.linspace(-2, 2, 401)
+    X, Y = np.meshgrid(g, g)
+    pts = np.stack([X.ravel(), Y.ravel()], axis=1)
+    ok = np.all(pts @ rows.T >= b, axis=1)
+    best = np.min(np.linalg.norm(pts[ok] - [1, 1], axis=1))
+    assert np.linalg.norm(x - [1, 1]) <= best + 1e-9
