@@ -1,0 +1,131 @@
+r"""A graph-agnostic follower observation: the same size on every planar formation.
+
+The complex Laplacian gives every follower exactly two neighbours, on any formation of any
+size, so a follower's local problem has the same shape everywhere. Only the eq. (disj)
+messages vary: follower i receives one gamma_gil from each follower g that reads it. This
+layout keeps them in a fixed number ``K`` of masked slots (``max_readers``; a formation
+where some follower has more readers is an error that names it) and adds their sum, which is
+all that eq. (ff3) needs. Every length is divided by the nominal formation's size
+``R = max_i |r_i - mean(r)|`` (and every weight, ~1/length, multiplied by it), so that one
+policy serves small and large formations:
+
+======================  ====  ===============================================================
+block                   size  content (world x-y; ``R`` = nominal size)
+======================  ====  ===============================================================
+neighbor_j_minus_self   2     ``(p_j - p_i) / R``
+neighbor_k_minus_self   2     ``(p_k - p_i) / R``
+weights                 4     ``R w_ij``, ``R w_ik`` (eq. weight; real, imaginary parts)
+neighbor_j_velocity     2     ``v_j / R`` (the neighbour's last velocity, as eq. ff1 uses it)
+neighbor_k_velocity     2     ``v_k / R``
+ff1_term                2     ``[w_ij (p_j - p_i) + w_ik (p_k - p_i)] / (w_ij + w_ik) / R``
+messages                2 K   ``R gamma_gil`` per reader slot (eq. disj), 0 in empty slots
+message_mask            K     1 for a used slot
+message_sum             2     ``R (gamma_ijk + sum_g gamma_gil) = -R zeta_i`` (eq. ff3)
+======================  ====  ===============================================================
+
+Size ``16 + 3 K`` (28 for the default ``K = 4``), whatever n. The ``ff1_term`` is the
+position part of eq. (ff1) (zero exactly when i sits at the point its neighbours define), so
+a policy can learn the law ``v_i = weighted v_j, v_k + a ff1_term``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cplx_marl.dynamics import ff3_message_table, ff3_messages, ff3_own_term
+from cplx_marl.formation import Formation
+
+from .config import ConfigError
+
+#: Default number of ff3 reader slots of the general layout.
+DEFAULT_MAX_READERS = 4
+
+
+def general_follower_layout(max_readers: int = DEFAULT_MAX_READERS) -> list[tuple[str, int]]:
+    """``(name, size)`` blocks of the general follower observation (module docstring)."""
+    K = _check_k(max_readers)
+    return [("neighbor_j_minus_self", 2), ("neighbor_k_minus_self", 2), ("weights", 4),
+            ("neighbor_j_velocity", 2), ("neighbor_k_velocity", 2), ("ff1_term", 2),
+            ("messages", 2 * K), ("message_mask", K), ("message_sum", 2)]
+
+
+def _check_k(max_readers: object) -> int:
+    if isinstance(max_readers, bool) or not isinstance(max_readers, int | np.integer) \
+            or max_readers < 1:
+        raise ConfigError(f"argument 'max_readers' must be an integer >= 1, got "
+                          f"{max_readers!r}")
+    return int(max_readers)
+
+
+def nominal_size(formation: Formation) -> float:
+    """``R = max_i |r_i - mean(r)|``, the length unit of the general observation."""
+    return float(np.max(np.abs(formation.r - formation.r.mean())))
+
+
+class GeneralFollowerObservation:
+    """Builds the general follower observation (module docstring) of a planar formation.
+
+    Parameters
+    ----------
+    formation : Formation
+    max_readers : int
+        K, the number of message slots.
+
+    Raises
+    ------
+    ConfigError
+        A 3-D formation, or a follower read by more than K followers (the message names it
+        and its readers).
+    """
+
+    def __init__(self, formation: Formation, max_readers: int = DEFAULT_MAX_READERS) -> None:
+        if not isinstance(formation, Formation):
+            raise ConfigError("argument 'observation_layout': the general follower layout is "
+                              f"planar only, got a {type(formation).__name__}")
+        self.K = K = _check_k(max_readers)
+        F = self.formation = formation
+        for g, readers in enumerate(F.readers):
+            if len(readers) > K:
+                raise ConfigError(
+                    f"argument 'max_readers': follower {F.m + g} is read by {len(readers)} "
+                    f"followers {[s for s, _ in readers]}, more than max_readers = {K}; raise "
+                    "max_readers or change the graph")
+        self.R = nominal_size(F)
+        self.table = ff3_message_table(F)
+        self.layout = general_follower_layout(K)
+        self.size = sum(s for _, s in self.layout)
+
+    def __call__(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Observations ``(B, n_f, size)`` float32 from world positions and velocities
+        ``(B, n, 2)``."""
+        F, R, K = self.formation, self.R, self.K
+        m = F.m
+        p = x[..., 0] + 1j * x[..., 1]
+        vc = v[..., 0] + 1j * v[..., 1]
+        j, k = F.neighbors[:, 0], F.neighbors[:, 1]
+        pi = p[:, m:]
+        dj, dk = p[:, j] - pi, p[:, k] - pi
+        wj, wk = F.weights[:, 0], F.weights[:, 1]
+        B, n_f = p.shape[0], F.n_f
+        out = np.zeros((B, n_f, self.size))
+
+        def put(o: int, z: np.ndarray) -> int:
+            out[..., o], out[..., o + 1] = z.real, z.imag
+            return o + 2
+
+        o = put(0, dj / R)
+        o = put(o, dk / R)
+        o = put(o, np.broadcast_to(R * wj, (B, n_f)))
+        o = put(o, np.broadcast_to(R * wk, (B, n_f)))
+        o = put(o, vc[:, j] / R)
+        o = put(o, vc[:, k] / R)
+        o = put(o, (wj * dj + wk * dk) / (wj + wk) / R)
+        msg = ff3_messages(F, p) * R  # (B, n_f, R_F)
+        r_f = msg.shape[-1]
+        slots = out[..., o:o + 2 * K].reshape(B, n_f, K, 2)
+        slots[..., :r_f, 0], slots[..., :r_f, 1] = msg.real, msg.imag
+        o += 2 * K
+        out[..., o:o + min(r_f, K)] = self.table.mask[:, :K]
+        o += K
+        put(o, R * ff3_own_term(F, p) + msg.sum(axis=-1))
+        return out.astype(np.float32)
