@@ -38,8 +38,10 @@ def _daqp():
     try:
         import daqp
     except ImportError:  # pragma: no cover - exercised only without the extra
-        raise ImportError("the CBF safety filter needs the QP solver DAQP: "
-                          "pip install 'cplx-marl[safety]' (or pip install daqp)") from None
+        raise ImportError(
+            "the CBF safety filter needs the QP solver DAQP: "
+            "pip install 'cplx-marl[safety]' (or pip install daqp)"
+        ) from None
     return daqp
 
 
@@ -68,28 +70,38 @@ class CBFSafetyFilter:
         Agents and walls farther than this are ignored (default ``4 * safety_distance``).
     """
 
-    def __init__(self, safety_distance: float, gamma: float = 5.0, *,
-                 wall_distance: float | None = None, sensing_radius: float | None = None
-                 ) -> None:
+    def __init__(
+        self,
+        safety_distance: float,
+        gamma: float = 5.0,
+        *,
+        wall_distance: float | None = None,
+        sensing_radius: float | None = None,
+    ) -> None:
         if not (np.isfinite(safety_distance) and safety_distance > 0):
-            raise ValueError(f"CBFSafetyFilter: argument 'safety_distance' must be > 0, got "
-                             f"{safety_distance!r}")
+            raise ValueError(
+                f"CBFSafetyFilter: argument 'safety_distance' must be > 0, got {safety_distance!r}"
+            )
         if not (np.isfinite(gamma) and gamma > 0):
             raise ValueError(f"CBFSafetyFilter: argument 'gamma' must be > 0, got {gamma!r}")
         self.d_s = float(safety_distance)
         self.gamma = float(gamma)
         self.d_w = 0.5 * self.d_s if wall_distance is None else float(wall_distance)
         if not (np.isfinite(self.d_w) and self.d_w >= 0):
-            raise ValueError(f"CBFSafetyFilter: argument 'wall_distance' must be >= 0, got "
-                             f"{wall_distance!r}")
+            raise ValueError(
+                f"CBFSafetyFilter: argument 'wall_distance' must be >= 0, got {wall_distance!r}"
+            )
         self.radius = 4.0 * self.d_s if sensing_radius is None else float(sensing_radius)
         if not (self.radius > self.d_s):
-            raise ValueError(f"CBFSafetyFilter: argument 'sensing_radius' must exceed the "
-                             f"safety distance {self.d_s}, got {sensing_radius!r}")
+            raise ValueError(
+                f"CBFSafetyFilter: argument 'sensing_radius' must exceed the "
+                f"safety distance {self.d_s}, got {sensing_radius!r}"
+            )
         self.stats = FilterStats()
 
-    def constraints(self, i: int, p: np.ndarray, filtered: np.ndarray, v: np.ndarray,
-                    walls: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def constraints(
+        self, i: int, p: np.ndarray, filtered: np.ndarray, v: np.ndarray, walls: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Rows ``A (k, 2)`` and bounds ``b (k,)`` of ``A u >= b`` for agent i."""
         rows, rhs = [], []
         d = p[i] - p
@@ -118,9 +130,15 @@ class CBFSafetyFilter:
             return np.zeros((0, 2)), np.zeros(0)
         return np.array(rows), np.array(rhs)
 
-    def filter(self, p: np.ndarray, u_nom: np.ndarray, agents: np.ndarray, *,
-               velocities: np.ndarray | None = None, walls: np.ndarray | None = None
-               ) -> np.ndarray:
+    def filter(
+        self,
+        p: np.ndarray,
+        u_nom: np.ndarray,
+        agents: np.ndarray,
+        *,
+        velocities: np.ndarray | None = None,
+        walls: np.ndarray | None = None,
+    ) -> np.ndarray:
         """Safe inputs for ``agents`` (indices into ``p``), shape ``(len(agents),)`` complex.
 
         ``p`` (n,) complex positions of every agent; ``u_nom`` (len(agents),) their nominal
@@ -131,8 +149,10 @@ class CBFSafetyFilter:
         agents = np.asarray(agents, dtype=np.intp)
         u_nom = np.asarray(u_nom, dtype=complex)
         if u_nom.shape != agents.shape:
-            raise ValueError(f"CBFSafetyFilter.filter: argument 'u_nom' must have shape "
-                             f"{agents.shape}, got {u_nom.shape}")
+            raise ValueError(
+                f"CBFSafetyFilter.filter: argument 'u_nom' must have shape "
+                f"{agents.shape}, got {u_nom.shape}"
+            )
         v = np.zeros(p.shape, complex) if velocities is None else np.asarray(velocities, complex)
         walls = np.zeros((0, 4)) if walls is None else np.asarray(walls, dtype=float).reshape(-1, 4)
         filtered = np.zeros(p.shape[0], dtype=bool)
@@ -165,8 +185,9 @@ class CBFSafetyFilter:
             self.stats.qp += 1
             return complex(x[0], x[1])
         sense = np.full(b.shape, 8, dtype=np.int32)
-        x, _, flag, _ = daqp.solve(H, f, np.ascontiguousarray(rows), up, np.ascontiguousarray(b),
-                                   sense)
+        x, _, flag, _ = daqp.solve(
+            H, f, np.ascontiguousarray(rows), up, np.ascontiguousarray(b), sense
+        )
         self.stats.soft += 1
         if flag < 1:
             return 0j

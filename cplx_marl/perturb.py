@@ -133,19 +133,24 @@ class Perturbations:
             raise _arg("velocity_gain", f"must be a finite number > 0, got {k}")
         object.__setattr__(self, "velocity_gain", k)
         if self.dynamics not in DYNAMICS:
-            raise _arg("dynamics", f"must be one of {', '.join(DYNAMICS)}, got "
-                                   f"{self.dynamics!r}")
+            raise _arg("dynamics", f"must be one of {', '.join(DYNAMICS)}, got {self.dynamics!r}")
         if self.failure_agents not in FAILURE_AGENTS:
-            raise _arg("failure_agents", f"must be one of {', '.join(FAILURE_AGENTS)}, got "
-                                         f"{self.failure_agents!r}")
+            raise _arg(
+                "failure_agents",
+                f"must be one of {', '.join(FAILURE_AGENTS)}, got {self.failure_agents!r}",
+            )
         try:
             lo, hi = (float(x) for x in self.failure_window)
         except (TypeError, ValueError):
-            raise _arg("failure_window", f"must be a pair (lo, hi), got "
-                                         f"{self.failure_window!r}") from None
+            raise _arg(
+                "failure_window", f"must be a pair (lo, hi), got {self.failure_window!r}"
+            ) from None
         if not 0.0 <= lo <= hi <= 1.0:
-            raise _arg("failure_window", f"needs 0 <= lo <= hi <= 1 (fractions of the "
-                                         f"duration), got {self.failure_window!r}")
+            raise _arg(
+                "failure_window",
+                f"needs 0 <= lo <= hi <= 1 (fractions of the "
+                f"duration), got {self.failure_window!r}",
+            )
         object.__setattr__(self, "failure_window", (lo, hi))
         if not isinstance(self.repair, bool | np.bool_):
             raise _arg("repair", f"must be a boolean, got {self.repair!r}")
@@ -169,8 +174,9 @@ def boundary_layer_width(F: Formation, alpha_2: float, dt: float, c: float = 1.0
     """
     for name, v in (("alpha_2", alpha_2), ("dt", dt), ("c", c)):
         if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-            raise FormationError(f"boundary_layer_width: argument {name!r} must be a finite "
-                                 f"number > 0, got {v!r}")
+            raise FormationError(
+                f"boundary_layer_width: argument {name!r} must be a finite number > 0, got {v!r}"
+            )
     return float(c * alpha_2 * dt * _lambda_max_D_ff(F))
 
 
@@ -197,8 +203,18 @@ class _Tables:
 
 def _tables(F: Formation, live: np.ndarray) -> _Tables:
     tb = dyn.ff3_message_table(F)
-    return _Tables(live[F.m:], live[F.neighbors], F.weights, live[tb.sender], live[tb.other],
-                   tb.w_gi, tb.w_gl, tb.mask, F, live)
+    return _Tables(
+        live[F.m :],
+        live[F.neighbors],
+        F.weights,
+        live[tb.sender],
+        live[tb.other],
+        tb.w_gi,
+        tb.w_gl,
+        tb.mask,
+        F,
+        live,
+    )
 
 
 def simulate_perturbed(
@@ -223,11 +239,15 @@ def simulate_perturbed(
     """
     P = Perturbations() if perturbations is None else perturbations
     if not isinstance(P, Perturbations):
-        raise FormationError(f"simulate_perturbed: argument 'perturbations' must be a "
-                             f"Perturbations, got {type(P).__name__}")
+        raise FormationError(
+            f"simulate_perturbed: argument 'perturbations' must be a "
+            f"Perturbations, got {type(P).__name__}"
+        )
     if law not in PERTURBED_LAWS:
-        raise FormationError(f"simulate_perturbed: argument 'law' must be one of "
-                             f"{', '.join(PERTURBED_LAWS)}, got {law!r}")
+        raise FormationError(
+            f"simulate_perturbed: argument 'law' must be one of "
+            f"{', '.join(PERTURBED_LAWS)}, got {law!r}"
+        )
     if scenario.dim != 2:
         raise FormationError("simulate_perturbed: argument 'scenario' must be planar (dim 2)")
     F0: Formation = scenario.formation
@@ -235,8 +255,10 @@ def simulate_perturbed(
     T = float(scenario.duration if duration is None else duration)
     steps, last_dt = _step_count(T, dt)
     if last_dt != dt:
-        raise FormationError(f"simulate_perturbed: argument 'duration' {T:g} must be a whole "
-                             f"number of steps dt = {dt:g}")
+        raise FormationError(
+            f"simulate_perturbed: argument 'duration' {T:g} must be a whole "
+            f"number of steps dt = {dt:g}"
+        )
     t, _ = time_grid(T, dt)
     if gain is None:
         gain = scenario.alpha_1 if law == "ff1" else scenario.alpha_2
@@ -245,11 +267,15 @@ def simulate_perturbed(
         raise FormationError(f"simulate_perturbed: argument 'gain' bad for {law}: {gain!r}")
     eps = 0.0
     if law == "ff3_bl":
-        eps = (boundary_layer_width(F0, max(gain, 1e-300), dt) if boundary_layer is None
-               else float(boundary_layer))
+        eps = (
+            boundary_layer_width(F0, max(gain, 1e-300), dt)
+            if boundary_layer is None
+            else float(boundary_layer)
+        )
         if not (math.isfinite(eps) and eps > 0):
-            raise FormationError(f"simulate_perturbed: argument 'boundary_layer' must be > 0, "
-                                 f"got {boundary_layer!r}")
+            raise FormationError(
+                f"simulate_perturbed: argument 'boundary_layer' must be > 0, got {boundary_layer!r}"
+            )
     a1 = -math.expm1(-gain * dt) / dt if law == "ff1" else 0.0
     n, m = F0.n, F0.m
     rng = np.random.default_rng(seed)
@@ -259,15 +285,22 @@ def simulate_perturbed(
     if P.failures:
         pool = np.arange(m, n) if P.failure_agents == "followers" else np.arange(n)
         if P.failures > pool.size:
-            raise _arg("failures", f"{P.failures} exceeds the {pool.size} candidate agents "
-                                   f"({P.failure_agents})")
+            raise _arg(
+                "failures",
+                f"{P.failures} exceeds the {pool.size} candidate agents ({P.failure_agents})",
+            )
         who = rng.choice(pool, size=P.failures, replace=False)
         lo, hi = P.failure_window
         when = rng.uniform(lo, hi, size=P.failures) * steps
         fail_at = {int(a): max(1, int(round(s))) for a, s in zip(who, when, strict=True)}
 
-    p = F0.check_positions(scenario.initial_positions() if initial is None else initial,
-                           "initial positions").astype(complex).copy()
+    p = (
+        F0.check_positions(
+            scenario.initial_positions() if initial is None else initial, "initial positions"
+        )
+        .astype(complex)
+        .copy()
+    )
     if p.shape != (n,):
         raise FormationError(f"simulate_perturbed: argument 'initial' must have shape ({n},)")
     v = np.zeros(n, dtype=complex)
@@ -316,21 +349,26 @@ def simulate_perturbed(
         msg = None
         if law != "ff1":
             p_g, p_i, p_l = Ps[tabs.sender], Ps[tabs.followers][:, None], Ps[tabs.other]
-            msg = (np.abs(tabs.w_gi) ** 2 * (p_g - p_i)
-                   + np.conj(tabs.w_gi) * tabs.w_gl * (p_g - p_l)) * tabs.mask
+            msg = (
+                np.abs(tabs.w_gi) ** 2 * (p_g - p_i) + np.conj(tabs.w_gi) * tabs.w_gl * (p_g - p_l)
+            ) * tabs.mask
         dead_nbr = ~alive[tabs.nbr]
         dead_snd = ~alive[tabs.sender]
         if held is None:
-            held = {"pos": pos.copy(), "vel": vel.copy(),
-                    "msg": None if msg is None else msg.copy()}
+            held = {
+                "pos": pos.copy(),
+                "vel": vel.copy(),
+                "msg": None if msg is None else msg.copy(),
+            }
         else:
             keep_n = dead_nbr.copy()
             keep_s = dead_snd.copy()
             if q > 0:
                 keep_n |= rng.uniform(size=keep_n.shape) < q
                 keep_s |= rng.uniform(size=keep_s.shape) < q
-                lost += int(keep_n.sum()) + (int((keep_s & (tabs.mask > 0)).sum())
-                                             if msg is not None else 0)
+                lost += int(keep_n.sum()) + (
+                    int((keep_s & (tabs.mask > 0)).sum()) if msg is not None else 0
+                )
             held["pos"] = np.where(keep_n, held["pos"], pos)
             held["vel"] = np.where(keep_n, held["vel"], vel)
             if msg is not None:
@@ -374,7 +412,16 @@ def simulate_perturbed(
     for a in failed:
         if a >= m:
             eF[t >= failed[a], a - m] = np.nan
-    meta = {"follower_law": law, "integrator": "per-agent zero-order hold", "dt": dt,
-            "last_dt": dt, "gain": gain, "boundary_layer": eps, "failed": failed,
-            "repairs": repairs, "lost_packets": lost, "perturbations": P}
+    meta = {
+        "follower_law": law,
+        "integrator": "per-agent zero-order hold",
+        "dt": dt,
+        "last_dt": dt,
+        "gain": gain,
+        "boundary_layer": eps,
+        "failed": failed,
+        "repairs": repairs,
+        "lost_packets": lost,
+        "perturbations": P,
+    }
     return Trajectory(t, P_hist, np.array(tgt_all), eF, m, 2, meta)

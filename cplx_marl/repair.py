@@ -120,8 +120,9 @@ def repair(
             raise FormationError(f"repair: argument 'failed' lists agent {a} twice")
         dead.add(a)
     if isinstance(candidates, bool) or not isinstance(candidates, int) or candidates < 2:
-        raise FormationError(f"repair: argument 'candidates' must be an integer >= 2, got "
-                             f"{candidates!r}")
+        raise FormationError(
+            f"repair: argument 'candidates' must be an integer >= 2, got {candidates!r}"
+        )
     live_leaders = [a for a in range(m) if a not in dead]
     live_followers = [a for a in range(m, n) if a not in dead]
     if len(live_leaders) < 2:
@@ -131,8 +132,9 @@ def repair(
             "leaders (two-reachability), so the formation is no longer localizable"
         )
     if not live_followers:
-        raise FormationError(f"repair: no repair exists, no follower is alive after the failures "
-                             f"{sorted(dead)}")
+        raise FormationError(
+            f"repair: no repair exists, no follower is alive after the failures {sorted(dead)}"
+        )
     r = formation.r
     nbr = {m + g: tuple(int(x) for x in formation.neighbors[g]) for g in range(formation.n_f)}
     broken = [i for i in live_followers if dead & set(nbr[i])]
@@ -156,7 +158,10 @@ def repair(
             j, k = choice.get(i, nbr[i])
             neighbors[new[i]] = (new[j], new[k])
         return Formation(
-            r[live], neighbors, len(live_leaders), sparse=formation.sparse,
+            r[live],
+            neighbors,
+            len(live_leaders),
+            sparse=formation.sparse,
             max_condition=formation.max_condition if max_condition is None else max_condition,
             label=(formation.label + " (repaired)") if formation.label else "repaired formation",
         )

@@ -73,20 +73,29 @@ class RandomSpec:
         if self.leaders_range[0] < 2:
             raise _arg("leaders_range", f"needs at least 2 leaders, got {self.leaders_range}")
         if self.n_range[0] <= self.leaders_range[1]:
-            raise _arg("n_range", f"{self.n_range} must exceed the largest number of leaders "
-                                  f"{self.leaders_range[1]} (every draw needs a follower)")
+            raise _arg(
+                "n_range",
+                f"{self.n_range} must exceed the largest number of leaders "
+                f"{self.leaders_range[1]} (every draw needs a follower)",
+            )
         for name in ("translation_range", "rotation_deg_range", "scale_range"):
             object.__setattr__(self, name, _pair(getattr(self, name), name))
         if self.scale_range[0] <= 0:
             raise _arg("scale_range", f"scales must be > 0, got {self.scale_range}")
         if self.translation_range[0] < 0:
-            raise _arg("translation_range", f"distances must be >= 0, got "
-                                            f"{self.translation_range}")
-        for name, low, strict in (("min_spacing", 0, True), ("packing", 0, True),
-                                  ("maneuver_end", 0, True), ("duration", 0, True),
-                                  ("dt", 0, True), ("alpha_1", 0, True), ("gain_margin", 0, True),
-                                  ("min_alpha_2", 0, False), ("initial_offset", 0, False),
-                                  ("max_condition", 1, True)):
+            raise _arg("translation_range", f"distances must be >= 0, got {self.translation_range}")
+        for name, low, strict in (
+            ("min_spacing", 0, True),
+            ("packing", 0, True),
+            ("maneuver_end", 0, True),
+            ("duration", 0, True),
+            ("dt", 0, True),
+            ("alpha_1", 0, True),
+            ("gain_margin", 0, True),
+            ("min_alpha_2", 0, False),
+            ("initial_offset", 0, False),
+            ("max_condition", 1, True),
+        ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
                 raise _arg(name, f"must be a finite number, got {v!r}")
@@ -96,10 +105,14 @@ class RandomSpec:
         if self.packing > 0.7:
             raise _arg("packing", f"must be <= 0.7 (disc packing density), got {self.packing}")
         if self.duration < self.maneuver_end:
-            raise _arg("duration", f"{self.duration} is shorter than maneuver_end "
-                                   f"{self.maneuver_end}")
-        if isinstance(self.max_redraws, bool) or not isinstance(self.max_redraws, int) \
-                or self.max_redraws < 0:
+            raise _arg(
+                "duration", f"{self.duration} is shorter than maneuver_end {self.maneuver_end}"
+            )
+        if (
+            isinstance(self.max_redraws, bool)
+            or not isinstance(self.max_redraws, int)
+            or self.max_redraws < 0
+        ):
             raise _arg("max_redraws", f"must be an integer >= 0, got {self.max_redraws!r}")
 
     @classmethod
@@ -108,8 +121,9 @@ class RandomSpec:
         known = {f.name for f in fields(cls)}
         bad = sorted(set(values) - known)
         if bad:
-            raise ScenarioError(f"{where}: unknown argument {bad[0]!r}; known: "
-                                f"{', '.join(sorted(known))}")
+            raise ScenarioError(
+                f"{where}: unknown argument {bad[0]!r}; known: {', '.join(sorted(known))}"
+            )
         vals = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
         return cls(**vals)
 
@@ -152,8 +166,9 @@ def _points(rng: np.random.Generator, n: int, spacing: float, packing: float) ->
     return np.array(pts)
 
 
-def sample_scenario(spec: RandomSpec | None = None, seed: int = 0,
-                    *, name: str = "random") -> RandomDraw:
+def sample_scenario(
+    spec: RandomSpec | None = None, seed: int = 0, *, name: str = "random"
+) -> RandomDraw:
     """A random scenario drawn by ``spec`` from ``seed`` (module docstring).
 
     Raises ScenarioError if ``max_redraws`` consecutive formations are rejected (the message
@@ -183,20 +198,36 @@ def sample_scenario(spec: RandomSpec | None = None, seed: int = 0,
         rot = math.radians(rng.uniform(*spec.rotation_deg_range))
         h = rng.uniform(*spec.scale_range)
         T = spec.maneuver_end
-        man = Maneuver(F, [Segment("translation", 0.0, T, complex(dist * direction)),
-                           Segment("rotation", 0.0, T, rot),
-                           Segment("scale", 0.0, T, h)])
+        man = Maneuver(
+            F,
+            [
+                Segment("translation", 0.0, T, complex(dist * direction)),
+                Segment("rotation", 0.0, T, rot),
+                Segment("scale", 0.0, T, h),
+            ],
+        )
         rho = spec.initial_offset * spec.min_spacing * np.sqrt(rng.uniform(size=n))
         offsets = rho * np.exp(2j * np.pi * rng.uniform(size=n))
         p_L0 = r[:m] + offsets[:m]
         t_grid = np.arange(0.0, spec.duration + 0.5 * spec.dt, spec.dt)
         bound = sharp_gain_bound_for(F, man, t_grid, p_L0)
         alpha_2 = max(spec.gain_margin * bound, spec.min_alpha_2)
-        sc = Scenario(name=name, description=f"random formation: {n} agents, {m} leaders, "
-                                             f"seed {seed}",
-                      dim=2, formation=F, maneuver=man, alpha_1=spec.alpha_1,
-                      alpha_2=float(alpha_2), dt=spec.dt, duration=spec.duration,
-                      integrator="exact", follower_law="ff1", initial_offsets=offsets)
+        sc = Scenario(
+            name=name,
+            description=f"random formation: {n} agents, {m} leaders, seed {seed}",
+            dim=2,
+            formation=F,
+            maneuver=man,
+            alpha_1=spec.alpha_1,
+            alpha_2=float(alpha_2),
+            dt=spec.dt,
+            duration=spec.duration,
+            integrator="exact",
+            follower_law="ff1",
+            initial_offsets=offsets,
+        )
         return RandomDraw(sc, int(seed), redraws)
-    raise ScenarioError(f"random scenario (seed {seed}): no localizable formation in "
-                        f"{spec.max_redraws + 1} draws; last reason: {last}")
+    raise ScenarioError(
+        f"random scenario (seed {seed}): no localizable formation in "
+        f"{spec.max_redraws + 1} draws; last reason: {last}"
+    )

@@ -44,16 +44,26 @@ DEFAULT_MAX_READERS = 4
 def general_follower_layout(max_readers: int = DEFAULT_MAX_READERS) -> list[tuple[str, int]]:
     """``(name, size)`` blocks of the general follower observation (module docstring)."""
     K = _check_k(max_readers)
-    return [("neighbor_j_minus_self", 2), ("neighbor_k_minus_self", 2), ("weights", 4),
-            ("neighbor_j_velocity", 2), ("neighbor_k_velocity", 2), ("ff1_term", 2),
-            ("messages", 2 * K), ("message_mask", K), ("message_sum", 2)]
+    return [
+        ("neighbor_j_minus_self", 2),
+        ("neighbor_k_minus_self", 2),
+        ("weights", 4),
+        ("neighbor_j_velocity", 2),
+        ("neighbor_k_velocity", 2),
+        ("ff1_term", 2),
+        ("messages", 2 * K),
+        ("message_mask", K),
+        ("message_sum", 2),
+    ]
 
 
 def _check_k(max_readers: object) -> int:
-    if isinstance(max_readers, bool) or not isinstance(max_readers, int | np.integer) \
-            or max_readers < 1:
-        raise ConfigError(f"argument 'max_readers' must be an integer >= 1, got "
-                          f"{max_readers!r}")
+    if (
+        isinstance(max_readers, bool)
+        or not isinstance(max_readers, int | np.integer)
+        or max_readers < 1
+    ):
+        raise ConfigError(f"argument 'max_readers' must be an integer >= 1, got {max_readers!r}")
     return int(max_readers)
 
 
@@ -80,8 +90,10 @@ class GeneralFollowerObservation:
 
     def __init__(self, formation: Formation, max_readers: int = DEFAULT_MAX_READERS) -> None:
         if not isinstance(formation, Formation):
-            raise ConfigError("argument 'observation_layout': the general follower layout is "
-                              f"planar only, got a {type(formation).__name__}")
+            raise ConfigError(
+                "argument 'observation_layout': the general follower layout is "
+                f"planar only, got a {type(formation).__name__}"
+            )
         self.K = K = _check_k(max_readers)
         F = self.formation = formation
         for g, readers in enumerate(F.readers):
@@ -89,7 +101,8 @@ class GeneralFollowerObservation:
                 raise ConfigError(
                     f"argument 'max_readers': follower {F.m + g} is read by {len(readers)} "
                     f"followers {[s for s, _ in readers]}, more than max_readers = {K}; raise "
-                    "max_readers or change the graph")
+                    "max_readers or change the graph"
+                )
         self.R = nominal_size(F)
         self.table = ff3_message_table(F)
         self.layout = general_follower_layout(K)
@@ -122,10 +135,10 @@ class GeneralFollowerObservation:
         o = put(o, (wj * dj + wk * dk) / (wj + wk) / R)
         msg = ff3_messages(F, p) * R  # (B, n_f, R_F)
         r_f = msg.shape[-1]
-        slots = out[..., o:o + 2 * K].reshape(B, n_f, K, 2)
+        slots = out[..., o : o + 2 * K].reshape(B, n_f, K, 2)
         slots[..., :r_f, 0], slots[..., :r_f, 1] = msg.real, msg.imag
         o += 2 * K
-        out[..., o:o + min(r_f, K)] = self.table.mask[:, :K]
+        out[..., o : o + min(r_f, K)] = self.table.mask[:, :K]
         o += K
         put(o, R * ff3_own_term(F, p) + msg.sum(axis=-1))
         return out.astype(np.float32)

@@ -41,7 +41,7 @@ def test_general_observation_scales_with_the_formation() -> None:
     blocks = {}
     i = 0
     for name, size in obs.layout:
-        blocks[name] = o[:, i:i + size]
+        blocks[name] = o[:, i : i + size]
         i += size
     u = blocks["message_sum"][:, 0] + 1j * blocks["message_sum"][:, 1]
     np.testing.assert_allclose(u, -obs.R * F.zeta(p), rtol=1e-5, atol=1e-6)
@@ -55,6 +55,7 @@ def test_more_readers_than_slots_names_the_follower() -> None:
     # paper graph: 5 reads 3 and 4; let 4 also be read by 3? build a star: followers 4, 5
     # read follower 3
     from cplx_marl import Formation
+
     G = Formation(F.r, {3: (1, 2), 4: (3, 1), 5: (3, 0)}, 3)
     with pytest.raises(ConfigError, match="follower 3 is read by 2 followers"):
         GeneralFollowerObservation(G, max_readers=1)

@@ -29,8 +29,12 @@ def base(paper):
 
 
 LEVEL_ZERO = [
-    {"delay_steps": 0}, {"message_dropout": 0.0}, {"max_accel": math.inf},
-    {"failures": 0}, {"failures": 0, "repair": True}, {"velocity_gain": 5.0},
+    {"delay_steps": 0},
+    {"message_dropout": 0.0},
+    {"max_accel": math.inf},
+    {"failures": 0},
+    {"failures": 0, "repair": True},
+    {"velocity_gain": 5.0},
 ]
 
 
@@ -41,8 +45,12 @@ def test_level_zero_gives_the_identical_trajectory(paper, base, law, kwargs) -> 
     assert np.array_equal(tr.positions, base[law].positions)
 
 
-FOLLOWER_ONLY = [{"delay_steps": 3}, {"message_dropout": 0.3}, {"max_accel": 3.0},
-                 {"dynamics": "double_integrator"}]
+FOLLOWER_ONLY = [
+    {"delay_steps": 3},
+    {"message_dropout": 0.3},
+    {"max_accel": 3.0},
+    {"dynamics": "double_integrator"},
+]
 
 
 @pytest.mark.parametrize("law", ["ff1", "ff3_bl"])
@@ -74,7 +82,7 @@ def test_dropout_loses_packets_at_about_its_rate(paper) -> None:
 def test_max_accel_bounds_the_followers_acceleration(paper, base, dynamics) -> None:
     amax = 3.0
     tr = simulate_perturbed(paper, "ff1", Perturbations(max_accel=amax, dynamics=dynamics))
-    v = np.diff(tr.positions[:, paper.m:], axis=0) / paper.dt
+    v = np.diff(tr.positions[:, paper.m :], axis=0) / paper.dt
     acc = np.abs(np.diff(v, axis=0)) / paper.dt
     assert acc[1:].max() <= amax * (1 + 1e-6)
     # a limit that never binds leaves the run unchanged
@@ -85,7 +93,7 @@ def test_max_accel_bounds_the_followers_acceleration(paper, base, dynamics) -> N
 @pytest.mark.parametrize("repair", [False, True])
 def test_failure_freezes_the_agent_and_nothing_before(paper, base, repair) -> None:
     tr = simulate_perturbed(paper, "ff1", Perturbations(failures=1, repair=repair), seed=3)
-    (agent, t_fail), = tr.meta["failed"].items()
+    ((agent, t_fail),) = tr.meta["failed"].items()
     before = tr.t < t_fail
     assert np.array_equal(tr.positions[before], base["ff1"].positions[before])
     after = tr.positions[tr.t >= t_fail, agent]
@@ -121,18 +129,25 @@ def test_boundary_layer_band_on_a_random_formation() -> None:
     eps = tr.meta["boundary_layer"]
     reached = tr.t >= 1.0
     assert np.abs(F.zeta(tr.positions))[reached].max() <= eps
-    assert np.linalg.norm(tr.follower_error, axis=-1)[reached].max() <= boundary_layer_bound(F,
-                                                                                               eps)
+    assert np.linalg.norm(tr.follower_error, axis=-1)[reached].max() <= boundary_layer_bound(F, eps)
 
 
-@pytest.mark.parametrize("kwargs, name", [
-    ({"delay_steps": -1}, "delay_steps"), ({"delay_steps": 1.5}, "delay_steps"),
-    ({"message_dropout": 1.0}, "message_dropout"), ({"message_dropout": -0.1}, "message_dropout"),
-    ({"max_accel": 0.0}, "max_accel"), ({"dynamics": "rocket"}, "dynamics"),
-    ({"failures": -1}, "failures"), ({"failure_window": (0.5, 0.2)}, "failure_window"),
-    ({"velocity_gain": 0.0}, "velocity_gain"), ({"repair": "yes"}, "repair"),
-    ({"failure_agents": "leaders"}, "failure_agents"),
-])
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        ({"delay_steps": -1}, "delay_steps"),
+        ({"delay_steps": 1.5}, "delay_steps"),
+        ({"message_dropout": 1.0}, "message_dropout"),
+        ({"message_dropout": -0.1}, "message_dropout"),
+        ({"max_accel": 0.0}, "max_accel"),
+        ({"dynamics": "rocket"}, "dynamics"),
+        ({"failures": -1}, "failures"),
+        ({"failure_window": (0.5, 0.2)}, "failure_window"),
+        ({"velocity_gain": 0.0}, "velocity_gain"),
+        ({"repair": "yes"}, "repair"),
+        ({"failure_agents": "leaders"}, "failure_agents"),
+    ],
+)
 def test_bad_perturbation_names_the_argument(kwargs, name) -> None:
     with pytest.raises(FormationError, match=f"argument '{name}'"):
         Perturbations(**kwargs)
@@ -142,5 +157,6 @@ def test_too_many_failures_is_an_error(paper) -> None:
     with pytest.raises(FormationError, match="argument 'failures'"):
         simulate_perturbed(paper, "ff1", Perturbations(failures=4))
     with pytest.raises(FormationError, match="no repair exists"):
-        simulate_perturbed(paper, "ff1", Perturbations(failures=5, failure_agents="any",
-                                                       repair=True))
+        simulate_perturbed(
+            paper, "ff1", Perturbations(failures=5, failure_agents="any", repair=True)
+        )

@@ -31,7 +31,7 @@ def test_repair_keeps_localizable_and_nominal_targets(paper, failed) -> None:
     np.testing.assert_allclose(F.residual(rep.restrict(paper.r)), 0, atol=1e-12)
     a, b = 0.7 * np.exp(0.4j), 3 - 2j
     p_L = a * F.r[: F.m] + b
-    np.testing.assert_allclose(F.follower_targets(p_L), a * F.r[F.m:] + b, atol=1e-10)
+    np.testing.assert_allclose(F.follower_targets(p_L), a * F.r[F.m :] + b, atol=1e-10)
     for i, (j, k) in rep.rewired.items():
         assert j not in failed and k not in failed and i not in (j, k)
 
@@ -46,10 +46,13 @@ def test_repaired_formation_converges_to_repaired_targets(paper, law) -> None:
     dt = 0.01
     for _ in range(2000):  # 20 s, leaders held at their (perturbed) positions
         p_L = p[: F.m]
-        p_F = (dyn.ff1_exact_step(F, p, p_L, 2.0, dt) if law == "ff1"
-               else dyn.ff3_implicit_step(F, p, p_L, 5.0, dt))
+        p_F = (
+            dyn.ff1_exact_step(F, p, p_L, 2.0, dt)
+            if law == "ff1"
+            else dyn.ff3_implicit_step(F, p, p_L, 5.0, dt)
+        )
         p = np.concatenate([p_L, p_F])
-    np.testing.assert_allclose(p[F.m:], F.follower_targets(p[: F.m]), atol=1e-6)
+    np.testing.assert_allclose(p[F.m :], F.follower_targets(p[: F.m]), atol=1e-6)
 
 
 def test_repair_of_large_ring_formation() -> None:
@@ -64,8 +67,9 @@ def test_no_repair_with_one_leader_left(paper) -> None:
         repair(paper, (0, 1))
 
 
-@pytest.mark.parametrize("bad, match", [((9,), "not an agent"), ((3, 3), "twice"),
-                                        ((1.0,), "agent indices")])
+@pytest.mark.parametrize(
+    "bad, match", [((9,), "not an agent"), ((3, 3), "twice"), ((1.0,), "agent indices")]
+)
 def test_repair_bad_failed_argument(paper, bad, match) -> None:
     with pytest.raises(FormationError, match=f"argument 'failed'.*{match}|{match}"):
         repair(paper, bad)

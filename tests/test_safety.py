@@ -22,7 +22,7 @@ def _run(F, p0, safety=None, walls=None, steps=800, dt=0.01, alpha_1=2.0):
         if safety is not None:
             u = safety.filter(p, u, agents, walls=walls)
         p = p.copy()
-        p[F.m:] += dt * u
+        p[F.m :] += dt * u
         d = np.abs(p[:, None] - p[None, :]) + 1e9 * np.eye(F.n)
         dmin = min(dmin, d.min())
         if walls is not None:
@@ -65,8 +65,13 @@ def test_cbf_filter_keeps_a_safe_nominal_input() -> None:
     assert np.array_equal(out, u) and cbf.stats.kept == 3
 
 
-@pytest.mark.parametrize("kwargs, name", [({"safety_distance": 0.0}, "safety_distance"),
-                                          ({"safety_distance": 1.0, "gamma": -1.0}, "gamma")])
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        ({"safety_distance": 0.0}, "safety_distance"),
+        ({"safety_distance": 1.0, "gamma": -1.0}, "gamma"),
+    ],
+)
 def test_cbf_filter_bad_arguments(kwargs, name) -> None:
     with pytest.raises(ValueError, match=f"argument '{name}'"):
         CBFSafetyFilter(**kwargs)
@@ -77,8 +82,9 @@ def test_cbf_filter_two_active_constraints_go_to_the_qp() -> None:
     p = np.array([0.0, 0.6, 0.6j])
     out = cbf.filter(p, np.array([1 + 1j]), np.array([0]))
     assert cbf.stats.qp == 1
-    rows, b = cbf.constraints(0, p, np.array([True, False, False]), np.zeros(3, complex),
-                              np.zeros((0, 4)))
+    rows, b = cbf.constraints(
+        0, p, np.array([True, False, False]), np.zeros(3, complex), np.zeros((0, 4))
+    )
     x = np.array([out[0].real, out[0].imag])
     assert np.all(rows @ x >= b - 1e-9)
     # optimal: no feasible point of a fine grid is closer to the nominal input

@@ -14,15 +14,24 @@ def _fingerprint(draw):
     sc = draw.scenario
     F = sc.formation
     p, dp = sc.maneuver.targets(np.linspace(0, sc.duration, 7))
-    return (F.r.tobytes(), F.neighbors.tobytes(), F.m, sc.alpha_2, sc.initial_offsets.tobytes(),
-            p.tobytes(), dp.tobytes(), draw.redraws)
+    return (
+        F.r.tobytes(),
+        F.neighbors.tobytes(),
+        F.m,
+        sc.alpha_2,
+        sc.initial_offsets.tobytes(),
+        p.tobytes(),
+        dp.tobytes(),
+        draw.redraws,
+    )
 
 
 def test_sampler_is_deterministic_for_a_seed() -> None:
     spec = RandomSpec(n_range=(6, 50), leaders_range=(2, 4))
     for seed in (0, 1, 17):
-        assert _fingerprint(sample_scenario(spec, seed)) == _fingerprint(sample_scenario(spec,
-                                                                                         seed))
+        assert _fingerprint(sample_scenario(spec, seed)) == _fingerprint(
+            sample_scenario(spec, seed)
+        )
     assert _fingerprint(sample_scenario(spec, 0)) != _fingerprint(sample_scenario(spec, 1))
 
 
@@ -47,12 +56,19 @@ def test_rejected_draws_are_redrawn_and_counted() -> None:
         sample_scenario(RandomSpec(n_range=(12, 12), max_condition=1.0001, max_redraws=2), 0)
 
 
-@pytest.mark.parametrize("kwargs, name", [
-    ({"n_range": (3, 9)}, "n_range"), ({"leaders_range": (1, 3)}, "leaders_range"),
-    ({"min_spacing": 0.0}, "min_spacing"), ({"scale_range": (0.0, 1.0)}, "scale_range"),
-    ({"n_range": (9, 6)}, "n_range"), ({"duration": 3.0}, "duration"),
-    ({"max_redraws": -1}, "max_redraws"), ({"packing": 0.9}, "packing"),
-])
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        ({"n_range": (3, 9)}, "n_range"),
+        ({"leaders_range": (1, 3)}, "leaders_range"),
+        ({"min_spacing": 0.0}, "min_spacing"),
+        ({"scale_range": (0.0, 1.0)}, "scale_range"),
+        ({"n_range": (9, 6)}, "n_range"),
+        ({"duration": 3.0}, "duration"),
+        ({"max_redraws": -1}, "max_redraws"),
+        ({"packing": 0.9}, "packing"),
+    ],
+)
 def test_bad_random_spec_names_the_argument(kwargs, name) -> None:
     with pytest.raises(ScenarioError, match=f"argument '{name}'"):
         RandomSpec(**kwargs)
