@@ -228,6 +228,7 @@ def simulate_perturbed(
     gain: float | None = None,
     boundary_layer: float | None = None,
     initial: np.ndarray | None = None,
+    command_filter=None,
 ) -> Trajectory:
     """Run a planar scenario with per-agent followers under ``perturbations`` (module doc).
 
@@ -236,6 +237,11 @@ def simulate_perturbed(
     repair), NaN for failed followers. ``meta`` holds ``failed`` (agent -> failure time),
     ``repairs`` (the :class:`~cplx_marl.repair.Repair` objects), ``lost_packets`` and the
     law's ``gain`` and ``boundary_layer``.
+
+    ``command_filter(p, cmd, agents, v)``, if given, replaces the followers' commanded
+    velocities before the actuators (e.g. a safety filter): ``p`` and ``v`` are the current
+    positions and last velocities of every agent ``(n,)``, ``agents`` the original indices of
+    the live followers in the order of ``cmd``.
     """
     P = Perturbations() if perturbations is None else perturbations
     if not isinstance(P, Perturbations):
@@ -265,14 +271,21 @@ def simulate_perturbed(
     gain = float(gain)
     if not (math.isfinite(gain) and (gain > 0 if law == "ff1" else gain >= 0)):
         raise FormationError(f"simulate_perturbed: argument 'gain' bad for {law}: {gain!r}")
-    eps = 0.0
+    eps = np.zeros(F0.n_f)
     if law == "ff3_bl":
-        eps = (
+        raw = (
             boundary_layer_width(F0, max(gain, 1e-300), dt)
             if boundary_layer is None
-            else float(boundary_layer)
+            else boundary_layer
         )
-        if not (math.isfinite(eps) and eps > 0):
+        try:
+            eps = np.broadcast_to(np.asarray(raw, dtype=float), (F0.n_f,)).copy()
+        except (TypeError, ValueError):
+            raise FormationError(
+                f"simulate_perturbed: argument 'boundary_layer' must be a number or one per "
+                f"follower ({F0.n_f}), got {boundary_layer!r}"
+            ) from None
+        if not (np.all(np.isfinite(eps)) and np.all(eps > 0)):
             raise FormationError(
                 f"simulate_perturbed: argument 'boundary_layer' must be > 0, got {boundary_layer!r}"
             )
@@ -384,9 +397,14 @@ def simulate_perturbed(
             if law == "ff3":
                 cmd = u + gain * dyn.unit(u)
             else:
-                cmd = u + gain * u / np.maximum(np.abs(u), eps)
-        # actuators
+                cmd = u + gain * u / np.maximum(np.abs(u), eps[tabs.followers - m])
         idx = tabs.followers
+        if command_filter is not None:
+            live = idx[alive[idx]]
+            keep = alive[idx]
+            cmd = cmd.copy()
+            cmd[keep] = command_filter(p, cmd[keep], live, v)
+        # actuators
         v_prev = v[idx]
         if P.dynamics == "single_integrator":
             dv = cmd - v_prev
@@ -418,7 +436,7 @@ def simulate_perturbed(
         "dt": dt,
         "last_dt": dt,
         "gain": gain,
-        "boundary_layer": eps,
+        "boundary_layer": float(eps[0]) if np.all(eps == eps[0]) else eps,
         "failed": failed,
         "repairs": repairs,
         "lost_packets": lost,

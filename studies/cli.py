@@ -7,6 +7,8 @@ command           what it does                                 registered by
                   followers: figures, .npz, JSON summary
 ``orientation``   the 3-D plane-switching drift table          :mod:`.orientation_drift`
 ``compare-laws``  complex vs real-Laplacian followers          :mod:`.compare_laws`
+``perturb``       analytical followers under delays, dropout,  :mod:`.perturbation_study`
+                  actuator limits and failures
 ``bench``         env throughput beside MPE2 and VMAS          :mod:`cplx_marl.training.bench`
 ``train``         SB3 / RLlib training                         :mod:`cplx_marl.training.cli`
 ``evaluate``      runs, models, baselines on fixed seeds       :mod:`cplx_marl.training.cli`
@@ -29,10 +31,11 @@ from cplx_marl.errors import FormationError
 from cplx_marl.training import bench
 from cplx_marl.training import cli as training_cli
 
-from . import compare_laws, orientation_drift, simulate_cmd
+from . import compare_laws, orientation_drift, perturbation_study, simulate_cmd
 
 #: The modules whose ``register(sub)`` adds their commands, in the order of ``--help``.
-COMMANDS = (simulate_cmd, orientation_drift, compare_laws, bench, training_cli)
+COMMANDS = (simulate_cmd, orientation_drift, compare_laws, perturbation_study, bench,
+            training_cli)
 
 
 def build_parser() -> argparse.ArgumentParser:

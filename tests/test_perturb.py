@@ -160,3 +160,20 @@ def test_too_many_failures_is_an_error(paper) -> None:
         simulate_perturbed(
             paper, "ff1", Perturbations(failures=5, failure_agents="any", repair=True)
         )
+
+
+def test_perturb_study_rows_and_cli_errors() -> None:
+    from cplx_marl.studies.perturbation_study import parse_perturbation, sweep
+
+    rows = sweep(["paper_2d"], ["ff1", "ff3_bl"], ["none", "delay:2"], 1)
+    assert [(r["law"], r["perturbation"]) for r in rows] == [
+        ("ff1", "none"),
+        ("ff3_bl", "none"),
+        ("ff1", "delay:2"),
+        ("ff3_bl", "delay:2"),
+    ]
+    assert all(r["collision_episodes"] == 0.0 for r in rows)
+    with pytest.raises(FormationError, match="argument '--perturbations'"):
+        parse_perturbation("jitter:3")
+    with pytest.raises(FormationError, match="argument 'delay_steps'"):
+        parse_perturbation("delay:-1")
