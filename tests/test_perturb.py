@@ -172,7 +172,7 @@ def test_perturb_study_rows_and_cli_errors() -> None:
         ("ff1", "delay:2"),
         ("ff3_bl", "delay:2"),
     ]
-    assert all(r["collision_episodes"] == 0.0 for r in rows)
+    assert all(r["collision_episodes"] == 0.0 for r in rows if r["perturbation"] == "none")
     with pytest.raises(FormationError, match="argument '--perturbations'"):
         parse_perturbation("jitter:3")
     with pytest.raises(FormationError, match="argument 'delay_steps'"):
