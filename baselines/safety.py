@@ -100,35 +100,36 @@ class CBFSafetyFilter:
         self.stats = FilterStats()
 
     def constraints(
-        self, i: int, p: np.ndarray, filtered: np.ndarray, v: np.ndarray, walls: np.ndarray
+        self,
+        i: int,
+        p: np.ndarray,
+        filtered: np.ndarray,
+        v: np.ndarray,
+        walls: np.ndarray,
+        radius: float | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Rows ``A (k, 2)`` and bounds ``b (k,)`` of ``A u >= b`` for agent i."""
-        rows, rhs = [], []
+        radius = self.radius if radius is None else radius
         d = p[i] - p
-        near = np.abs(d) < self.radius
+        near = np.abs(d) < radius
         near[i] = False
-        for j in np.flatnonzero(near):
-            dx = d[j]
-            h = abs(dx) ** 2 - self.d_s**2
-            a = np.array([2 * dx.real, 2 * dx.imag])
-            if filtered[j]:
-                rows.append(a)
-                rhs.append(-0.5 * self.gamma * h)
-            else:
-                rows.append(a)
-                rhs.append(-self.gamma * h + a @ np.array([v[j].real, v[j].imag]))
+        js = np.flatnonzero(near)
+        dx = d[js]
+        h = np.abs(dx) ** 2 - self.d_s**2
+        a = np.stack([2 * dx.real, 2 * dx.imag], axis=1)
+        coop = filtered[js]
+        vj = v[js]
+        b = np.where(coop, -0.5 * self.gamma * h, -self.gamma * h + 2 * np.real(np.conj(dx) * vj))
+        rows, rhs = [a], [b]
         for x0, x1, y0, y1 in walls:
             qx = min(max(p[i].real, x0), x1)
             qy = min(max(p[i].imag, y0), y1)
-            dx = complex(p[i].real - qx, p[i].imag - qy)
-            if abs(dx) >= self.radius:
+            w = complex(p[i].real - qx, p[i].imag - qy)
+            if abs(w) >= radius:
                 continue
-            h = abs(dx) ** 2 - self.d_w**2
-            rows.append(np.array([2 * dx.real, 2 * dx.imag]))
-            rhs.append(-self.gamma * h)
-        if not rows:
-            return np.zeros((0, 2)), np.zeros(0)
-        return np.array(rows), np.array(rhs)
+            rows.append(np.array([[2 * w.real, 2 * w.imag]]))
+            rhs.append(np.array([-self.gamma * (abs(w) ** 2 - self.d_w**2)]))
+        return np.concatenate(rows), np.concatenate(rhs)
 
     def filter(
         self,
@@ -138,12 +139,17 @@ class CBFSafetyFilter:
         *,
         velocities: np.ndarray | None = None,
         walls: np.ndarray | None = None,
+        dt: float | None = None,
     ) -> np.ndarray:
         """Safe inputs for ``agents`` (indices into ``p``), shape ``(len(agents),)`` complex.
 
         ``p`` (n,) complex positions of every agent; ``u_nom`` (len(agents),) their nominal
         velocities; ``velocities`` (n,) the measured velocities of the agents that do not
         filter (default 0); ``walls`` ``(w, 4)`` rectangles ``(x0, x1, y0, y1)``.
+        With the step ``dt`` the sensing radius grows to cover what can close in within one
+        step, ``d_s + 2 dt (|u_i^nom| + max_j |v_j| + max_k |u_k^nom|)``: the linearised
+        barrier is conservative for the constraints it has (the dropped ``dt^2 |u_i - u_j|^2``
+        term only adds to h), so a pair is protected if it is in the set at the step's start.
         """
         p = np.asarray(p, dtype=complex)
         agents = np.asarray(agents, dtype=np.intp)
@@ -159,8 +165,18 @@ class CBFSafetyFilter:
         filtered[agents] = True
         self.stats = FilterStats()
         out = u_nom.copy()
+        reach = (
+            0.0
+            if dt is None
+            else 2.0
+            * float(dt)
+            * (float(np.max(np.abs(v), initial=0.0)) + float(np.max(np.abs(u_nom), initial=0.0)))
+        )
         for a, i in enumerate(agents):
-            rows, b = self.constraints(int(i), p, filtered, v, walls)
+            radius = self.radius
+            if dt is not None:
+                radius = max(radius, self.d_s + reach + 2.0 * float(dt) * abs(u_nom[a]))
+            rows, b = self.constraints(int(i), p, filtered, v, walls, radius)
             out[a] = self._solve(np.array([u_nom[a].real, u_nom[a].imag]), rows, b)
         return out
 

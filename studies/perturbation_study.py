@@ -119,7 +119,7 @@ def episode(sc, law: str, P: Perturbations, seed: int) -> dict:
         base = "ff1"
 
         def flt(p, cmd, agents, v):
-            return cbf.filter(p, cmd, agents, velocities=v)
+            return cbf.filter(p, cmd, agents, velocities=v, dt=sc.dt)
 
     tr = simulate_perturbed(sc, base, P, seed=seed, command_filter=flt)
     eF = np.abs(tr.follower_error)
