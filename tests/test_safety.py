@@ -94,3 +94,13 @@ def test_cbf_filter_two_active_constraints_go_to_the_qp() -> None:
     ok = np.all(pts @ rows.T >= b, axis=1)
     best = np.min(np.linalg.norm(pts[ok] - [1, 1], axis=1))
     assert np.linalg.norm(x - [1, 1]) <= best + 1e-9
+
+
+def test_cbf_filter_with_dt_sees_agents_that_close_in_within_one_step() -> None:
+    cbf = CBFSafetyFilter(0.5, gamma=5.0)  # fixed sensing radius 2.0
+    p = np.array([0.0, 2.5])
+    u = np.array([150.0 + 0j, -150.0 + 0j])  # 3 units per step of 0.01 s, head-on
+    assert np.array_equal(cbf.filter(p, u, np.arange(2)), u)  # out of the fixed radius
+    safe = cbf.filter(p, u, np.arange(2), dt=0.01)
+    nxt = p + 0.01 * safe
+    assert abs(nxt[1] - nxt[0]) >= 0.5
