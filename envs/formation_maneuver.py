@@ -10,6 +10,7 @@ the tasks in :mod:`.tasks`, the observation vectors in :mod:`.observations`.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -19,13 +20,37 @@ from pettingzoo import ParallelEnv
 from cplx_marl.errors import FormationError
 
 from .batched import MEASURED, FormationBatch
-from .config import ConfigError, FormationManeuverConfig
+from .config import MAX_CYCLES, ConfigError, FormationManeuverConfig, _integer, check_seed
+from .spec import RESOLVED_ATTRIBUTES, resolve, resolved_property
 
-__all__ = ["MEASURED", "ActionError", "FormationManeuverEnv"]
+__all__ = ["MEASURED", "REAL_KINDS", "ActionError", "FormationManeuverEnv", "real_action"]
 
 
 class ActionError(FormationError):
     """A bad action passed to ``step``: the message names the agent and the problem."""
+
+
+#: numpy dtype kinds accepted as actions: signed and unsigned integers and floats. Complex
+#: actions are refused (casting would drop the imaginary part), as are bool, str and object.
+REAL_KINDS = frozenset("iuf")
+
+
+def real_action(act: Any, what: str) -> np.ndarray:
+    """``act`` as a float array if it is real-valued numeric, else :class:`ActionError`.
+
+    ``what`` opens the message (e.g. ``"action of agent 'leader_0'"``).
+    """
+    try:
+        arr = np.asarray(act)
+    except (TypeError, ValueError):
+        raise ActionError(f"{what} is not numeric: {act!r}") from None
+    if arr.dtype.kind == "c":
+        raise ActionError(f"{what} is complex ({arr.dtype}): actions are real, and casting "
+                          "would drop the imaginary part")
+    if arr.dtype.kind not in REAL_KINDS:
+        raise ActionError(f"{what} is not numeric: {act!r} (dtype {arr.dtype}; actions are "
+                          "real numbers)")
+    return arr.astype(float)
 
 
 class FormationManeuverEnv(ParallelEnv):
@@ -59,24 +84,15 @@ class FormationManeuverEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ construction
     def _build(self) -> None:
-        eng = self.engine = FormationBatch(self.config, 1)
-        for name in ("scenario", "ch", "dim", "n", "m", "n_f", "follower_law", "follower_gain",
-                     "dt", "max_leader_speed", "max_follower_speed", "safety_radius",
-                     "agent_radius", "task", "max_cycles", "physics", "commander",
-                     "shape_actions", "obs_model", "nominal", "real_law"):
-            setattr(self, name, getattr(eng, name))
-        cfg = self.config
-        self.leader_agents: list[str] = []
-        if cfg.leaders == "agents":
-            self.leader_agents = (["commander_0"] if self.commander
-                                  else [f"leader_{i}" for i in range(self.m)])
-        self.follower_agents = ([f"follower_{g}" for g in range(self.n_f)]
-                                if cfg.followers == "agents" else [])
-        self.possible_agents = self.leader_agents + self.follower_agents
+        eng = self.engine = FormationBatch(resolve(self.config), 1)
+        rc = self.resolved = eng.resolved
+        self.leader_agents: list[str] = list(rc.leader_agents)
+        self.follower_agents: list[str] = list(rc.follower_agents)
+        self.possible_agents = rc.possible_agents
         self.agents: list[str] = []
         #: (kind, agents of that kind) in agent order, as the engine's arrays are laid out
         self._groups = [(kind, self.leader_agents if kind != "follower" else self.follower_agents)
-                        for kind in eng.kinds]
+                        for kind in rc.kinds]
 
         def box(size: int, bound: float = np.inf) -> spaces.Box:
             return spaces.Box(-bound, bound, shape=(size,), dtype=np.float32)
@@ -85,9 +101,14 @@ class FormationManeuverEnv(ParallelEnv):
         self.action_spaces: dict[str, spaces.Box] = {}
         for a in self.possible_agents:
             kind = a.split("_")[0]
-            self.observation_spaces[a] = box(self.obs_model.size(kind))
-            self.action_spaces[a] = box(eng.action_sizes[kind], 1.0)
-        self.state_space = box(self.obs_model.size("state"))
+            self.observation_spaces[a] = box(rc.obs_model.size(kind))
+            self.action_spaces[a] = box(rc.action_sizes[kind], 1.0)
+        self.state_space = box(rc.obs_model.size("state"))
+
+    @property
+    def task(self):
+        """The task of the env's formation (its current episode: passage geometry, plan)."""
+        return self.engine.task
 
     # the state of the one formation, as views into the engine's batch
     @property
@@ -141,7 +162,7 @@ class FormationManeuverEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ reset
     def reset(self, seed: int | None = None, options: dict | None = None):
-        obs = self.engine.reset(None, [seed])
+        obs = self.engine.reset(None, [check_seed(seed)])
         self.agents = self.possible_agents[:]
         dmin, collide, success = self.engine.diagnostics()
         diag = {"t": self.t, "min_pairwise_distance": float(dmin[0]),
@@ -156,6 +177,8 @@ class FormationManeuverEnv(ParallelEnv):
     # ------------------------------------------------------------------ step
     def step(self, actions: dict[str, Any]):
         if not self.agents:
+            if self.engine.resets == 0:
+                raise ActionError("step() called before reset(): call reset() first")
             raise ActionError("step() called on a finished episode (all agents are done); "
                               "call reset() first")
         res = self.engine.step(self._check_actions(actions))
@@ -205,13 +228,16 @@ class FormationManeuverEnv(ParallelEnv):
         out = {}
         for kind, names in self._groups:
             size = self.engine.action_sizes[kind]
-            try:  # fast path: every action present, numeric and of the right shape
-                block = np.array([actions[a] for a in names], dtype=float)
-                ok = block.shape == (len(names), size)
+            try:  # fast path: every action a real array of the right shape
+                items = [actions[a] for a in names]
+                ok = all(isinstance(x, np.ndarray) and x.dtype.kind in REAL_KINDS
+                         for x in items)
+                if ok:
+                    block = np.asarray(items)
+                    ok = block.shape == (len(names), size)
             except (KeyError, TypeError, ValueError):
                 ok = False
-            if not ok:
-                block = self._check_slowly(actions, names)
+            block = block.astype(float) if ok else self._check_slowly(actions, names)
             if not np.isfinite(block).all():
                 i = int(np.argwhere(~np.isfinite(block))[0][0])
                 raise ActionError(f"action of agent {names[i]!r} is not finite: "
@@ -227,15 +253,35 @@ class FormationManeuverEnv(ParallelEnv):
             if act is None:
                 raise ActionError(f"missing action for live agent {a!r}: every agent in "
                                   f"env.agents needs an action ({len(self.agents)} agents)")
-            try:
-                arr = np.asarray(act, dtype=float)
-            except (TypeError, ValueError):
-                raise ActionError(f"action of agent {a!r} is not numeric: {act!r}") from None
-            if arr.shape != self.action_spaces[a].shape:
-                raise ActionError(f"action of agent {a!r} has shape {arr.shape}, expected "
-                                  f"{self.action_spaces[a].shape}")
-            rows.append(arr)
+            rows.append(self._as_action(a, act))
         return np.stack(rows)
+
+    def _as_action(self, agent: str, act: Any) -> np.ndarray:
+        """One agent's action as a float array of its space's shape, or ActionError."""
+        arr = real_action(act, f"action of agent {agent!r}")
+        if arr.shape != self.action_spaces[agent].shape:
+            raise ActionError(f"action of agent {agent!r} has shape {arr.shape}, expected "
+                              f"{self.action_spaces[agent].shape}")
+        return arr
+
+    def check_action(self, agent: str, action: Any) -> np.ndarray:
+        """Validate one live agent's action (the AEC env checks each action as it is given).
+
+        Returns it as a float array; raises :class:`ActionError` naming the agent if the agent
+        is unknown or not live, or the action is not a finite real array of its shape.
+        """
+        if agent not in self.action_spaces:
+            raise self._unknown(agent)
+        if agent not in self.agents:
+            raise ActionError(f"agent {agent!r} got an action but is not live (done agents "
+                              "take no actions)")
+        if action is None:
+            raise ActionError(f"missing action for live agent {agent!r}")
+        arr = self._as_action(agent, action)
+        if not np.isfinite(arr).all():
+            raise ActionError(f"action of agent {agent!r} is not finite: {arr.tolist()} (NaN "
+                              "or infinite entries)")
+        return arr
 
     def state(self) -> np.ndarray:
         return self.engine.state()[0]
@@ -264,3 +310,19 @@ class FormationManeuverEnv(ParallelEnv):
         state = self.__dict__.copy()
         state["_renderer"] = None  # matplotlib figures are rebuilt on the next render()
         return state
+
+
+# env.dt, env.safety_radius, env.follower_law, ... read the resolved config (one source)
+for _name in RESOLVED_ATTRIBUTES:
+    setattr(FormationManeuverEnv, _name, resolved_property(_name))
+del _name
+
+
+def _set_max_cycles(self: FormationManeuverEnv, value: int) -> None:
+    """``env.max_cycles = k`` (PettingZoo's API test sets it): validated, and applied."""
+    value = _integer("max_cycles", value, low=1, high=MAX_CYCLES)
+    self.resolved = dataclasses.replace(self.resolved, max_cycles=value)
+    self.engine.resolved = self.resolved
+
+
+FormationManeuverEnv.max_cycles = FormationManeuverEnv.max_cycles.setter(_set_max_cycles)

@@ -13,6 +13,7 @@ command           what it does                                 registered by
 ``train``         SB3 / RLlib training                         :mod:`cplx_marl.training.cli`
 ``evaluate``      runs, models, baselines on fixed seeds       :mod:`cplx_marl.training.cli`
 ``compare``       the training studies' report                 :mod:`cplx_marl.training.cli`
+``render``        an episode of any policy as a GIF or MP4     :mod:`.render`
 ================  ===========================================  ==============================
 
 Building the parser imports only the standard library (and numpy for ``simulate``'s
@@ -31,11 +32,11 @@ from cplx_marl.errors import FormationError
 from cplx_marl.training import bench
 from cplx_marl.training import cli as training_cli
 
-from . import compare_laws, orientation_drift, perturbation_study, simulate_cmd
+from . import compare_laws, orientation_drift, perturbation_study, render, simulate_cmd
 
 #: The modules whose ``register(sub)`` adds their commands, in the order of ``--help``.
 COMMANDS = (simulate_cmd, orientation_drift, compare_laws, perturbation_study, bench,
-            training_cli)
+            training_cli, render)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -52,7 +52,9 @@ def make_vec_env(cfg: TrainConfig, num_envs: int, seed: int,
         venv = DummyVecEnv([functools.partial(_leader_group_env, kw) for _ in range(num_envs)])
         venv.seed(seed)
         return venv
-    from cplx_marl.envs.vector import make_sb3_vec_env
+    # agents of the other group (e.g. scripted leaders beside learned followers) run the
+    # analytical baselines while this group trains
+    from cplx_marl.baselines.vector import make_sb3_vec_env
 
     return make_sb3_vec_env(cfg.group, num_envs, seed=seed, infos="episode", **kw)
 
