@@ -101,10 +101,12 @@ def _follower_policy(rc: ResolvedConfig, law: str, boundary_layer: float):
         return cls(om.layout("follower"), rc.max_follower_speed, rc.follower_gain, rc.dt,
                    feedforward=rc.real_law.feedforward)
     args = (ch, om.layout("follower"), rc.max_follower_speed, om.max_readers)
+    L = om.follower_scale  # the general layout's length unit (1 for the default layout)
     if law == "ff1":
-        return FollowerFF1Policy(*args, alpha_1=complex_gain(rc, "ff1"), dt=rc.dt)
+        return FollowerFF1Policy(*args, alpha_1=complex_gain(rc, "ff1"), dt=rc.dt,
+                                 length_scale=L)
     return FollowerFF3Policy(*args, alpha_2=complex_gain(rc, "ff3"),
-                             boundary_layer=boundary_layer)
+                             boundary_layer=boundary_layer, length_scale=L)
 
 
 @dataclass

@@ -50,9 +50,13 @@ from .base import BaselinePolicy, blocks
 
 
 class _FollowerPolicy(BaselinePolicy):
-    def __init__(self, ch: Channels, layout, max_speed: float, max_readers: int) -> None:
+    def __init__(self, ch: Channels, layout, max_speed: float, max_readers: int,
+                 length_scale: float = 1.0) -> None:
         self.ch, self.max_speed, self.R = ch, float(max_speed), int(max_readers)
         self.b = blocks(layout)
+        #: Length unit of the observation (the general layout's nominal size R, else 1):
+        #: lengths and velocities are multiplied by it, weights and messages divided.
+        self.L = float(length_scale)
 
     def _parts(self, obs: np.ndarray):
         """Per channel, over the rows ``(b,)``: ``(d_j, d_k, w_ij, w_ik, v_j, v_k, messages
@@ -70,16 +74,17 @@ class _FollowerPolicy(BaselinePolicy):
             weights.append((w[:, 4], w[:, 5]))
             msgs.append(msg[..., 2])
         mask = obs[:, b["message_mask"]]
-        return [(dj[c], dk[c], *weights[c], vj[c], vk[c], msgs[c], mask)
-                for c in range(len(ch.formations))]
+        L = self.L
+        return [(L * dj[c], L * dk[c], weights[c][0] / L, weights[c][1] / L, L * vj[c],
+                 L * vk[c], msgs[c] / L, mask) for c in range(len(ch.formations))]
 
 
 class FollowerFF1Policy(_FollowerPolicy):
     """Eq. (ff1) per follower agent, with the exact-discretisation gain (module docstring)."""
 
     def __init__(self, ch: Channels, layout, max_speed: float, max_readers: int,
-                 alpha_1: float, dt: float) -> None:
-        super().__init__(ch, layout, max_speed, max_readers)
+                 alpha_1: float, dt: float, length_scale: float = 1.0) -> None:
+        super().__init__(ch, layout, max_speed, max_readers, length_scale)
         if not alpha_1 > 0:
             raise ValueError(f"alpha_1 of eq. (ff1) must be > 0, got {alpha_1}")
         self.alpha_1, self.dt = float(alpha_1), float(dt)
@@ -96,8 +101,8 @@ class FollowerFF3Policy(_FollowerPolicy):
     """Eq. (ff3) per follower agent from relative positions and received messages."""
 
     def __init__(self, ch: Channels, layout, max_speed: float, max_readers: int,
-                 alpha_2: float, boundary_layer: float = 0.0) -> None:
-        super().__init__(ch, layout, max_speed, max_readers)
+                 alpha_2: float, boundary_layer: float = 0.0, length_scale: float = 1.0) -> None:
+        super().__init__(ch, layout, max_speed, max_readers, length_scale)
         if not alpha_2 >= 0:
             raise ValueError(f"alpha_2 of eq. (ff3) must be >= 0, got {alpha_2}")
         self.alpha_2, self.phi = float(alpha_2), float(boundary_layer)

@@ -29,6 +29,8 @@ REAL_LAPLACIAN_LAWS = ("barycentric_ff", "barycentric", "stress_ff", "stress")
 #: The core's complex-Laplacian laws (eqs. ff1, ff3) and the real-Laplacian baselines.
 FOLLOWER_LAWS = COMPLEX_LAPLACIAN_LAWS + REAL_LAPLACIAN_LAWS
 RENDER_MODES = ("rgb_array", "human")
+#: Follower observation layouts (``observation_layout``).
+OBSERVATION_LAYOUTS = ("default", "general")
 
 #: The learning groups and the env arguments each one sets (the single source for the vector
 #: envs and :mod:`cplx_marl.training`); :data:`GROUP_KEYS` are the ones that define the group.
@@ -269,6 +271,15 @@ class FormationManeuverConfig:
     [0, :data:`MAGNITUDE`]."""
     render_mode: str | None = None
     """``None``, ``"rgb_array"`` or ``"human"``."""
+    observation_layout: str = "default"
+    """Follower-agent observation: ``"default"`` (the layout tabulated above, whose message
+    block has as many slots as the formation's most-read follower has readers) or
+    ``"general"`` (:mod:`~cplx_marl.envs.follower_general`: the same size, 16 + 3
+    ``max_readers``, on every planar formation, lengths scaled by the nominal size; eqs. ff1,
+    disj)."""
+    max_readers: int = 4
+    """``observation_layout="general"``: K, the number of eq. (disj) message slots; a formation
+    with a follower read by more followers is an error naming it. At most 1000."""
 
     @classmethod
     def from_kwargs(cls, **kwargs: Any) -> FormationManeuverConfig:
@@ -355,6 +366,8 @@ class FormationManeuverConfig:
         s(self, "reward_weights", RewardWeights.from_value(self.reward_weights))
         if self.render_mode is not None:
             _choice("render_mode", self.render_mode, RENDER_MODES)
+        _choice("observation_layout", self.observation_layout, OBSERVATION_LAYOUTS)
+        s(self, "max_readers", _integer("max_readers", self.max_readers, low=1, high=1000))
 
     def replace(self, **changes: Any) -> FormationManeuverConfig:
         """A validated copy with some fields changed."""

@@ -143,6 +143,24 @@ R = the largest number of followers reading one follower (1 for the paper's grap
 sum with gamma_ijk is ``-zeta_i`` (eq. ff4), which the tests check against the core; the
 slots are the core's (:func:`cplx_marl.dynamics.ff3_message_table`).
 
+Follower with ``observation_layout="general"`` (planar only; the same size on every
+formation, K = ``max_readers``; L = the nominal size max_i |r_i - mean r|;
+:mod:`~cplx_marl.envs.follower_general`):
+
+=======================================  =========  ==========================================
+block                                    size       meaning
+=======================================  =========  ==========================================
+neighbor_j_minus_self, _k_minus_self     4          (p_j - p_i) / L, (p_k - p_i) / L (measured)
+weights                                  4          L w_ij, L w_ik (eq. weight), Re and Im
+neighbor_j_velocity, _k_velocity         4          v_j / L, v_k / L (eq. ff1)
+ff1_term                                 2          [w_ij (p_j - p_i) + w_ik (p_k - p_i)] /
+                                                    (w_ij + w_ik) / L, the position part of
+                                                    eq. (ff1)
+messages                                 2 K        L gamma_gil (eq. disj), zero in empty slots
+message_mask                             K          1 for a used slot
+message_sum                              2          L (gamma_ijk + sum_g gamma_gil) = -L zeta_i
+=======================================  =========  ==========================================
+
 Follower under a real-Laplacian ``follower_law`` (K = the largest number of neighbours of
 one follower in that method's graph: d + 1 for barycentric; padded slots are zero):
 
@@ -223,7 +241,11 @@ each initial coordinate), ``start_spread`` (R / 2), ``observation_noise`` (0: st
 measured blocks), ``safety_radius`` (1/4 of the nominal minimum distance; in track at most
 half the closest approach of the maneuver's targets), ``gap_width``,
 ``terminate_on_collision`` (False), ``reward_weights`` (mapping term -> weight),
-``render_mode`` (None | "rgb_array" | "human").
+``render_mode`` (None | "rgb_array" | "human"), ``observation_layout`` ("default" |
+"general": the follower observation of :mod:`~cplx_marl.envs.follower_general`, 16 + 3 K
+entries on every planar formation, lengths scaled by the nominal size; eqs. ff1, disj),
+``max_readers`` (K = 4: message slots of the general layout; a follower with more readers
+is an error naming it).
 
 Rendering: leaders blue, followers red, targets faded, sensing edges grey, walls black,
 goal green; 3-D shows the x-y projection beside the x-z side view. ``human`` opens a
@@ -234,7 +256,8 @@ Version history
 * v0: initial release (tasks track and passage, velocity and maneuver leader actions, ff1/ff3
   followers, 2-D and 3-D). Later additions that leave every existing configuration's spaces,
   rewards and dynamics unchanged: the real-Laplacian ``follower_law`` values (new
-  configurations only).
+  configurations only); ``observation_layout="general"`` and ``max_readers`` (the default
+  layout and spaces are unchanged).
 """
 
 from __future__ import annotations

@@ -10,7 +10,9 @@ float32 and finite.
   weights w_ij, w_ik (eq. weight), receives its neighbours' velocities (what eq. ff1 uses) and
   the messages gamma_gil of eq. (disj) from the followers g that read it (what eq. ff3 uses;
   with w_gl, correcting the paper's w_gs). The number of readers varies by follower, so
-  messages sit in ``max_readers`` slots with a 0/1 mask.
+  messages sit in ``max_readers`` slots with a 0/1 mask. With ``observation_layout="general"``
+  the follower vector is that of :mod:`cplx_marl.envs.follower_general` instead: the same
+  size on every planar formation, lengths scaled by the nominal size.
 * Under a real-Laplacian ``follower_law``, a follower agent observes what that law
   uses instead: the relative positions of its method's neighbours (d + 1 barycentric ones, or
   its stress-graph neighbours), their constant weights c_ij and, for the ``_ff`` laws, their
@@ -43,7 +45,7 @@ class ObservationModel:
     """
 
     def __init__(self, ch: Channels, task: str, *, commander: bool = False,
-                 shape_actions: bool = False, follower_info=None) -> None:
+                 shape_actions: bool = False, follower_info=None, general=None) -> None:
         self.ch = ch
         self.task = task
         self.commander = commander
@@ -54,6 +56,13 @@ class ObservationModel:
         # share one graph, hence one slot order and one mask.
         self.tables = [ff3_message_table(F) for F in ch.formations]
         self.max_readers = self.tables[0].max_readers
+        #: The general follower layout (``observation_layout="general"``), else None; then
+        #: ``follower_scale`` is its length unit R (1 for the default layout).
+        self.general = general
+        self.follower_scale = 1.0
+        if general is not None:
+            self.max_readers = general.K
+            self.follower_scale = general.R
         F0 = ch.formations[0]
         self.neighbors = F0.neighbors
         self.weights = [F.weights for F in ch.formations]
@@ -73,6 +82,8 @@ class ObservationModel:
             return head + mission
         if kind == "follower" and self.follower_info is not None:
             return self.follower_info.layout()
+        if kind == "follower" and self.general is not None:
+            return list(self.general.layout)
         if kind == "follower":
             n_w = 4 if d == 2 else 6
             return [("neighbor_j_minus_self", d), ("neighbor_k_minus_self", d),
@@ -157,6 +168,8 @@ class ObservationModel:
         """:meth:`followers` by gathering the neighbours' entries, in float64."""
         if self.follower_info is not None:
             return self.follower_info.observe(x, v)
+        if self.general is not None:
+            return self.general(x, v).astype(float)
         m, d, R = self.ch.m, self.d, self.max_readers
         j, k = self.neighbors[:, 0], self.neighbors[:, 1]
         xf = x[:, m:]

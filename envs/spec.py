@@ -53,7 +53,7 @@ MEASURED = frozenset({
     "position", "target_minus_position", "to_start", "to_gap_center", "to_goal",
     "neighbor_j_minus_self", "neighbor_k_minus_self", "neighbor_j_velocity",
     "neighbor_k_velocity", "messages", "leader_position_minus_target",
-    "neighbors_minus_self", "neighbor_velocities",
+    "neighbors_minus_self", "neighbor_velocities", "ff1_term", "message_sum",
 })
 
 #: Attributes of the batched engine and of the PettingZoo env that read their
@@ -261,9 +261,18 @@ def resolve(config: FormationManeuverConfig) -> ResolvedConfig:
     commander = cfg.leaders == "agents" and cfg.leader_action == "maneuver"
     shape_actions = commander and cfg.max_shape_rate > 0
     analytical = cfg.followers == "analytical"
+    general = None
+    if cfg.observation_layout == "general" and not analytical:
+        if real_law is not None:
+            raise _err("observation_layout", f"'general' is the complex-Laplacian follower "
+                       f"layout; follower_law={law!r} observes its own neighbours")
+        from .follower_general import GeneralFollowerObservation
+
+        general = GeneralFollowerObservation(sc.formation, cfg.max_readers)
     obs_model = ObservationModel(ch, cfg.task, commander=commander,
                                  shape_actions=shape_actions,
-                                 follower_info=None if analytical else real_law)
+                                 follower_info=None if analytical else real_law,
+                                 general=general)
     kinds: list[str] = []
     counts: dict[str, int] = {}
     leader_agents: list[str] = []

@@ -61,3 +61,38 @@ def test_more_readers_than_slots_names_the_follower() -> None:
         GeneralFollowerObservation(G, max_readers=1)
     with pytest.raises(ConfigError, match="argument 'max_readers'"):
         GeneralFollowerObservation(G, max_readers=0)
+
+
+def _env(**kw):
+    from cplx_marl.envs import formation_maneuver_v0
+
+    return formation_maneuver_v0.parallel_env(leaders="scripted", followers="agents", **kw)
+
+
+def test_env_general_layout_has_one_size_and_the_baselines_act_alike(tmp_path) -> None:
+    from cplx_marl.baselines import make_baseline_policies, run_episode
+
+    path = tmp_path / "random12.toml"
+    path.write_text(sample_scenario(RandomSpec(n_range=(12, 12)), 5).scenario.to_toml())
+    sizes = set()
+    for scenario in ("paper_2d", str(path)):
+        env = _env(scenario=scenario, observation_layout="general", max_readers=5)
+        sizes |= {env.observation_space(a).shape[0] for a in env.possible_agents}
+    assert sizes == {16 + 3 * 5}
+    # the per-agent ff1 and ff3-bl on the general layout move exactly as on the default one
+    for law, bl in (("ff1", 0.0), ("ff3", 1.0)):
+        runs = []
+        for layout in ("default", "general"):
+            env = _env(scenario="paper_2d", observation_layout=layout)
+            pol = make_baseline_policies(env, follower_law=law, boundary_layer=bl)
+            runs.append(run_episode(env, pol, seed=1, record=True).positions)
+        np.testing.assert_allclose(runs[0], runs[1], rtol=0, atol=1e-3)
+
+
+def test_env_general_layout_errors_name_the_argument() -> None:
+    with pytest.raises(ConfigError, match="argument 'observation_layout'"):
+        _env(observation_layout="compact")
+    with pytest.raises(ConfigError, match="argument 'max_readers'"):
+        _env(observation_layout="general", max_readers=0)
+    with pytest.raises(ConfigError, match="argument 'observation_layout'"):
+        _env(observation_layout="general", follower_law="stress_ff")
