@@ -10,7 +10,8 @@ trained model and an analytical baseline go through the same episode loop
   computed once per step from all leaders' observations (read from :class:`ObservationTap`).
 * baselines by name (:data:`BASELINES`): ``"scripted"`` (the paper's leader law on the task's
   plan, or the reference-tracking commander) and ``"ff1"`` / ``"ff3"`` / ``"ff3-bl"``
-  (per-agent follower laws eq. ff1 / ff3; ``ff3-bl`` with a boundary layer).
+  (per-agent follower laws eq. ff1 / ff3; ``ff3-bl`` with the boundary layer
+  ``eps = alpha_2 dt lambda_max(D_ff)`` of :func:`cplx_marl.perturb.boundary_layer_width`).
 """
 
 from __future__ import annotations
@@ -242,8 +243,16 @@ def baseline_policies(name: str, tap: ObservationTap) -> dict[str, object]:
         raise ValueError(f"unknown baseline {name!r}; baselines are {', '.join(BASELINES)}")
     law = "ff3" if name.startswith("ff3") else "ff1"
     bl = 0.0
-    if name == "ff3-bl":  # boundary layer of the explicit step's chattering band, alpha_2 dt
-        bl = complex_gain(rc, "ff3") * rc.dt
+    if name == "ff3-bl":
+        # boundary layer eps = alpha_2 dt lambda_max(D_ff) (cplx_marl.perturb, band in
+        # docs/paper-notes.md#boundary-layer); alpha_2 dt in 3-D
+        from cplx_marl.formation import Formation
+        from cplx_marl.perturb import boundary_layer_width
+
+        formation = rc.scenario.formation
+        a2 = complex_gain(rc, "ff3")
+        planar = isinstance(formation, Formation) and a2 > 0
+        bl = boundary_layer_width(formation, a2, rc.dt) if planar else a2 * rc.dt
     return make_baseline_policies(rc, follower_law=law, boundary_layer=bl)
 
 
