@@ -52,6 +52,13 @@ _FIELD_KEYS = {
 }
 
 
+#: Largest coordinate or speed, relative to the nominal formation's size, that a scenario may
+#: produce: far below float overflow, so simulations and float32 observations stay finite.
+MAX_MAGNITUDE = 1e9
+#: Most time steps a scenario may take (duration / dt).
+MAX_STEPS = 1e9
+
+
 class _FieldError(ScenarioError):
     """A Scenario field error; the loader re-raises it under the field's TOML key."""
 
@@ -155,6 +162,33 @@ class Scenario:
         off = off.astype(complex if self.dim == 2 else float)
         off.flags.writeable = False
         object.__setattr__(self, "initial_offsets", off)
+        if self.duration / self.dt > MAX_STEPS:
+            raise _FieldError("dt", f"{self.dt:g} s over {self.duration:g} s would take "
+                              f"{self.duration / self.dt:.3g} steps (at most {MAX_STEPS:g})")
+        self._check_magnitudes()
+
+    def _check_magnitudes(self) -> None:
+        """Targets, velocities and initial positions stay far below float overflow.
+
+        A huge but finite value (a scale of 1e308, say) is accepted by every field's own
+        check and only overflows later, in a simulation or an env's float32 observations.
+        The maneuver is sampled at its segment ends and on a uniform grid.
+        """
+        nominal = np.asarray(self.formation.r if self.dim == 2 else self.formation.q)
+        size = 1.0 + float(np.max(np.abs(nominal - nominal.mean(axis=0))))  # + 1: any units
+        bound = MAX_MAGNITUDE * size
+        ends = [t for seg in self.maneuver.segments for t in (seg.start, seg.end)]
+        ts = np.unique(np.r_[np.linspace(0.0, self.duration, 65), ends])
+        with np.errstate(all="ignore"):
+            p, v = self.maneuver.targets(ts)
+            start = np.asarray(self.initial_positions())
+        for name, values in (("maneuver", p), ("maneuver", v), ("initial_offsets", start)):
+            values = np.asarray(values)
+            if not np.all(np.isfinite(values)) or np.max(np.abs(values)) > bound:
+                what = "velocities" if values is v else "positions"
+                raise _FieldError(name, f"target {what} reach {np.max(np.abs(values)):.3g}, "
+                                  f"beyond {bound:.3g} ({MAX_MAGNITUDE:g} x the formation's "
+                                  "size): a value of the maneuver is too large")
 
     @property
     def n(self) -> int:

@@ -286,3 +286,15 @@ def test_direct_construction_is_validated():
     with pytest.raises(ScenarioError, match="Formation3D"):
         Scenario(**{**kwargs, "dim": 3})
     assert not sc.initial_offsets.flags.writeable
+
+
+def test_huge_but_finite_maneuver_values_are_refused_at_load(tmp_path):
+    """A scale of 1.7e308 passes every field's own check and overflowed only later."""
+    from cplx_marl.scenario import load_scenario as load
+
+    text = load("paper_2d").to_toml()
+    bad = tmp_path / "huge.toml"
+    bad.write_text(text.replace("scale = 1.0", "scale = 1.7e308", 1))
+    assert "scale = 1.7e308" in bad.read_text()
+    with pytest.raises(ScenarioError, match=r"^huge\.toml: maneuver: .*too large"):
+        load(bad)
