@@ -15,41 +15,30 @@ episode the PettingZoo env gives after ``reset(seed=s)``.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 
-from cplx_marl.formation3d import Formation3D
-from cplx_marl.scenario import load_scenario
-
 from .commander import CommanderParams
-from .config import REAL_LAPLACIAN_LAWS, ConfigError, FormationManeuverConfig
-from .follower_laws import RealLaplacianLaw
-from .observations import ObservationModel
-from .physics import Channels, FormationPhysics
-from .references import PassageReference, TrackReference, default_cycles
+from .config import FormationManeuverConfig, check_num_formations, check_seed
+from .physics import FormationPhysics
+from .references import PassageReference, TrackReference
+from .spec import (  # noqa: F401 - MEASURED, RESOLVED_ATTRIBUTES: public here too
+    MEASURED,
+    RESOLVED_ATTRIBUTES,
+    ResolvedConfig,
+    resolve,
+    resolved_property,
+)
 from .tasks import (
-    FollowerErrors,
     LeaderShapeResidual,
     MissionArrays,
     PassageTask,
     Proximity,
     TrackTask,
-    centred_shape,
-    nominal_min_distance,
-    pairwise_distances,
 )
-
-#: Observation blocks that are measurements (``observation_noise`` is added to them).
-MEASURED = frozenset({
-    "position", "target_minus_position", "to_start", "to_gap_center", "to_goal",
-    "neighbor_j_minus_self", "neighbor_k_minus_self", "neighbor_j_velocity",
-    "neighbor_k_velocity", "messages", "leader_position_minus_target",
-    "neighbors_minus_self", "neighbor_velocities",
-})
 
 
 @dataclass
@@ -80,81 +69,30 @@ class FormationBatch:
         B >= 1.
     """
 
-    def __init__(self, config: FormationManeuverConfig, num_formations: int = 1) -> None:
-        if isinstance(num_formations, bool) or int(num_formations) != num_formations \
-                or num_formations < 1:
-            raise ConfigError(f"num_formations must be an integer >= 1, got {num_formations!r}")
-        self.config = cfg = config
-        self.B = B = int(num_formations)
-        sc = load_scenario(cfg.scenario)  # ScenarioError names the file and key
-        self.scenario = sc
-        self.ch = Channels(sc.formation)
-        self.dim, self.n, self.m = self.ch.dim, self.ch.n, self.ch.m
-        self.n_f = self.n - self.m
-        law = cfg.follower_law or sc.follower_law
-        #: The real-Laplacian follower law on its own graph, else None (ff1/ff3).
-        self.real_law: RealLaplacianLaw | None = None
-        if law in REAL_LAPLACIAN_LAWS:
-            self.real_law = RealLaplacianLaw(sc, law, cfg.follower_gain)
-            gain = self.real_law.gain
-        else:
-            gain = cfg.follower_gain if cfg.follower_gain is not None else (
-                sc.alpha_1 if law == "ff1" else sc.alpha_2)
-        if law == "ff1" and not gain > 0:
-            raise ConfigError(f"formation_maneuver_v0: argument 'follower_gain': alpha_1 of "
-                              f"eq. (ff1) must be > 0, got {gain:g}")
-        self.follower_law, self.follower_gain = law, float(gain)
-        self.dt = float(cfg.dt if cfg.dt is not None else sc.dt)
-        delta = sc.maneuver.max_leader_speed()
-        self.max_leader_speed = (cfg.max_leader_speed if cfg.max_leader_speed is not None
-                                 else 1.25 * (delta + math.sqrt(2.0)))
-        xi = sc.formation.xi_u if isinstance(sc.formation, Formation3D) else sc.formation.xi
-        if self.real_law is not None:  # the method's own leader-to-follower amplification
-            xi = self.real_law.formation.xi
-        self.max_follower_speed = (cfg.max_follower_speed if cfg.max_follower_speed is not None
-                                   else 2.0 * xi * self.m * self.max_leader_speed)
-        self.safety_radius = (cfg.safety_radius if cfg.safety_radius is not None
-                              else self._default_safety_radius())
-        self.agent_radius = 0.5 * self.safety_radius
-        if cfg.task == "track":
-            self.task: TrackTask | PassageTask = TrackTask(sc, self.ch)
-        else:
-            self.task = PassageTask(sc, self.ch, gap_width=cfg.gap_width,
-                                    start_spread=cfg.start_spread, agent_radius=self.agent_radius,
-                                    leader_speed=self.max_leader_speed)
-        self.max_cycles = (cfg.max_cycles if cfg.max_cycles is not None
-                           else default_cycles(self.task, self.dt))
+    #: Number of :meth:`reset` calls so far (0: no episode has started, the state is unset).
+    resets = 0
+
+    def __init__(self, config: FormationManeuverConfig | ResolvedConfig,
+                 num_formations: int = 1) -> None:
+        B = check_num_formations(num_formations)
+        rc = config if isinstance(config, ResolvedConfig) else resolve(config)
+        #: Every setting, resolved once (:mod:`cplx_marl.envs.spec`); the properties of this
+        #: class named in :data:`~cplx_marl.envs.spec.RESOLVED_ATTRIBUTES` read it.
+        self.resolved = rc
+        self.config = cfg = rc.config
+        self.B = B
+        sc = rc.scenario
+        # formation b's task: a copy of the resolved planner with its own episode state
+        self.task: TrackTask | PassageTask = rc.task if cfg.task == "track" else rc.task.spawn()
         analytical = cfg.followers == "analytical"
-        self.physics = FormationPhysics(sc.formation, law if analytical else None,
-                                        self.follower_gain, cfg.substeps, self.real_law)
-        self.substeps = self.physics.substeps
-        self.commander = cfg.leaders == "agents" and cfg.leader_action == "maneuver"
-        self.shape_actions = self.commander and cfg.max_shape_rate > 0
-        self.obs_model = ObservationModel(
-            self.ch, cfg.task, commander=self.commander, shape_actions=self.shape_actions,
-            follower_info=None if analytical else self.real_law)
-        self.nominal = centred_shape(sc.formation)
+        self.physics = FormationPhysics(sc.formation, rc.follower_law if analytical else None,
+                                        rc.follower_gain, rc.substeps, rc.real_law)
         self.shape_residual = LeaderShapeResidual(self.ch, self.nominal)
         self.proximity = Proximity(self.n)
-        self.follower_errors = (FollowerErrors(self.ch) if self.real_law is None
-                                else self.real_law.follower_errors)
-
-        self.kinds: list[str] = []  # agent kinds in agent order, with their counts
-        self.counts: dict[str, int] = {}
-        if cfg.leaders == "agents":
-            kind = "commander" if self.commander else "leader"
-            self.kinds.append(kind)
-            self.counts[kind] = 1 if self.commander else self.m
-        if cfg.followers == "agents":
-            self.kinds.append("follower")
-            self.counts["follower"] = self.n_f
+        self.counts: dict[str, int] = dict(rc.counts)
+        self.action_sizes: dict[str, int] = dict(rc.action_sizes)
+        self._noise_masks = rc.noise_masks
         d = self.dim
-        self.action_sizes = {"leader": d, "follower": d,
-                             "commander": d + 2 + (self.m * d if self.shape_actions else 0)}
-        self._noise_masks = {kind: np.concatenate([np.full(s, name in MEASURED)
-                                                   for name, s in self.obs_model.layout(kind)])
-                             for kind in ("leader", "follower", "commander")}
-
         h = self.dt / self.substeps
         if cfg.task == "track":
             self.tasks = [self.task]
@@ -178,16 +116,10 @@ class FormationBatch:
             self.params = CommanderParams(self.ch, s0, beta0, h0, th0, cfg.scale_bounds, B)
 
     # ------------------------------------------------------------------ construction
-    def _default_safety_radius(self) -> float:
-        """1/4 of the nominal minimum distance; for ``track`` at most half the smallest
-        distance between two targets along the scenario maneuver (it may bring agents closer)."""
-        r = 0.25 * nominal_min_distance(self.scenario.formation)
-        if self.config.task == "track":
-            ts = np.arange(0.0, self.scenario.duration + 1e-12, self.dt)
-            p, _ = self.scenario.maneuver.targets(ts)
-            x = self.with_law_targets(self.ch.join([p]) if self.dim == 2 else p)
-            r = min(r, 0.5 * float(pairwise_distances(x).min()))
-        return r
+    @property
+    def kinds(self) -> list[str]:
+        """Agent kinds in agent order (``"leader"`` or ``"commander"``, then ``"follower"``)."""
+        return list(self.resolved.kinds)
 
     def _initial_params(self, b: int) -> tuple[np.ndarray, np.ndarray, float, float]:
         """Commander start values ``(s_L0 (m, d), beta0 (d,), h0, theta0)`` of formation b."""
@@ -202,9 +134,9 @@ class FormationBatch:
         return s, beta, man.h0, man.theta0
 
     def with_law_targets(self, p: np.ndarray) -> np.ndarray:
-        """World reference positions ``(..., n, d)`` with the followers' targets of the follower
-        law: unchanged for ff1/ff3 (eq. pro), ``X p_L*`` for a real-Laplacian law."""
-        return p if self.real_law is None else self.real_law.with_targets(p)
+        """World reference positions with the follower law's targets (see
+        :meth:`~cplx_marl.envs.spec.ResolvedConfig.with_law_targets`)."""
+        return self.resolved.with_law_targets(p)
 
     def reference_world(self, t: float) -> np.ndarray:
         """Formation 0's reference p*(t), world ``(n, d)``, followers by the follower law."""
@@ -213,10 +145,7 @@ class FormationBatch:
     @property
     def sensing_pairs(self) -> list[tuple[int, int]]:
         """``(i, j)``: follower i measures ``p_j - p_i`` under the follower law's graph."""
-        if self.real_law is not None:
-            return self.real_law.sensing_pairs
-        nb = self.ch.formations[0].neighbors
-        return [(self.m + g, int(j)) for g in range(self.n_f) for j in nb[g]]
+        return self.resolved.sensing_pairs
 
     @property
     def t(self) -> np.ndarray:
@@ -241,20 +170,23 @@ class FormationBatch:
         idx = np.arange(self.B) if idx is None else np.asarray(idx, dtype=np.intp)
         noise = self.config.initial_noise
         for k, b in enumerate(idx):
-            if seeds is not None and seeds[k] is not None:
-                self.rngs[b] = np.random.default_rng(seeds[k])
+            seed = None if seeds is None else check_seed(seeds[k])
+            if seed is not None:
+                self.rngs[b] = np.random.default_rng(seed)
             self.x[b] = self.tasks[b if self.missions is not None else 0].reset(self.rngs[b],
                                                                                  noise)
             if self.missions is not None:
                 self.missions.set(b, self.tasks[b].geometry)
+                self.reference.sync(b)
             if self.params is not None:
                 _, beta0, h0, th0 = self._initial_params(b)
                 self.params.reset(np.array([b]), beta0, h0, th0)
         self.v[idx] = 0.0
         self.steps[idx] = 0
         self._version += 1
+        self.resets += 1
         if self.missions is not None:
-            self.potential[idx] = self.missions.potential(self.x.mean(axis=1))[idx]
+            self.potential[idx] = self._mission_terms()[0][idx]
         return self.observe(idx)
 
     # ------------------------------------------------------------------ step
@@ -306,13 +238,35 @@ class FormationBatch:
         return v_beta, cfg.max_scale_rate * a[:, d], cfg.max_rotation_rate * a[:, d + 1], doff
 
     # ------------------------------------------------------------------ rewards
+    def centroids(self) -> np.ndarray:
+        """Centroids ``(B, d)`` of the formations (``x.mean(axis=1)``), once per state."""
+        if self._centroid_at[0] != self._version:
+            x, n = self.x, self.n
+            if n <= 64:  # the agent-by-agent sum add.reduce does, without its overhead
+                c = np.einsum("bnd->bd", x) / n
+            else:
+                c = x.mean(axis=1)
+            self._centroid_at = (self._version, c)
+        return self._centroid_at[1]
+
+    _centroid_at: tuple[int, Any] = (-1, None)
+
+    def _mission_terms(self) -> tuple[np.ndarray, np.ndarray]:
+        """passage: the potential ``(B,)`` and success ``(B,)`` of the state, once per state."""
+        if self._mission_at[0] != self._version:
+            self._mission_at = (self._version,
+                                self.missions.potential_and_success(self.centroids()))
+        return self._mission_at[1]
+
+    _mission_at: tuple[int, Any] = (-1, None)
+
     def diagnostics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """Minimum pairwise distance ``(B,)``, per-agent collision flags ``(B, n)``, success."""
         dmin, collide = self.proximity(self.x, self.safety_radius)
         success = None
         if self.missions is not None:
-            collide |= self.missions.obstacle_distance(self.x) < self.agent_radius
-            success = self.missions.success(self.x.mean(axis=1))
+            collide |= self.missions.obstacle_hits(self.x, self.agent_radius)
+            success = self._mission_terms()[1]
         return dmin, collide, success
 
     @property
@@ -337,16 +291,16 @@ class FormationBatch:
                 err["commander"] = ((err["leader"].sum(axis=1) + eF.sum(axis=1))
                                     / self.n)[:, None]
         else:
-            pot = self.missions.potential(self.x.mean(axis=1))
+            pot = self._mission_terms()[0]
             shared["reward_progress"] = w.progress * (pot - self.potential)[:, None]
             self.potential = pot
             shared["reward_formation"] = (-w.formation) * (
-                eF.mean(axis=1) + self.shape_residual(self.x))[:, None]
+                np.add.reduce(eF, axis=1) / eF.shape[1] + self.shape_residual(self.x))[:, None]
             shared["reward_success"] = np.where(success, w.success, 0.0)[:, None]
         rewards, terms = {}, {}
         for kind in self.kinds:
             count = self.counts[kind]
-            weighted = {k: np.repeat(v, count, axis=1) if count > 1 else v
+            weighted = {k: v.repeat(count, axis=1) if count > 1 else v
                         for k, v in shared.items()}
             if track:
                 weighted["reward_tracking"] = err[kind] * (-w.tracking)
@@ -419,10 +373,7 @@ class FormationBatch:
         idx = slice(None) if idx is None else idx
         k = self.steps[idx] * self.substeps
         if isinstance(self.reference, PassageReference):
-            ref = PassageReference(self.tasks[idx] if isinstance(idx, slice)
-                                   else [self.tasks[b] for b in np.atleast_1d(idx)],
-                                   self.ch, self.reference.h)
-            targets = ref.targets_world(np.atleast_1d(k))
+            targets = self.reference.targets_world(np.atleast_1d(k), idx)
         else:
             targets = self.reference.targets_world(k)
         targets = self.with_law_targets(targets)
@@ -432,3 +383,8 @@ class FormationBatch:
             missions = SimpleNamespace(start=M.start[idx], gap_center=M.gap_center[idx],
                                        goal=M.goal[idx], mission=M.mission[idx])
         return self.obs_model.states(self.x[idx], targets, self.v[idx], self.t[idx], missions)
+
+
+for _name in RESOLVED_ATTRIBUTES:
+    setattr(FormationBatch, _name, resolved_property(_name))
+del _name

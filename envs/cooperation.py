@@ -296,7 +296,7 @@ class CooperativeBatch(FormationBatch):
         self.k_nearest = int(coop.k_nearest)
         self.team_weight = coop.team_weight
         self.coop_layout = cooperation_layout(self.m, self.dim, self.k_nearest,
-                                              config.task == "passage")
+                                              self.config.task == "passage")
         self.coop_size = sum(s for _, s in self.coop_layout)
 
     # ------------------------------------------------------------ layouts

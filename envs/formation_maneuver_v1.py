@@ -42,13 +42,6 @@ from .formation_maneuver import FormationManeuverEnv
 
 __all__ = ["FormationManeuverV1Env", "env", "parallel_env", "raw_env"]
 
-#: Engine attributes mirrored on the env (as ``FormationManeuverEnv._build`` does).
-_MIRRORED = ("scenario", "ch", "dim", "n", "m", "n_f", "follower_law", "follower_gain", "dt",
-             "max_leader_speed", "max_follower_speed", "safety_radius", "agent_radius", "task",
-             "max_cycles", "physics", "commander", "shape_actions", "obs_model", "nominal",
-             "real_law")
-
-
 class FormationManeuverV1Env(FormationManeuverEnv):
     """The v1 ParallelEnv (module docstring); ``coop`` or the v1 keyword arguments."""
 
@@ -65,9 +58,7 @@ class FormationManeuverV1Env(FormationManeuverEnv):
 
     def _build(self) -> None:
         super()._build()
-        eng = self.engine = CooperativeBatch(self.config, 1, self.coop)
-        for name in _MIRRORED:
-            setattr(self, name, getattr(eng, name))
+        eng = self.engine = CooperativeBatch(self.resolved, 1, self.coop)
         for a in self.possible_agents:
             if a.startswith("leader_"):
                 self.observation_spaces[a] = spaces.Box(-np.inf, np.inf,

@@ -48,10 +48,17 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
-from .batched import FormationBatch, StepResult
-from .config import ConfigError, FormationManeuverConfig
-
-GROUPS = ("leader", "commander", "follower")
+from .batched import RESOLVED_ATTRIBUTES, FormationBatch, StepResult
+from .config import (
+    GROUP_ENV,
+    GROUP_KEYS,
+    GROUPS,
+    ConfigError,
+    FormationManeuverConfig,
+    check_num_formations,
+    check_seed,
+)
+from .formation_maneuver import ActionError, real_action
 
 #: ``infos="full"``: every sub-env's info holds its reward terms and the diagnostics each step;
 #: ``"episode"``: only the end-of-episode entries (cheaper at large B).
@@ -59,21 +66,18 @@ INFO_MODES = ("full", "episode")
 
 
 def group_config(group: str, **env_kwargs: Any) -> FormationManeuverConfig:
-    """The validated config for training ``group``; the group is made agents if unset."""
+    """The validated config for training ``group``; the group is made agents if unset.
+
+    The settings that define a group are those of :data:`~cplx_marl.envs.config.GROUP_ENV`
+    for the keys :data:`~cplx_marl.envs.config.GROUP_KEYS` (the other group's mode is free).
+    """
     if group not in GROUPS:
         raise ConfigError(f"group must be one of {', '.join(map(repr, GROUPS))}, got {group!r}")
     kw = dict(env_kwargs)
-    if group in ("leader", "commander"):
-        want = "velocity" if group == "leader" else "maneuver"
-        if kw.setdefault("leaders", "agents") != "agents":
-            raise ConfigError(f"group {group!r} needs leaders='agents', got "
-                              f"leaders={kw['leaders']!r}")
-        if kw.setdefault("leader_action", want) != want:
-            raise ConfigError(f"group {group!r} needs leader_action={want!r}, got "
-                              f"leader_action={kw['leader_action']!r}")
-    elif kw.setdefault("followers", "agents") != "agents":
-        raise ConfigError(f"group 'follower' needs followers='agents', got "
-                          f"followers={kw['followers']!r}")
+    for key in GROUP_KEYS[group]:
+        want = GROUP_ENV[group][key]
+        if kw.setdefault(key, want) != want:
+            raise ConfigError(f"group {group!r} needs {key}={want!r}, got {key}={kw[key]!r}")
     return FormationManeuverConfig.from_kwargs(**kw)
 
 
@@ -86,11 +90,12 @@ def _other_drivers(engine: FormationBatch, kinds: list[str],
     if not kinds:
         return []
     if policies is None:
-        from cplx_marl.baselines import make_baseline_policies
-
-        from .formation_maneuver import FormationManeuverEnv
-
-        policies = make_baseline_policies(FormationManeuverEnv(config=engine.config))
+        # The analytical baselines live a layer above the envs, so they are not a silent
+        # default here: the caller passes them (cplx_marl.training does for `train`).
+        names = ", ".join(f"{k}_*" for k in kinds)
+        raise ConfigError(f"other_policies: the {names} agents are agents in this config too; "
+                          "give their policies, or use cplx_marl.baselines.vector, whose "
+                          "vector envs default them to the analytical baselines")
     out = []
     for kind in kinds:
         names = ([f"{kind}_{i}" for i in range(engine.counts[kind])])
@@ -176,6 +181,7 @@ class FormationVecEnv(VecEnv):
     # ------------------------------------------------------------ seeding and reset
     def seed(self, seed: int | None = None) -> list[int | None]:
         """Seed formation b with ``seed + b`` at the next :meth:`reset`; per-sub-env seeds."""
+        seed = check_seed(seed)
         if seed is None:
             seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
         self._formation_seeds = [seed + b for b in range(self.engine.B)]
@@ -193,18 +199,27 @@ class FormationVecEnv(VecEnv):
 
     # ------------------------------------------------------------ step
     def step_async(self, actions: np.ndarray) -> None:
-        a = np.asarray(actions, dtype=float)
+        """Check and store the actions ``(num_envs, action_dim)``.
+
+        ``(num_envs,)`` is accepted when ``action_dim == 1`` (one entry per sub-env). Any other
+        shape is refused, even of the right size: a transposed ``(action_dim, num_envs)``
+        array would otherwise be read scrambled.
+        """
+        if not self._obs:
+            raise ActionError("FormationVecEnv: step() called before reset(): call reset() "
+                              "first")
+        a = real_action(actions, "FormationVecEnv: actions")
         want = (self.num_envs, *self.action_space.shape)
+        if a.shape == (self.num_envs,) and want[1:] == (1,):
+            a = a[:, None]
         if a.shape != want:
-            a = a.reshape(want) if a.size == np.prod(want) else a
-        if a.shape != want:
-            raise ValueError(f"FormationVecEnv: actions have shape {np.shape(actions)}, "
-                             f"expected {want}")
+            raise ActionError(f"FormationVecEnv: actions have shape {a.shape}, expected "
+                              f"{want} (num_envs, action_dim)")
         if not np.isfinite(a).all():
             row = int(np.argwhere(~np.isfinite(a))[0][0])
-            raise ValueError(f"FormationVecEnv: action of sub-env {row} (formation "
-                             f"{row // self.k}, {self.group}_{row % self.k}) is not finite: "
-                             f"{a[row].tolist()}")
+            raise ActionError(f"FormationVecEnv: action of sub-env {row} (formation "
+                              f"{row // self.k}, {self.group}_{row % self.k}) is not finite: "
+                              f"{a[row].tolist()}")
         self._actions = a
 
     def step_wait(self):
@@ -267,6 +282,10 @@ class FormationVecEnv(VecEnv):
         return [getattr(self.engine, attr_name)] * len(self._indices(indices))
 
     def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        if attr_name in RESOLVED_ATTRIBUTES:
+            raise ConfigError(f"set_attr: {attr_name!r} is resolved once when the env is built "
+                              "(cplx_marl.envs.spec.resolve); build a new env with that "
+                              "argument instead")
         setattr(self.engine, attr_name, value)
 
     def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs):
@@ -321,12 +340,15 @@ class LeaderGroupVectorEnv(gymnasium.vector.VectorEnv):
     metadata = {"autoreset_mode": gymnasium.vector.AutoresetMode.SAME_STEP,
                 "render_modes": []}
 
+    #: Seed of the first :meth:`reset` when that call gives none (``make_gym_vector_env``).
+    first_seed: int | None = None
+
     def __init__(self, config: FormationManeuverConfig, num_envs: int,
                  follower_policies: Mapping[str, Any] | None = None) -> None:
         if config.leaders != "agents":
             raise ConfigError("make_gym_vector_env: leaders must be 'agents' (the policy is "
                               f"the leader group), got leaders={config.leaders!r}")
-        self.engine = eng = FormationBatch(config, num_envs)
+        self.engine = eng = FormationBatch(config, check_num_formations(num_envs, "num_envs"))
         self.kind = eng.kinds[0]
         self.num_envs = eng.B
         self.drivers = _other_drivers(eng, [k for k in eng.kinds if k != self.kind],
@@ -349,20 +371,29 @@ class LeaderGroupVectorEnv(gymnasium.vector.VectorEnv):
 
     def reset(self, *, seed: int | list[int | None] | None = None,
               options: dict | None = None):
-        if isinstance(seed, int | np.integer):
-            seeds = [int(seed) + b for b in range(self.num_envs)]
-        elif seed is None:
+        """Reset all sub-envs, or those of ``options["reset_mask"]``.
+
+        The mask follows Gymnasium's ``SyncVectorEnv``: a bool array of shape ``(num_envs,)``
+        with at least one True. It is refused before the first full reset, since the
+        sub-envs outside the mask would have no episode to continue.
+        """
+        if seed is None and self.first_seed is not None and not self._obs:
+            seed = self.first_seed
+        if seed is None:
             seeds = None
-        else:
-            seeds = list(seed)
+        elif isinstance(seed, list | tuple | np.ndarray):
+            seeds = [check_seed(s, f"seed[{b}]") for b, s in enumerate(seed)]
             if len(seeds) != self.num_envs:
-                raise ValueError(f"reset: {len(seeds)} seeds for {self.num_envs} sub-envs")
+                raise ConfigError(f"reset: {len(seeds)} seeds for {self.num_envs} sub-envs")
+        else:
+            seeds = [check_seed(seed) + b for b in range(self.num_envs)]
         mask = (options or {}).get("reset_mask")
         if mask is None:
             self._obs = self.engine.reset(None, seeds)
             self._episodes = _Episodes(self.engine.B, 1)
+            self.first_seed = None
             return self._joint(self._obs), {}
-        idx = np.flatnonzero(np.asarray(mask, dtype=bool))  # Gymnasium's partial reset
+        idx = np.flatnonzero(self._check_mask(mask))  # Gymnasium's partial reset
         fresh = self.engine.reset(idx, None if seeds is None else [seeds[b] for b in idx])
         for kind in self._obs:
             self._obs[kind][idx] = fresh[kind]
@@ -370,15 +401,35 @@ class LeaderGroupVectorEnv(gymnasium.vector.VectorEnv):
             self._episodes.close(b)
         return self._joint(self._obs), {}
 
+    def _check_mask(self, mask: Any) -> np.ndarray:
+        if not self._obs:
+            raise ConfigError("reset_mask: given before the first reset(); call reset() "
+                              "without a reset_mask first (a partial reset needs every other "
+                              "sub-env to have an episode)")
+        m = np.asarray(mask)
+        if m.dtype != np.bool_:
+            raise ConfigError(f"reset_mask: must be a bool array, got dtype {m.dtype}")
+        if m.shape != (self.num_envs,):
+            raise ConfigError(f"reset_mask: must have shape ({self.num_envs},) (num_envs), "
+                              f"got {m.shape}")
+        if not m.any():
+            raise ConfigError("reset_mask: must contain at least one True (as Gymnasium's "
+                              "vector envs require)")
+        return m
+
     def step(self, actions):
         eng = self.engine
-        a = np.asarray(actions, dtype=float)
+        if not self._obs:
+            raise ActionError("LeaderGroupVectorEnv: step() called before reset(): call "
+                              "reset() first")
+        a = real_action(actions, "LeaderGroupVectorEnv: actions")
         if a.shape != self.action_space.shape:
-            raise ValueError(f"LeaderGroupVectorEnv: actions have shape {a.shape}, expected "
-                             f"{self.action_space.shape}")
+            raise ActionError(f"LeaderGroupVectorEnv: actions have shape {a.shape}, expected "
+                              f"{self.action_space.shape}")
         if not np.isfinite(a).all():
             row = int(np.argwhere(~np.isfinite(a))[0][0])
-            raise ValueError(f"LeaderGroupVectorEnv: action of sub-env {row} is not finite")
+            raise ActionError(f"LeaderGroupVectorEnv: action of sub-env {row} is not finite: "
+                              f"{a[row].tolist()}")
         acts = _drive(eng, self._obs, self.drivers)
         acts[self.kind] = a.reshape(eng.B, eng.counts[self.kind], -1)
         res = eng.step(acts)
@@ -414,19 +465,13 @@ def make_gym_vector_env(num_envs: int, seed: int | None = None,
     """A Gymnasium ``VectorEnv`` of ``num_envs`` formations for a joint leader policy.
 
     ``seed`` is applied at the first ``reset()`` if that call gives none (formation b gets
-    ``seed + b``); follower agents, if any, are driven by ``follower_policies`` or the
-    analytical baselines.
+    ``seed + b``); follower agents, if any, are driven by ``follower_policies``
+    (:func:`cplx_marl.baselines.vector.make_gym_vector_env` defaults them to the analytical
+    baselines).
     """
     env = LeaderGroupVectorEnv(FormationManeuverConfig.from_kwargs(**env_kwargs), num_envs,
                                follower_policies)
-    if seed is not None:
-        first_reset = env.reset
-
-        def reset(*, seed: int | list | None = seed, options: dict | None = None):
-            env.reset = first_reset  # later resets are the env's own
-            return first_reset(seed=seed, options=options)
-
-        env.reset = reset
+    env.first_seed = seed  # state, not a patched reset: the env pickles and copies
     return env
 
 

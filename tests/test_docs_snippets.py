@@ -51,7 +51,7 @@ def _snippets() -> list[tuple[str, str, str]]:
     out = []
     for doc in DOCS:
         text = doc.read_text(encoding="utf-8")
-        for i, m in enumerate(BLOCK.finditer(text)):
+        for m in BLOCK.finditer(text):
             line = text[: m.start("code")].count("\n")
             mark = (m.group("mark") or "").strip()
             code = m.group("code")

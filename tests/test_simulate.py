@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from cplx_marl import FollowerController, FormationError, load_scenario, simulate
-from cplx_marl.studies import plotting
 from cplx_marl import dynamics as dyn
 from cplx_marl.simulate import EXPLICIT_STABILITY, step_channel, time_grid
+from cplx_marl.studies import plotting
 
 SUMMARY_KEYS = {
     "final_leader_error",

@@ -11,9 +11,10 @@ pytest.importorskip("stable_baselines3")
 import torch  # noqa: E402
 
 from cplx_marl.baselines import make_baseline_policies  # noqa: E402
+from cplx_marl.baselines.vector import make_gym_vector_env, make_sb3_vec_env  # noqa: E402
 from cplx_marl.envs import formation_maneuver_v0 as fm  # noqa: E402
+from cplx_marl.envs import vector as env_vector  # noqa: E402
 from cplx_marl.envs.config import ConfigError  # noqa: E402
-from cplx_marl.envs.vector import make_gym_vector_env, make_sb3_vec_env  # noqa: E402
 from cplx_marl.envs.wrappers import LeaderGroupEnv  # noqa: E402
 
 torch.set_num_threads(1)
@@ -120,11 +121,13 @@ def test_ppo_trains_with_a_seed_and_logs_monitor_episodes():
     np.testing.assert_array_equal(runs[0], runs[1])  # SB3's seed() reached the formations
 
 
-def test_other_policies_default_to_baselines_and_must_cover_agents():
+def test_other_policies_are_required_and_must_cover_agents():
+    """The envs layer does not import the baselines: there the other group's policies are
+    given; cplx_marl.baselines.vector defaults them to the baselines."""
     kw = dict(followers="agents", follower_law="ff1", max_cycles=5)
     env = fm.parallel_env(**kw)
-    explicit = make_sb3_vec_env("leader", 2, seed=0, other_policies=make_baseline_policies(env),
-                                **kw)
+    explicit = env_vector.make_sb3_vec_env("leader", 2, seed=0,
+                                           other_policies=make_baseline_policies(env), **kw)
     default = make_sb3_vec_env("leader", 2, seed=0, **kw)
     a, b = explicit.reset(), default.reset()
     for _ in range(3):
@@ -132,6 +135,8 @@ def test_other_policies_default_to_baselines_and_must_cover_agents():
         a, *_ = explicit.step(act)
         b, *_ = default.step(act)
     np.testing.assert_allclose(a, b, atol=1e-12)
+    with pytest.raises(ConfigError, match="other_policies: the follower_"):
+        env_vector.make_sb3_vec_env("leader", 2, seed=0, **kw)
     with pytest.raises(ConfigError, match="other_policies needs a policy for follower_0"):
         make_sb3_vec_env("leader", 2, other_policies={}, **kw)
 

@@ -61,7 +61,9 @@ def make_vec_env(cfg: TrainConfig, num_envs: int, seed: int,
         from .mappo import make_v1_vec_env
 
         return make_v1_vec_env(cfg.group, num_envs, seed=seed, infos="episode", **kw)
-    from cplx_marl.envs.vector import make_sb3_vec_env
+    # agents of the other group (e.g. scripted leaders beside learned followers) run the
+    # analytical baselines while this group trains
+    from cplx_marl.baselines.vector import make_sb3_vec_env
 
     return make_sb3_vec_env(cfg.group, num_envs, seed=seed, infos="episode", **kw)
 
