@@ -361,8 +361,11 @@ class CooperativeBatch(FormationBatch):
     def critic_state(self, idx=None) -> np.ndarray:
         """Global states ``(len(idx), size)`` for a centralised critic: every agent's position
         and velocity, the time and the mission -- the blocks of ``state()`` except the scripted
-        plan's ``reference_targets`` (the learned leaders do not follow that plan, and it costs
-        a per-formation evaluation today; ``state()`` is 15x slower than a step at B = 32)."""
+        plan's ``reference_targets`` (the learned leaders do not follow that plan). When this
+        was written ``state()`` cost 12 ms per call at B = 32 (15x a step); with the vectorised
+        passage reference it costs about 0.26 ms against 0.03 ms for this (measured on the
+        shared 2 cores), so feeding the full ``state()`` to the critic is now affordable; the
+        shipped model was trained on this layout."""
         sl = slice(None) if idx is None else idx
         x, v, t = self.x[sl], self.v[sl], self.t[sl]
         B = x.shape[0]
