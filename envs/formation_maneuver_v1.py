@@ -58,9 +58,7 @@ class FormationManeuverV1Env(FormationManeuverEnv):
 
     def _build(self) -> None:
         super()._build()
-        eng = self.engine = CooperativeBatch(self.config, 1, self.coop)
-        # the settings are the v0 env's resolved properties; they read the new engine's
-        self.resolved = eng.resolved
+        eng = self.engine = CooperativeBatch(self.resolved, 1, self.coop)
         for a in self.possible_agents:
             if a.startswith("leader_"):
                 self.observation_spaces[a] = spaces.Box(-np.inf, np.inf,

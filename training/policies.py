@@ -132,6 +132,7 @@ class LoadedRun:
         if self.config.algo == "mappo":
             from .mappo import MAPPOActor, MAPPOMember
 
+            check_mappo_env(self, env, group)
             actor = MAPPOActor(self.policy.model, self.policy.normalize)
             return {a: MAPPOMember(actor, i) for i, a in enumerate(group)}
         check_model_env(self, env)
@@ -140,6 +141,27 @@ class LoadedRun:
             return {a: JointMember(self.policy, tap, group, sizes, i)
                     for i, a in enumerate(group)}
         return dict.fromkeys(group, self.policy)
+
+
+def check_mappo_env(run, env, group: list[str]) -> None:
+    """:class:`~cplx_marl.training.policies.ModelEnvMismatchError` unless every agent of
+    ``group`` has the local observation and action shapes ``run``'s MAPPO actor takes."""
+    pol = run.policy.model.policy
+    env = env.unwrapped
+    if len(group) != pol.n_agents:
+        raise ModelEnvMismatchError(
+            f"{run.path}: the MAPPO model was trained on {pol.n_agents} {run.config.group} "
+            f"agents, this env has {len(group)}")
+    want_act = tuple(run.policy.model.action_space.shape)
+    for a in group:
+        obs, act = env.observation_space(a).shape, env.action_space(a).shape
+        if obs != (pol.local_dim,) or tuple(act) != want_act:
+            raise ModelEnvMismatchError(
+                f"{run.path}: the MAPPO actor takes local observations of shape "
+                f"({pol.local_dim},) and gives actions of shape {want_act}, but this env's "
+                f"{a} has observations of shape {obs} and actions of shape {act}; likely "
+                "cause: formation_maneuver_v0 instead of v1 (or other v1 arguments), or "
+                "another formation")
 
 
 def _space_shape(space) -> tuple[int, ...] | None:
