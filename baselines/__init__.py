@@ -21,7 +21,17 @@ from .followers import (
 )
 from .leaders import LeaderTrackingPolicy, PassageLeaderPolicy
 
-__all__ = ["BarycentricFollowerPolicy", "BaselinePolicy", "CommanderPolicy", "EpisodeResult",
-           "FollowerFF1Policy", "FollowerFF3Policy", "LeaderTrackingPolicy",
-           "PassageLeaderPolicy", "StressFollowerPolicy", "evaluate", "make_baseline_policies",
-           "run_episode"]
+__all__ = [
+    "BarycentricFollowerPolicy",
+    "BaselinePolicy",
+    "CommanderPolicy",
+    "EpisodeResult",
+    "FollowerFF1Policy",
+    "FollowerFF3Policy",
+    "LeaderTrackingPolicy",
+    "PassageLeaderPolicy",
+    "StressFollowerPolicy",
+    "evaluate",
+    "make_baseline_policies",
+    "run_episode",
+]

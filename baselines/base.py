@@ -35,8 +35,11 @@ class BaselinePolicy:
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
-        if cls.act is BaselinePolicy.act and cls.act_batch is BaselinePolicy.act_batch \
-                and not cls.__name__.startswith("_"):
+        if (
+            cls.act is BaselinePolicy.act
+            and cls.act_batch is BaselinePolicy.act_batch
+            and not cls.__name__.startswith("_")
+        ):
             raise TypeError(f"{cls.__name__} must implement act() or act_batch()")
 
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -47,8 +50,13 @@ class BaselinePolicy:
         """World velocities ``(b, d)`` for observations ``(b, k)`` (default: row by row)."""
         return np.stack([self.act(o) for o in obs])
 
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, None]:
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, None]:
         """``(action, None)`` like ``stable_baselines3`` ``BaseAlgorithm.predict``.
 
         Accepts one observation ``(k,)`` or a batch ``(b, k)`` (one vectorised call where the
@@ -56,10 +64,15 @@ class BaselinePolicy:
         """
         obs = np.asarray(observation, dtype=float)
         if obs.ndim not in (1, 2) or not np.all(np.isfinite(obs)):
-            bad = "" if obs.ndim != 2 or np.all(np.isfinite(obs)) else (
-                f" (row {int(np.argwhere(~np.isfinite(obs))[0][0])} is not finite)")
-            raise ValueError(f"{type(self).__name__}.predict needs a finite 1-D observation "
-                             f"or a (b, k) batch, got shape {obs.shape}{bad}")
+            bad = (
+                ""
+                if obs.ndim != 2 or np.all(np.isfinite(obs))
+                else (f" (row {int(np.argwhere(~np.isfinite(obs))[0][0])} is not finite)")
+            )
+            raise ValueError(
+                f"{type(self).__name__}.predict needs a finite 1-D observation "
+                f"or a (b, k) batch, got shape {obs.shape}{bad}"
+            )
         v = self.act(obs) if obs.ndim == 1 else self.act_batch(obs)
         action = np.clip(v / self.max_speed, -1.0, 1.0)
         return action.astype(np.float32), None

@@ -44,8 +44,15 @@ class CommanderPolicy:
         k, in 1/s.
     """
 
-    def __init__(self, ch: Channels, layout, max_rates: tuple[float, float, float],
-                 n_shape: int = 0, planner=None, gain: float = 2.0) -> None:
+    def __init__(
+        self,
+        ch: Channels,
+        layout,
+        max_rates: tuple[float, float, float],
+        n_shape: int = 0,
+        planner=None,
+        gain: float = 2.0,
+    ) -> None:
         self.ch, self.b = ch, blocks(layout)
         self.v_max, self.r_h, self.r_th = (float(x) for x in max_rates)
         self.n_shape, self.planner, self.k = int(n_shape), planner, float(gain)
@@ -59,10 +66,15 @@ class CommanderPolicy:
         cs = obs[:, b["cos_sin_theta"]]
         theta = np.arctan2(cs[:, 1], cs[:, 0])
         t = obs[:, b["time"]][:, 0]
-        mission = np.concatenate([beta + obs[:, b["to_start"]],
-                                  beta + obs[:, b["to_gap_center"]],
-                                  beta + obs[:, b["to_goal"]],
-                                  obs[:, b["gap_width_thickness_goal_radius"]]], axis=1)
+        mission = np.concatenate(
+            [
+                beta + obs[:, b["to_start"]],
+                beta + obs[:, b["to_gap_center"]],
+                beta + obs[:, b["to_goal"]],
+                obs[:, b["gap_width_thickness_goal_radius"]],
+            ],
+            axis=1,
+        )
         p = self.cache.plans(mission).parameters(np.asarray(t, dtype=float))
         if d == 2:
             (br, dbr) = p["beta"]
@@ -76,10 +88,15 @@ class CommanderPolicy:
         (h, dh), (theta_r, dth_r) = p["h"], p["theta"]
         dlog = np.log(h) - log_h
         dth = (theta_r - theta + math.pi) % (2 * math.pi) - math.pi
-        action = np.concatenate([(dbeta_r + k * (beta_r - beta)) / self.v_max,
-                                 ((dh / h + k * dlog) / self.r_h)[:, None],
-                                 ((dth_r + k * dth) / self.r_th)[:, None],
-                                 np.zeros((obs.shape[0], self.n_shape))], axis=1)
+        action = np.concatenate(
+            [
+                (dbeta_r + k * (beta_r - beta)) / self.v_max,
+                ((dh / h + k * dlog) / self.r_h)[:, None],
+                ((dth_r + k * dth) / self.r_th)[:, None],
+                np.zeros((obs.shape[0], self.n_shape)),
+            ],
+            axis=1,
+        )
         return np.clip(action, -1.0, 1.0).astype(np.float32)
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
@@ -89,8 +106,7 @@ class CommanderPolicy:
         ``passage`` each row has its plan (rebuilt when its observed mission changes).
         """
         obs = np.asarray(observation, dtype=float)
-        batch = self._track_batch if "reference_beta_minus_beta" in self.b else \
-            self._passage_batch
+        batch = self._track_batch if "reference_beta_minus_beta" in self.b else self._passage_batch
         if obs.ndim == 2:
             return batch(obs), None
         return batch(obs[None])[0], None
@@ -100,11 +116,15 @@ class CommanderPolicy:
         b, k = self.b, self.k
 
         def rate(name: str, err: str, scale: float) -> np.ndarray:
-            return (obs[:, b[f"reference_{name}_rate"]] + k * obs[:, b[f"reference_{err}"]]) \
-                / scale
+            return (obs[:, b[f"reference_{name}_rate"]] + k * obs[:, b[f"reference_{err}"]]) / scale
 
-        out = np.concatenate([rate("beta", "beta_minus_beta", self.v_max),
-                              rate("log_scale", "log_scale_ratio", self.r_h),
-                              rate("theta", "theta_minus_theta", self.r_th),
-                              np.zeros((obs.shape[0], self.n_shape))], axis=1)
+        out = np.concatenate(
+            [
+                rate("beta", "beta_minus_beta", self.v_max),
+                rate("log_scale", "log_scale_ratio", self.r_h),
+                rate("theta", "theta_minus_theta", self.r_th),
+                np.zeros((obs.shape[0], self.n_shape)),
+            ],
+            axis=1,
+        )
         return np.clip(out, -1.0, 1.0).astype(np.float32)

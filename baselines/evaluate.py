@@ -20,8 +20,9 @@ from .followers import (
 from .leaders import LeaderTrackingPolicy, PassageLeaderPolicy, PlanCache
 
 
-def make_baseline_policies(env, *, follower_law: str | None = None, exact: bool = True,
-                           boundary_layer: float = 0.0) -> dict[str, object]:
+def make_baseline_policies(
+    env, *, follower_law: str | None = None, exact: bool = True, boundary_layer: float = 0.0
+) -> dict[str, object]:
     """One analytical policy per agent of a ``formation_maneuver_v0`` configuration.
 
     ``env`` is a ParallelEnv (possibly wrapped), a batched engine, or the
@@ -42,30 +43,44 @@ def make_baseline_policies(env, *, follower_law: str | None = None, exact: bool 
     om, ch, cfg = rc.obs_model, rc.ch, rc.config
     out: dict[str, object] = {}
     shared = PlanCache(rc.task) if cfg.task == "passage" else None
-    if rc.follower_agents and (rc.real_law is not None or law in REAL_LAPLACIAN_LAWS) \
-            and law != rc.follower_law:
+    if (
+        rc.follower_agents
+        and (rc.real_law is not None or law in REAL_LAPLACIAN_LAWS)
+        and law != rc.follower_law
+    ):
         raise ValueError(
             f"make_baseline_policies: follower_law={law!r} in an env with follower_law="
             f"{rc.follower_law!r}: a follower observes only what its env's law uses, so a "
-            f"{law!r} policy needs an env built with follower_law={law!r}")
+            f"{law!r} policy needs an env built with follower_law={law!r}"
+        )
     group: dict[str, object] = {}  # the shared stateless policy of each kind
     for a in rc.possible_agents:
         kind, _, idx = a.partition("_")
         if kind == "leader":
             if cfg.task == "track":
                 if kind not in group:
-                    group[kind] = LeaderTrackingPolicy(ch, om.layout("leader"),
-                                                       rc.max_leader_speed, rc.dt, exact)
+                    group[kind] = LeaderTrackingPolicy(
+                        ch, om.layout("leader"), rc.max_leader_speed, rc.dt, exact
+                    )
                 out[a] = group[kind]
             else:
-                out[a] = PassageLeaderPolicy(rc.task, int(idx), om.layout("leader"),
-                                             rc.max_leader_speed, rc.dt, exact, shared)
+                out[a] = PassageLeaderPolicy(
+                    rc.task,
+                    int(idx),
+                    om.layout("leader"),
+                    rc.max_leader_speed,
+                    rc.dt,
+                    exact,
+                    shared,
+                )
         elif kind == "commander":
             out[a] = CommanderPolicy(
-                ch, om.layout("commander"),
+                ch,
+                om.layout("commander"),
                 (rc.max_leader_speed, cfg.max_scale_rate, cfg.max_rotation_rate),
                 n_shape=rc.action_sizes["commander"] - ch.dim - 2,
-                planner=rc.task if cfg.task == "passage" else None)
+                planner=rc.task if cfg.task == "passage" else None,
+            )
         else:
             if kind not in group:
                 group[kind] = _follower_policy(rc, law, boundary_layer)
@@ -82,8 +97,9 @@ def resolved_config(env) -> ResolvedConfig:
         rc = getattr(obj, "resolved", None)
         if isinstance(rc, ResolvedConfig):
             return rc
-    raise TypeError(f"expected a formation_maneuver_v0 env, engine or ResolvedConfig, got "
-                    f"{type(env).__name__}")
+    raise TypeError(
+        f"expected a formation_maneuver_v0 env, engine or ResolvedConfig, got {type(env).__name__}"
+    )
 
 
 def complex_gain(rc: ResolvedConfig, law: str) -> float:
@@ -98,15 +114,20 @@ def _follower_policy(rc: ResolvedConfig, law: str, boundary_layer: float):
     om, ch = rc.obs_model, rc.ch
     if law in REAL_LAPLACIAN_LAWS:
         cls = BarycentricFollowerPolicy if law.startswith("barycentric") else StressFollowerPolicy
-        return cls(om.layout("follower"), rc.max_follower_speed, rc.follower_gain, rc.dt,
-                   feedforward=rc.real_law.feedforward)
+        return cls(
+            om.layout("follower"),
+            rc.max_follower_speed,
+            rc.follower_gain,
+            rc.dt,
+            feedforward=rc.real_law.feedforward,
+        )
     args = (ch, om.layout("follower"), rc.max_follower_speed, om.max_readers)
     L = om.follower_scale  # the general layout's length unit (1 for the default layout)
     if law == "ff1":
-        return FollowerFF1Policy(*args, alpha_1=complex_gain(rc, "ff1"), dt=rc.dt,
-                                 length_scale=L)
-    return FollowerFF3Policy(*args, alpha_2=complex_gain(rc, "ff3"),
-                             boundary_layer=boundary_layer, length_scale=L)
+        return FollowerFF1Policy(*args, alpha_1=complex_gain(rc, "ff1"), dt=rc.dt, length_scale=L)
+    return FollowerFF3Policy(
+        *args, alpha_2=complex_gain(rc, "ff3"), boundary_layer=boundary_layer, length_scale=L
+    )
 
 
 @dataclass
@@ -121,8 +142,9 @@ class EpisodeResult:
     positions: np.ndarray = field(repr=False)
 
 
-def run_episode(env, policies: Mapping[str, object], seed: int | None = None,
-                record: bool = False) -> EpisodeResult:
+def run_episode(
+    env, policies: Mapping[str, object], seed: int | None = None, record: bool = False
+) -> EpisodeResult:
     """Run one episode of a ParallelEnv with ``policies[agent].predict(obs)``."""
     obs, infos = env.reset(seed=seed)
     base = env.unwrapped
@@ -143,11 +165,13 @@ def run_episode(env, policies: Mapping[str, object], seed: int | None = None,
         dmin = min(dmin, info["min_pairwise_distance"])
         if record:
             traj.append(base.x.copy())
-    return EpisodeResult(returns, steps, success, collision, float(dmin),
-                         np.array(traj) if record else np.empty(0))
+    return EpisodeResult(
+        returns, steps, success, collision, float(dmin), np.array(traj) if record else np.empty(0)
+    )
 
 
-def evaluate(env, policies: Mapping[str, object], episodes: int, seed: int = 0
-             ) -> list[EpisodeResult]:
+def evaluate(
+    env, policies: Mapping[str, object], episodes: int, seed: int = 0
+) -> list[EpisodeResult]:
     """``episodes`` seeded episodes (seeds ``seed, seed + 1, ...``)."""
     return [run_episode(env, policies, seed=seed + k) for k in range(episodes)]

@@ -50,8 +50,9 @@ from .base import BaselinePolicy, blocks
 
 
 class _FollowerPolicy(BaselinePolicy):
-    def __init__(self, ch: Channels, layout, max_speed: float, max_readers: int,
-                 length_scale: float = 1.0) -> None:
+    def __init__(
+        self, ch: Channels, layout, max_speed: float, max_readers: int, length_scale: float = 1.0
+    ) -> None:
         self.ch, self.max_speed, self.R = ch, float(max_speed), int(max_readers)
         self.b = blocks(layout)
         #: Length unit of the observation (the general layout's nominal size R, else 1):
@@ -75,15 +76,34 @@ class _FollowerPolicy(BaselinePolicy):
             msgs.append(msg[..., 2])
         mask = obs[:, b["message_mask"]]
         L = self.L
-        return [(L * dj[c], L * dk[c], weights[c][0] / L, weights[c][1] / L, L * vj[c],
-                 L * vk[c], msgs[c] / L, mask) for c in range(len(ch.formations))]
+        return [
+            (
+                L * dj[c],
+                L * dk[c],
+                weights[c][0] / L,
+                weights[c][1] / L,
+                L * vj[c],
+                L * vk[c],
+                msgs[c] / L,
+                mask,
+            )
+            for c in range(len(ch.formations))
+        ]
 
 
 class FollowerFF1Policy(_FollowerPolicy):
     """Eq. (ff1) per follower agent, with the exact-discretisation gain (module docstring)."""
 
-    def __init__(self, ch: Channels, layout, max_speed: float, max_readers: int,
-                 alpha_1: float, dt: float, length_scale: float = 1.0) -> None:
+    def __init__(
+        self,
+        ch: Channels,
+        layout,
+        max_speed: float,
+        max_readers: int,
+        alpha_1: float,
+        dt: float,
+        length_scale: float = 1.0,
+    ) -> None:
         super().__init__(ch, layout, max_speed, max_readers, length_scale)
         if not alpha_1 > 0:
             raise ValueError(f"alpha_1 of eq. (ff1) must be > 0, got {alpha_1}")
@@ -100,8 +120,16 @@ class FollowerFF1Policy(_FollowerPolicy):
 class FollowerFF3Policy(_FollowerPolicy):
     """Eq. (ff3) per follower agent from relative positions and received messages."""
 
-    def __init__(self, ch: Channels, layout, max_speed: float, max_readers: int,
-                 alpha_2: float, boundary_layer: float = 0.0, length_scale: float = 1.0) -> None:
+    def __init__(
+        self,
+        ch: Channels,
+        layout,
+        max_speed: float,
+        max_readers: int,
+        alpha_2: float,
+        boundary_layer: float = 0.0,
+        length_scale: float = 1.0,
+    ) -> None:
         super().__init__(ch, layout, max_speed, max_readers, length_scale)
         if not alpha_2 >= 0:
             raise ValueError(f"alpha_2 of eq. (ff3) must be >= 0, got {alpha_2}")
@@ -136,17 +164,18 @@ class _RealLaplacianFollowerPolicy(BaselinePolicy):
 
     family = ""
 
-    def __init__(self, layout, max_speed: float, gain: float, dt: float,
-                 feedforward: bool) -> None:
+    def __init__(self, layout, max_speed: float, gain: float, dt: float, feedforward: bool) -> None:
         self.b = b = blocks(layout)
         need = {"neighbors_minus_self", "neighbor_weights", "neighbor_mask"}
         if feedforward:
             need.add("neighbor_velocities")
         missing = sorted(need - set(b))
         if missing:
-            raise ValueError(f"{type(self).__name__}: the follower observation has no "
-                             f"{', '.join(missing)} block: build the env with follower_law="
-                             f"{self.family + ('_ff' if feedforward else '')!r}")
+            raise ValueError(
+                f"{type(self).__name__}: the follower observation has no "
+                f"{', '.join(missing)} block: build the env with follower_law="
+                f"{self.family + ('_ff' if feedforward else '')!r}"
+            )
         if not (math.isfinite(gain) and gain > 0):
             raise ValueError(f"{type(self).__name__}: gain k must be finite and > 0, got {gain}")
         self.K = b["neighbor_weights"].stop - b["neighbor_weights"].start

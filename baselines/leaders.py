@@ -30,13 +30,24 @@ from cplx_marl.envs.tasks import PassageGeometry, PassageTask
 from .base import BaselinePolicy, blocks
 
 
-def _vi2_velocity(ch: Channels, p: np.ndarray, target: np.ndarray, dtarget: np.ndarray,
-                  target_next: np.ndarray | None, dt: float, exact: bool) -> np.ndarray:
+def _vi2_velocity(
+    ch: Channels,
+    p: np.ndarray,
+    target: np.ndarray,
+    dtarget: np.ndarray,
+    target_next: np.ndarray | None,
+    dt: float,
+    exact: bool,
+) -> np.ndarray:
     """World velocity of one leader (``(d,)`` arrays) under eq. (vi2), per channel."""
     parts = []
-    for c_p, c_t, c_dt, c_tn in zip(ch.split(p), ch.split(target), ch.split(dtarget),
-                                    ch.split(target if target_next is None else target_next),
-                                    strict=True):
+    for c_p, c_t, c_dt, c_tn in zip(
+        ch.split(p),
+        ch.split(target),
+        ch.split(dtarget),
+        ch.split(target if target_next is None else target_next),
+        strict=True,
+    ):
         if exact:
             nxt = c_t + dt * c_dt if target_next is None else c_tn
             parts.append((leader_exact_step(c_p, c_t, nxt, dt) - c_p) / dt)
@@ -61,8 +72,9 @@ class LeaderTrackingPolicy(BaselinePolicy):
         instantaneous law.
     """
 
-    def __init__(self, ch: Channels, layout, max_speed: float, dt: float,
-                 exact: bool = True) -> None:
+    def __init__(
+        self, ch: Channels, layout, max_speed: float, dt: float, exact: bool = True
+    ) -> None:
         self.ch, self.max_speed, self.dt, self.exact = ch, float(max_speed), float(dt), exact
         self.b = blocks(layout)
 
@@ -86,8 +98,16 @@ class PassageLeaderPolicy(BaselinePolicy):
     row r's action equals what :meth:`act` gives formation r's leader.
     """
 
-    def __init__(self, planner: PassageTask, index: int, layout, max_speed: float,
-                 dt: float, exact: bool = True, shared: PlanCache | None = None) -> None:
+    def __init__(
+        self,
+        planner: PassageTask,
+        index: int,
+        layout,
+        max_speed: float,
+        dt: float,
+        exact: bool = True,
+        shared: PlanCache | None = None,
+    ) -> None:
         self.index = int(index)
         self.ch = planner.ch
         self.max_speed, self.dt, self.exact = float(max_speed), float(dt), exact
@@ -97,28 +117,44 @@ class PassageLeaderPolicy(BaselinePolicy):
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         b = self.b
         p = obs[:, b["position"]]
-        mission = np.concatenate([p + obs[:, b["to_start"]], p + obs[:, b["to_gap_center"]],
-                                  p + obs[:, b["to_goal"]],
-                                  obs[:, b["gap_width_thickness_goal_radius"]]], axis=1)
+        mission = np.concatenate(
+            [
+                p + obs[:, b["to_start"]],
+                p + obs[:, b["to_gap_center"]],
+                p + obs[:, b["to_goal"]],
+                obs[:, b["gap_width_thickness_goal_radius"]],
+            ],
+            axis=1,
+        )
         t = obs[:, b["time"]][:, 0]
         i = self.index
-        (tgt, dtgt), (tgt_n, _) = (self.cache.leader_targets_batch(mission, t),
-                                   self.cache.leader_targets_batch(mission, t + self.dt))
-        return _vi2_velocity(self.ch, p, tgt[:, i], dtgt[:, i], tgt_n[:, i], self.dt,
-                             self.exact)
+        (tgt, dtgt), (tgt_n, _) = (
+            self.cache.leader_targets_batch(mission, t),
+            self.cache.leader_targets_batch(mission, t + self.dt),
+        )
+        return _vi2_velocity(self.ch, p, tgt[:, i], dtgt[:, i], tgt_n[:, i], self.dt, self.exact)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         b = self.b
         p = obs[b["position"]]
-        mission = np.concatenate([p + obs[b["to_start"]], p + obs[b["to_gap_center"]],
-                                  p + obs[b["to_goal"]], obs[b["gap_width_thickness_goal_radius"]]])
+        mission = np.concatenate(
+            [
+                p + obs[b["to_start"]],
+                p + obs[b["to_gap_center"]],
+                p + obs[b["to_goal"]],
+                obs[b["gap_width_thickness_goal_radius"]],
+            ]
+        )
         t = float(obs[self.b["time"]][0])
         i = self.index
-        (tgt, dtgt), (tgt_n, _) = (self.cache.leader_targets(mission, t),
-                                   self.cache.leader_targets(mission, t + self.dt))
+        (tgt, dtgt), (tgt_n, _) = (
+            self.cache.leader_targets(mission, t),
+            self.cache.leader_targets(mission, t + self.dt),
+        )
         p = obs[self.b["position"]][None]
-        return _vi2_velocity(self.ch, p, tgt[i][None], dtgt[i][None], tgt_n[i][None],
-                             self.dt, self.exact)[0]
+        return _vi2_velocity(
+            self.ch, p, tgt[i][None], dtgt[i][None], tgt_n[i][None], self.dt, self.exact
+        )[0]
 
 
 class PlanCache:
@@ -141,15 +177,23 @@ class PlanCache:
 
     def _plan(self, mission: np.ndarray):
         d = self.ch.dim
-        start, gap, goal = mission[:d], mission[d:2 * d], mission[2 * d:3 * d]
-        width, thick, radius = mission[3 * d:]
-        geo = PassageGeometry(start.astype(float), float(gap[1]), float(width),
-                              float(gap[0] - 0.5 * thick), float(thick), 0.0,
-                              goal.astype(float), float(radius))
+        start, gap, goal = mission[:d], mission[d : 2 * d], mission[2 * d : 3 * d]
+        width, thick, radius = mission[3 * d :]
+        geo = PassageGeometry(
+            start.astype(float),
+            float(gap[1]),
+            float(width),
+            float(gap[0] - 0.5 * thick),
+            float(thick),
+            0.0,
+            goal.astype(float),
+            float(radius),
+        )
         return self.planner.plan(geo)
 
-    def leader_targets_batch(self, missions: np.ndarray, t: np.ndarray
-                             ) -> tuple[np.ndarray, np.ndarray]:
+    def leader_targets_batch(
+        self, missions: np.ndarray, t: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """World leader targets and velocities ``(b, m, d)`` of rows with missions ``(b, .)``
         at their times ``t`` ``(b,)``; row r's plan is rebuilt when its mission changes."""
         stack = self.plans(missions)
@@ -167,13 +211,13 @@ class PlanCache:
         rebuilt when its mission changes)."""
         keys = np.round(missions, 3)
         new = self._keys is None or self._keys.shape != keys.shape
-        changed = (np.arange(len(keys)) if new
-                   else np.flatnonzero((keys != self._keys).any(axis=1)))
+        changed = np.arange(len(keys)) if new else np.flatnonzero((keys != self._keys).any(axis=1))
         if changed.size:
             # rows that now show the same mission share the plan of the first of them, as
             # consecutive rows would share :meth:`leader_targets`' plan
-            _, first, inverse = np.unique(keys[changed], axis=0, return_index=True,
-                                          return_inverse=True)
+            _, first, inverse = np.unique(
+                keys[changed], axis=0, return_index=True, return_inverse=True
+            )
             plans = [self._plan(missions[changed[f]]) for f in first]
             rows = [plans[j] for j in inverse.reshape(-1)]
             if new:

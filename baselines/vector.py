@@ -28,22 +28,32 @@ def baseline_policies_for(config: FormationManeuverConfig) -> dict[str, Any] | N
     return make_baseline_policies(resolved) if len(resolved.kinds) > 1 else None
 
 
-def make_sb3_vec_env(group: str, num_formations: int, seed: int | None = None,
-                     other_policies: Mapping[str, Any] | None = None, *, infos: str = "full",
-                     **env_kwargs: Any):
+def make_sb3_vec_env(
+    group: str,
+    num_formations: int,
+    seed: int | None = None,
+    other_policies: Mapping[str, Any] | None = None,
+    *,
+    infos: str = "full",
+    **env_kwargs: Any,
+):
     """:func:`cplx_marl.envs.vector.make_sb3_vec_env`, the other group driven by the
     analytical baselines unless ``other_policies`` is given."""
     if other_policies is None:
         other_policies = baseline_policies_for(_vector.group_config(group, **env_kwargs))
-    return _vector.make_sb3_vec_env(group, num_formations, seed, other_policies, infos=infos,
-                                    **env_kwargs)
+    return _vector.make_sb3_vec_env(
+        group, num_formations, seed, other_policies, infos=infos, **env_kwargs
+    )
 
 
-def make_gym_vector_env(num_envs: int, seed: int | None = None,
-                        follower_policies: Mapping[str, Any] | None = None, **env_kwargs: Any):
+def make_gym_vector_env(
+    num_envs: int,
+    seed: int | None = None,
+    follower_policies: Mapping[str, Any] | None = None,
+    **env_kwargs: Any,
+):
     """:func:`cplx_marl.envs.vector.make_gym_vector_env`, follower agents (if any) driven by
     the analytical baselines unless ``follower_policies`` is given."""
     if follower_policies is None:
-        follower_policies = baseline_policies_for(FormationManeuverConfig.from_kwargs(
-            **env_kwargs))
+        follower_policies = baseline_policies_for(FormationManeuverConfig.from_kwargs(**env_kwargs))
     return _vector.make_gym_vector_env(num_envs, seed, follower_policies, **env_kwargs)

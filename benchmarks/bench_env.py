@@ -47,13 +47,28 @@ def main() -> None:
     rows = []
     for task in ("track", "passage"):
         env = fm.parallel_env(task=task)
-        rows.append((f"formation_maneuver_v0 {task} (3 leader agents)", "random",
-                     steps_per_second(env, args.steps)))
-        rows.append((f"formation_maneuver_v0 {task} (3 leader agents)", "baseline",
-                     steps_per_second(env, args.steps, make_baseline_policies(env))))
+        rows.append(
+            (
+                f"formation_maneuver_v0 {task} (3 leader agents)",
+                "random",
+                steps_per_second(env, args.steps),
+            )
+        )
+        rows.append(
+            (
+                f"formation_maneuver_v0 {task} (3 leader agents)",
+                "baseline",
+                steps_per_second(env, args.steps, make_baseline_policies(env)),
+            )
+        )
     env = fm.parallel_env(task="track", followers="agents", follower_law="ff1")
-    rows.append(("formation_maneuver_v0 track (3 leaders + 3 followers)", "baseline",
-                 steps_per_second(env, args.steps, make_baseline_policies(env))))
+    rows.append(
+        (
+            "formation_maneuver_v0 track (3 leaders + 3 followers)",
+            "baseline",
+            steps_per_second(env, args.steps, make_baseline_policies(env)),
+        )
+    )
     # The installed MPE2's simple_spread, whatever its version (v3 in mpe2 1.1, v4 in 1.2); a
     # missing anchor is an error, not a NaN row.
     import importlib
@@ -61,8 +76,9 @@ def main() -> None:
     from cplx_marl.training.bench import mpe2_simple_spread
 
     name = mpe2_simple_spread()
-    mpe = importlib.import_module(f"mpe2.{name}").parallel_env(N=6, max_cycles=25,
-                                                              continuous_actions=True)
+    mpe = importlib.import_module(f"mpe2.{name}").parallel_env(
+        N=6, max_cycles=25, continuous_actions=True
+    )
     rows.append((f"mpe2 {name} (N=6, continuous)", "random", steps_per_second(mpe, args.steps)))
 
     print(f"\n{'environment':58s} {'actions':9s} {'env steps/s':>12s}")
@@ -74,10 +90,12 @@ def main() -> None:
     t0 = time.perf_counter()
     res = evaluate(env, make_baseline_policies(env), episodes=args.episodes, seed=0)
     ok = np.array([r.success and not r.collision for r in res])
-    print(f"\npassage scripted baseline: {ok.sum()}/{len(res)} episodes succeeded without "
-          f"collision ({100 * ok.mean():.0f} %), dt = {env.dt:g} s, min pairwise distance "
-          f"{min(r.min_pairwise_distance for r in res):.3f} (safety radius "
-          f"{env.safety_radius:.3f}), {time.perf_counter() - t0:.0f} s")
+    print(
+        f"\npassage scripted baseline: {ok.sum()}/{len(res)} episodes succeeded without "
+        f"collision ({100 * ok.mean():.0f} %), dt = {env.dt:g} s, min pairwise distance "
+        f"{min(r.min_pairwise_distance for r in res):.3f} (safety radius "
+        f"{env.safety_radius:.3f}), {time.perf_counter() - t0:.0f} s"
+    )
 
 
 if __name__ == "__main__":

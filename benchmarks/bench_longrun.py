@@ -39,10 +39,12 @@ def rss_mb() -> float:
     return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
-def run(task: str, law: str, scenario: str, mode: str, agent_steps: int, B: int,
-        seed: int = 0) -> dict:
-    cfg = FormationManeuverConfig.from_kwargs(task=task, follower_law=law, scenario=scenario,
-                                              leaders="agents", followers="analytical")
+def run(
+    task: str, law: str, scenario: str, mode: str, agent_steps: int, B: int, seed: int = 0
+) -> dict:
+    cfg = FormationManeuverConfig.from_kwargs(
+        task=task, follower_law=law, scenario=scenario, leaders="agents", followers="analytical"
+    )
     eng = FormationBatch(cfg, B)
     eng.reset(None, [seed + b for b in range(B)])
     agents = sum(eng.counts.values())
@@ -57,8 +59,11 @@ def run(task: str, law: str, scenario: str, mode: str, agent_steps: int, B: int,
         a = ones if mode == "+1" else rng.choice((-1.0, 1.0), size=shape)
         res = eng.step({"leader": a})
         obs = eng.observe()
-        if not (np.isfinite(eng.x).all() and np.isfinite(res.rewards["leader"]).all()
-                and np.isfinite(obs["leader"]).all()):
+        if not (
+            np.isfinite(eng.x).all()
+            and np.isfinite(res.rewards["leader"]).all()
+            and np.isfinite(obs["leader"]).all()
+        ):
             raise AssertionError(f"{task}/{law}/{scenario}/{mode}: non-finite at step {k}")
         max_abs = max(max_abs, float(np.abs(eng.x).max()))
         ended = res.terminated | res.truncated
@@ -75,17 +80,32 @@ def run(task: str, law: str, scenario: str, mode: str, agent_steps: int, B: int,
     state = eng.state()
     assert np.isfinite(state).all(), "non-finite global state"
     done = steps * B * agents
-    return {"task": task, "law": law, "scenario": scenario, "mode": mode,
-            "agent_steps": done, "steps": steps, "wall_s": wall, "cpu_s": cpu,
-            "aps": done / cpu, "resets": resets, "max_abs_x": max_abs,
-            "rss_start": rss[0], "rss_end": rss[-1],
-            "growth": rss[-1] - (rss_ref if rss_ref is not None else rss[0])}
+    return {
+        "task": task,
+        "law": law,
+        "scenario": scenario,
+        "mode": mode,
+        "agent_steps": done,
+        "steps": steps,
+        "wall_s": wall,
+        "cpu_s": cpu,
+        "aps": done / cpu,
+        "resets": resets,
+        "max_abs_x": max_abs,
+        "rss_start": rss[0],
+        "rss_end": rss[-1],
+        "growth": rss[-1] - (rss_ref if rss_ref is not None else rss[0]),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--agent-steps", type=float, default=1e7,
-                    help="agent-steps per (task, law, scenario, mode) cell (default 1e7)")
+    ap.add_argument(
+        "--agent-steps",
+        type=float,
+        default=1e7,
+        help="agent-steps per (task, law, scenario, mode) cell (default 1e7)",
+    )
     ap.add_argument("--formations", type=int, default=256)
     ap.add_argument("--tasks", default="track,passage")
     ap.add_argument("--laws", default="ff1,ff3")
@@ -93,19 +113,29 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--modes", default="sign,+1")
     ap.add_argument("--max-growth-mb", type=float, default=20.0)
     args = ap.parse_args(argv)
-    print(f"B = {args.formations}, {args.agent_steps:.3g} agent-steps per cell, "
-          "leader agents under saturated actions, analytical followers")
-    print("| task | law | scenario | actions | agent-steps | CPU s | agent-steps/s | resets | "
-          "max abs x | RSS MB start -> end | growth after 10 % (MB) |")
+    print(
+        f"B = {args.formations}, {args.agent_steps:.3g} agent-steps per cell, "
+        "leader agents under saturated actions, analytical followers"
+    )
+    print(
+        "| task | law | scenario | actions | agent-steps | CPU s | agent-steps/s | resets | "
+        "max abs x | RSS MB start -> end | growth after 10 % (MB) |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     failed = []
-    for task, law, sc, mode in itertools.product(args.tasks.split(","), args.laws.split(","),
-                                                 args.scenarios.split(","),
-                                                 args.modes.split(",")):
+    for task, law, sc, mode in itertools.product(
+        args.tasks.split(","),
+        args.laws.split(","),
+        args.scenarios.split(","),
+        args.modes.split(","),
+    ):
         r = run(task, law, sc, mode, int(args.agent_steps), args.formations)
-        print(f"| {task} | {law} | {sc} | {mode} | {r['agent_steps']:,} | {r['cpu_s']:.1f} | "
-              f"{r['aps']:,.0f} | {r['resets']} | {r['max_abs_x']:.3g} | "
-              f"{r['rss_start']:.0f} -> {r['rss_end']:.0f} | {r['growth']:+.1f} |", flush=True)
+        print(
+            f"| {task} | {law} | {sc} | {mode} | {r['agent_steps']:,} | {r['cpu_s']:.1f} | "
+            f"{r['aps']:,.0f} | {r['resets']} | {r['max_abs_x']:.3g} | "
+            f"{r['rss_start']:.0f} -> {r['rss_end']:.0f} | {r['growth']:+.1f} |",
+            flush=True,
+        )
         if r["growth"] > args.max_growth_mb:
             failed.append(f"{task}/{law}/{sc}/{mode}: RSS grew {r['growth']:.1f} MB")
     for f in failed:

@@ -43,8 +43,7 @@ def rate(fn, seconds: float, windows: int = 3) -> float:
 
 
 def vec_env_rate(task: str, leaders: str, B: int, seconds: float) -> float:
-    venv = make_sb3_vec_env("follower", B, seed=0, task=task, leaders=leaders,
-                            infos="episode")
+    venv = make_sb3_vec_env("follower", B, seed=0, task=task, leaders=leaders, infos="episode")
     venv.reset()
     rng = np.random.default_rng(0)
     pool = [rng.uniform(-1, 1, (venv.num_envs, venv.action_space.shape[0])) for _ in range(8)]
@@ -58,12 +57,16 @@ def vec_env_rate(task: str, leaders: str, B: int, seconds: float) -> float:
 
 
 def engine_times(task: str, B: int, seconds: float) -> tuple[float, float]:
-    eng = FormationBatch(FormationManeuverConfig.from_kwargs(
-        task=task, leaders="scripted", followers="agents"), num_formations=B)
+    eng = FormationBatch(
+        FormationManeuverConfig.from_kwargs(task=task, leaders="scripted", followers="agents"),
+        num_formations=B,
+    )
     eng.reset(None, list(range(B)))
     rng = np.random.default_rng(0)
-    pool = [{k: rng.uniform(-1, 1, (B, eng.counts[k], eng.action_sizes[k])) for k in eng.kinds}
-            for _ in range(8)]
+    pool = [
+        {k: rng.uniform(-1, 1, (B, eng.counts[k], eng.action_sizes[k])) for k in eng.kinds}
+        for _ in range(8)
+    ]
     k = [0]
 
     def step():
@@ -92,7 +95,7 @@ def main(argv: list[str] | None = None) -> None:
         step_ms, state_ms = engine_times(task, B, sec)
         for leaders in ("scripted", "agents"):
             aps = vec_env_rate(task, leaders, B, sec)
-            extra = (f"{step_ms:.3f} | {state_ms:.3f}" if leaders == "scripted" else " | ")
+            extra = f"{step_ms:.3f} | {state_ms:.3f}" if leaders == "scripted" else " | "
             print(f"| {task} | {leaders} | {aps:,.0f} | {extra} |", flush=True)
 
 

@@ -35,8 +35,14 @@ def rllib_rate(envs: int, steps: int) -> float:
     """Env steps/s of RLlib's local EnvRunner with ``envs`` vectorised formations."""
     from cplx_marl.training.rllib import RLlibConfig, build_algorithm_config
 
-    cfg = RLlibConfig(task="track", group="leader", num_envs_per_env_runner=envs, n_steps=50,
-                      eval_freq=0, checkpoint_freq=0)
+    cfg = RLlibConfig(
+        task="track",
+        group="leader",
+        num_envs_per_env_runner=envs,
+        n_steps=50,
+        eval_freq=0,
+        checkpoint_freq=0,
+    )
     algo = build_algorithm_config(cfg).build_algo()
     try:
         runner = algo.env_runner
@@ -99,22 +105,27 @@ def main() -> None:
     rows = []
     try:
         for envs in (1, 8):
-            rows.append(("RLlib MultiAgentEnvRunner (shared policy)", envs,
-                         rllib_rate(envs, args.steps)))
+            rows.append(
+                ("RLlib MultiAgentEnvRunner (shared policy)", envs, rllib_rate(envs, args.steps))
+            )
     finally:
         ray.shutdown()
     for envs in (1, 8):
-        rows.append(("SB3 make_sb3_vec_env (shared policy)", envs,
-                     sb3_vector_rate(envs, args.steps)))
-        rows.append(("SB3 DummyVecEnv(LeaderGroupEnv) (joint)", envs,
-                     sb3_joint_rate(envs, args.steps)))
+        rows.append(
+            ("SB3 make_sb3_vec_env (shared policy)", envs, sb3_vector_rate(envs, args.steps))
+        )
+        rows.append(
+            ("SB3 DummyVecEnv(LeaderGroupEnv) (joint)", envs, sb3_joint_rate(envs, args.steps))
+        )
 
     import ray.rllib
     import stable_baselines3
 
-    print(f"# {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch "
-          f"{torch.__version__} (1 thread), ray {ray.__version__}, SB3 "
-          f"{stable_baselines3.__version__}; track, 3 leader agents, {args.steps} steps/row\n")
+    print(
+        f"# {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch "
+        f"{torch.__version__} (1 thread), ray {ray.__version__}, SB3 "
+        f"{stable_baselines3.__version__}; track, 3 leader agents, {args.steps} steps/row\n"
+    )
     print("| sampler | formations | env steps/s | agent steps/s |")
     print("|---|---:|---:|---:|")
     for name, envs, rate in rows:
@@ -124,8 +135,11 @@ def main() -> None:
             print(f"| {name} | {envs} | {rate:.0f} | {3 * rate:.0f} |")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump([{"sampler": n, "formations": e, "env_steps_per_s": r}
-                       for n, e, r in rows], fh, indent=2)
+            json.dump(
+                [{"sampler": n, "formations": e, "env_steps_per_s": r} for n, e, r in rows],
+                fh,
+                indent=2,
+            )
 
 
 if __name__ == "__main__":

@@ -45,8 +45,11 @@ def rollout_rate(env, steps: int, repeats: int) -> dict[str, float]:
         best_wall = min(best_wall, time.perf_counter() - t0)
         best_cpu = min(best_cpu, time.process_time() - c0)
         frames = td.numel()
-    return {"frames": frames, "frames_per_s_wall": frames / best_wall,
-            "frames_per_s_cpu": frames / best_cpu}
+    return {
+        "frames": frames,
+        "frames_per_s_wall": frames / best_wall,
+        "frames_per_s_cpu": frames / best_cpu,
+    }
 
 
 def main() -> None:
@@ -65,25 +68,38 @@ def main() -> None:
 
     torch.set_num_threads(1)
     serial = rollout_rate(make_torchrl_env(seed=0, **ENV), args.steps, args.repeats)
-    batched = rollout_rate(make_torchrl_env(num_envs=args.num_envs, seed=0, **ENV),
-                           args.steps, args.repeats)
-    res = {"steps": args.steps, "num_envs": args.num_envs, "serial": serial,
-           "batched": batched,
-           "ratio_wall": batched["frames_per_s_wall"] / serial["frames_per_s_wall"],
-           "ratio_cpu": batched["frames_per_s_cpu"] / serial["frames_per_s_cpu"],
-           "torchrl": torchrl.__version__, "tensordict": tensordict.__version__,
-           "torch": torch.__version__, "python": platform.python_version()}
-    print(f"TorchRL rollout of {args.steps} steps, break_when_any_done=False, track, "
-          f"6 agents (torchrl {torchrl.__version__}, one torch thread)\n")
+    batched = rollout_rate(
+        make_torchrl_env(num_envs=args.num_envs, seed=0, **ENV), args.steps, args.repeats
+    )
+    res = {
+        "steps": args.steps,
+        "num_envs": args.num_envs,
+        "serial": serial,
+        "batched": batched,
+        "ratio_wall": batched["frames_per_s_wall"] / serial["frames_per_s_wall"],
+        "ratio_cpu": batched["frames_per_s_cpu"] / serial["frames_per_s_cpu"],
+        "torchrl": torchrl.__version__,
+        "tensordict": tensordict.__version__,
+        "torch": torch.__version__,
+        "python": platform.python_version(),
+    }
+    print(
+        f"TorchRL rollout of {args.steps} steps, break_when_any_done=False, track, "
+        f"6 agents (torchrl {torchrl.__version__}, one torch thread)\n"
+    )
     print("| env | formations | frames | frames/s (wall) | frames/s (CPU) |")
     print("|---|---:|---:|---:|---:|")
-    for name, r, B in (("serial PettingZooWrapper", serial, 1),
-                       (f"batched FormationTorchRLEnv num_envs={args.num_envs}", batched,
-                        args.num_envs)):
-        print(f"| {name} | {B} | {r['frames']} | {r['frames_per_s_wall']:,.0f} | "
-              f"{r['frames_per_s_cpu']:,.0f} |")
-    print(f"\nratio batched / serial: {res['ratio_wall']:.1f}x (wall), "
-          f"{res['ratio_cpu']:.1f}x (CPU)")
+    for name, r, B in (
+        ("serial PettingZooWrapper", serial, 1),
+        (f"batched FormationTorchRLEnv num_envs={args.num_envs}", batched, args.num_envs),
+    ):
+        print(
+            f"| {name} | {B} | {r['frames']} | {r['frames_per_s_wall']:,.0f} | "
+            f"{r['frames_per_s_cpu']:,.0f} |"
+        )
+    print(
+        f"\nratio batched / serial: {res['ratio_wall']:.1f}x (wall), {res['ratio_cpu']:.1f}x (CPU)"
+    )
     if args.json:
         with open(args.json, "w") as f:
             json.dump(res, f, indent=2)

@@ -71,8 +71,9 @@ def _kappa(F: _ConstraintFormation) -> float:
     return float(lam[-1] / lam[0])
 
 
-def _split_errors(F: _ConstraintFormation, p0: np.ndarray, p_star0: np.ndarray,
-                  name: str = "p0") -> tuple[np.ndarray, np.ndarray]:
+def _split_errors(
+    F: _ConstraintFormation, p0: np.ndarray, p_star0: np.ndarray, name: str = "p0"
+) -> tuple[np.ndarray, np.ndarray]:
     """Leader errors ``p_L(0) - p_L*(0)`` and ``e_F(0)`` (eq. eff1) on one channel."""
     p0 = F.check_positions(p0, name)
     p_star0 = F.check_positions(p_star0, "p_star0")
@@ -98,12 +99,13 @@ def paper_radii(formation: Formation, p0: np.ndarray, p_star0: np.ndarray) -> np
     e_L, e_F = _split_errors(F, p0, p_star0)
     psi = np.empty(F.n)
     psi[: F.m] = np.abs(e_L)
-    psi[F.m:] = np.sqrt(_kappa(F)) * np.linalg.norm(e_F)
+    psi[F.m :] = np.sqrt(_kappa(F)) * np.linalg.norm(e_F)
     return psi
 
 
-def corrected_radii(formation: Formation, p0: np.ndarray, p_star0: np.ndarray,
-                    law: str = "ff3") -> np.ndarray:
+def corrected_radii(
+    formation: Formation, p0: np.ndarray, p_star0: np.ndarray, law: str = "ff3"
+) -> np.ndarray:
     r"""Valid radii ``|p_i(t) - p_i*(t)| <= psi_i`` for all t >= 0; shape ``(n,)``.
 
     Leaders as in eq. (kh); follower i:
@@ -125,7 +127,7 @@ def corrected_radii(formation: Formation, p0: np.ndarray, p_star0: np.ndarray,
         rho_F *= np.sqrt(_kappa(F))
     psi = np.empty(F.n)
     psi[: F.m] = psi_L
-    psi[F.m:] = rho_F + np.abs(F.follower_map) @ psi_L
+    psi[F.m :] = rho_F + np.abs(F.follower_map) @ psi_L
     return psi
 
 
@@ -138,8 +140,7 @@ def _split3(F3: Formation3D, xyz: np.ndarray, name: str) -> tuple[np.ndarray, np
     return F3.split(xyz)
 
 
-def paper_radii_3d(formation: Formation3D, xyz0: np.ndarray,
-                   xyz_star0: np.ndarray) -> np.ndarray:
+def paper_radii_3d(formation: Formation3D, xyz0: np.ndarray, xyz_star0: np.ndarray) -> np.ndarray:
     r"""The 3-D analogue of eq. (kh) (the paper states none): per channel, in quadrature.
 
     Leaders ``||rho_i(0) - rho_i*(0)||``; followers
@@ -151,8 +152,9 @@ def paper_radii_3d(formation: Formation3D, xyz0: np.ndarray,
     return np.hypot(paper_radii(formation.xy, p0, ps), paper_radii(formation.z, tau0, taus))
 
 
-def corrected_radii_3d(formation: Formation3D, xyz0: np.ndarray, xyz_star0: np.ndarray,
-                       law: str = "ff3") -> np.ndarray:
+def corrected_radii_3d(
+    formation: Formation3D, xyz0: np.ndarray, xyz_star0: np.ndarray, law: str = "ff3"
+) -> np.ndarray:
     r"""Valid 3-D radii: the two channels' :func:`corrected_radii` in quadrature.
 
     ``psi_i = sqrt((psi_i^p)^2 + (psi_i^tau)^2)``, valid because the planar and height
@@ -161,8 +163,9 @@ def corrected_radii_3d(formation: Formation3D, xyz0: np.ndarray, xyz_star0: np.n
     """
     p0, tau0 = _split3(formation, xyz0, "xyz0")
     ps, taus = _split3(formation, xyz_star0, "xyz_star0")
-    return np.hypot(corrected_radii(formation.xy, p0, ps, law),
-                    corrected_radii(formation.z, tau0, taus, law))
+    return np.hypot(
+        corrected_radii(formation.xy, p0, ps, law), corrected_radii(formation.z, tau0, taus, law)
+    )
 
 
 @dataclass(frozen=True)
@@ -196,12 +199,19 @@ class Certificate:
     def describe(self) -> str:
         verdict = "certified" if self.certified else "NOT certified"
         when = f"t = {self.time:.4g} s" if np.isfinite(self.time) else f"sample {self.time_index}"
-        return (f"{verdict}: margin {self.margin:.4g} at agents {self.pair[0]} and "
-                f"{self.pair[1]}, {when}")
+        return (
+            f"{verdict}: margin {self.margin:.4g} at agents {self.pair[0]} and "
+            f"{self.pair[1]}, {when}"
+        )
 
 
-def certificate(formation: Formation | Formation3D, p0: np.ndarray, target_history: np.ndarray,
-                radii: np.ndarray, t: np.ndarray | None = None) -> Certificate:
+def certificate(
+    formation: Formation | Formation3D,
+    p0: np.ndarray,
+    target_history: np.ndarray,
+    radii: np.ndarray,
+    t: np.ndarray | None = None,
+) -> Certificate:
     r"""Check eq. (trw), ``|p_i*(t) - p_j*(t)| - psi_i - psi_j > 0``, on a target history.
 
     Parameters
@@ -259,6 +269,11 @@ def certificate(formation: Formation | Formation3D, p0: np.ndarray, target_histo
     separated = bool(np.all(d0 > 0))
     margin = float(slack[k_t, k_p])
     time = float(np.asarray(t)[k_t]) if t is not None else float("nan")
-    return Certificate(margin=margin, pair=(int(iu[k_p]), int(ju[k_p])), time_index=int(k_t),
-                       time=time, initially_separated=separated,
-                       certified=bool(margin > 0 and separated))
+    return Certificate(
+        margin=margin,
+        pair=(int(iu[k_p]), int(ju[k_p])),
+        time_index=int(k_t),
+        time=time,
+        initially_separated=separated,
+        certified=bool(margin > 0 and separated),
+    )

@@ -98,20 +98,19 @@ class _ConstraintFormation:
                 f"nominal positions must be a 1-D array of n agents, got shape {r.shape}"
             )
         if r.dtype.kind not in "iufcO":
-            raise self._error(
-                f"nominal positions must be numbers, got an array of dtype {r.dtype}"
-            )
+            raise self._error(f"nominal positions must be numbers, got an array of dtype {r.dtype}")
         if self._dtype is np.float64 and np.iscomplexobj(r) and np.any(r.imag != 0):
             raise self._error("nominal heights must be real numbers")
         try:
             with np.errstate(over="ignore", invalid="ignore"):
-                r = r.astype(self._dtype) if self._dtype is np.complex128 else np.real(r).astype(
-                    float
+                r = (
+                    r.astype(self._dtype)
+                    if self._dtype is np.complex128
+                    else np.real(r).astype(float)
                 )
         except (TypeError, ValueError, OverflowError) as exc:
             raise self._error(
-                f"nominal positions must be numbers representable as {np.dtype(self._dtype)}: "
-                f"{exc}"
+                f"nominal positions must be numbers representable as {np.dtype(self._dtype)}: {exc}"
             ) from None
         if not np.all(np.isfinite(r)):
             bad = int(np.flatnonzero(~np.isfinite(r))[0])

@@ -52,9 +52,7 @@ def _channels(formation: Formation | Formation3D) -> list[_ConstraintFormation]:
         return [formation.xy, formation.z]
     if isinstance(formation, _ConstraintFormation):
         return [formation]
-    raise FormationError(
-        f"expected a Formation or Formation3D, got {type(formation).__name__}"
-    )
+    raise FormationError(f"expected a Formation or Formation3D, got {type(formation).__name__}")
 
 
 def _channel_targets(formation: Formation | Formation3D, targets: object) -> list[TargetFn]:
@@ -143,8 +141,9 @@ def leader_speed_bound(targets: object, t_grid: np.ndarray) -> float:
     return float(max(float(np.max(_check_finite(s, "target velocity"))) for s in speeds))
 
 
-def sharp_gain_bound(formation: Formation | Formation3D,
-                     v_L: np.ndarray | tuple[np.ndarray, np.ndarray]) -> float:
+def sharp_gain_bound(
+    formation: Formation | Formation3D, v_L: np.ndarray | tuple[np.ndarray, np.ndarray]
+) -> float:
     r"""Sharp sliding condition ``sup_t max_i |[X v_L(t)]_i|`` (docs/paper-notes.md#gain-bounds).
 
     Parameters
@@ -183,8 +182,9 @@ def sharp_gain_bound(formation: Formation | Formation3D,
     return out
 
 
-def _leader_velocity_history(F: _ConstraintFormation, fn: TargetFn, t: np.ndarray,
-                             p_L0: np.ndarray | None) -> np.ndarray:
+def _leader_velocity_history(
+    F: _ConstraintFormation, fn: TargetFn, t: np.ndarray, p_L0: np.ndarray | None
+) -> np.ndarray:
     """Run eq. (vi2) exactly (dynamics.leader_exact_step) and return v_L on the grid."""
     tgt, dtgt = fn(t)
     tgt, dtgt = np.asarray(tgt), np.asarray(dtgt)
@@ -200,8 +200,12 @@ def _leader_velocity_history(F: _ConstraintFormation, fn: TargetFn, t: np.ndarra
     return _check_finite(dyn.leader_velocity(p_L, tgt, dtgt), "leader velocity")
 
 
-def sharp_gain_bound_for(formation: Formation | Formation3D, targets: object,
-                         t_grid: np.ndarray, p_L0: np.ndarray | None = None) -> float:
+def sharp_gain_bound_for(
+    formation: Formation | Formation3D,
+    targets: object,
+    t_grid: np.ndarray,
+    p_L0: np.ndarray | None = None,
+) -> float:
     r"""Sharp bound of :func:`sharp_gain_bound` along the leader law (vi2)/(vi23).
 
     The leaders start at ``p_L0`` (default: on target; complex ``(m,)`` in 2-D, real
@@ -220,8 +224,9 @@ def sharp_gain_bound_for(formation: Formation | Formation3D, targets: object,
         starts = list(formation.split(xyz))
     else:
         starts = [np.asarray(p_L0)]
-    vs = [_leader_velocity_history(F, fn, t, s) for F, fn, s in zip(chans, fns, starts,
-                                                                   strict=True)]
+    vs = [
+        _leader_velocity_history(F, fn, t, s) for F, fn, s in zip(chans, fns, starts, strict=True)
+    ]
     return sharp_gain_bound(formation, tuple(vs) if len(vs) == 2 else vs[0])
 
 
@@ -260,8 +265,12 @@ class GainReport:
         return self.paper_bound / self.sharp_bound if self.sharp_bound > 0 else float("inf")
 
 
-def gain_report(formation: Formation | Formation3D, targets: object, t_grid: np.ndarray,
-                p_L0: np.ndarray | None = None) -> GainReport:
+def gain_report(
+    formation: Formation | Formation3D,
+    targets: object,
+    t_grid: np.ndarray,
+    p_L0: np.ndarray | None = None,
+) -> GainReport:
     """Evaluate :func:`paper_gain_bound` and :func:`sharp_gain_bound_for` on one maneuver."""
     delta = leader_speed_bound(targets, t_grid)
     chans = _channels(formation)

@@ -87,11 +87,20 @@ def random_layered_formation(
     layers = -(-n // K)
     slot = np.arange(K)
     # odd layers are turned by half a slot, so their agents fall between the previous ones
-    angle = 2 * np.pi * (slot[None, :] + 0.5 * (np.arange(layers)[:, None] % 2)
-                         + rng.uniform(-angular_jitter, angular_jitter, (layers, K))) / K
+    angle = (
+        2
+        * np.pi
+        * (
+            slot[None, :]
+            + 0.5 * (np.arange(layers)[:, None] % 2)
+            + rng.uniform(-angular_jitter, angular_jitter, (layers, K))
+        )
+        / K
+    )
     R0 = spacing * K / (2 * np.pi)
     radius = R0 + radial_step * spacing * (
-        np.arange(layers)[:, None] + rng.uniform(-radial_jitter, radial_jitter, (layers, K)))
+        np.arange(layers)[:, None] + rng.uniform(-radial_jitter, radial_jitter, (layers, K))
+    )
     r = (radius * np.exp(1j * angle)).reshape(-1)[:n]
     neighbors: dict[int, tuple[int, int]] = {}
     for layer in range(1, layers):
@@ -110,9 +119,16 @@ def random_layered_formation(
     return Formation(r, neighbors, K, sparse=sparse, max_condition=max_condition)
 
 
-def large_scenario(formation: Formation, *, duration: float = 10.0, dt: float = 0.01,
-                   follower_law: str = "ff1", alpha_1: float = 2.0, alpha_2: float = 5.0,
-                   name: str = "large") -> Scenario:
+def large_scenario(
+    formation: Formation,
+    *,
+    duration: float = 10.0,
+    dt: float = 0.01,
+    follower_law: str = "ff1",
+    alpha_1: float = 2.0,
+    alpha_2: float = 5.0,
+    name: str = "large",
+) -> Scenario:
     r"""A scenario on a large formation: translate, rotate by 0.5 rad and grow by 20 %.
 
     The maneuver (eq. ti) keeps every target speed bounded independently of n, so it serves
@@ -121,11 +137,22 @@ def large_scenario(formation: Formation, *, duration: float = 10.0, dt: float = 
     ``scenario=path``.
     """
     half = 0.5 * duration
-    segments = [Segment("translation", 0.0, duration, complex(0.2 * duration, 0.0)),
-                Segment("rotation", 0.0, half, 0.5),
-                Segment("scale", half, duration, 1.2)]
-    return Scenario(name=name, description=f"{formation.n} agents, {formation.m} leaders",
-                    dim=2, formation=formation, maneuver=Maneuver(formation, segments),
-                    alpha_1=alpha_1, alpha_2=alpha_2, dt=dt, duration=duration,
-                    integrator="exact", follower_law=follower_law,
-                    initial_offsets=np.zeros(formation.n, dtype=complex))
+    segments = [
+        Segment("translation", 0.0, duration, complex(0.2 * duration, 0.0)),
+        Segment("rotation", 0.0, half, 0.5),
+        Segment("scale", half, duration, 1.2),
+    ]
+    return Scenario(
+        name=name,
+        description=f"{formation.n} agents, {formation.m} leaders",
+        dim=2,
+        formation=formation,
+        maneuver=Maneuver(formation, segments),
+        alpha_1=alpha_1,
+        alpha_2=alpha_2,
+        dt=dt,
+        duration=duration,
+        integrator="exact",
+        follower_law=follower_law,
+        initial_offsets=np.zeros(formation.n, dtype=complex),
+    )

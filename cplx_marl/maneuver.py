@@ -333,8 +333,7 @@ class Maneuver:
         + h e^{i theta} ds_L``.
         """
         st = self.parameters(t)
-        return compose_targets(st.beta, st.dbeta, st.h, st.dh, st.theta, st.dtheta, st.s_L,
-                               st.ds_L)
+        return compose_targets(st.beta, st.dbeta, st.h, st.dh, st.theta, st.dtheta, st.s_L, st.ds_L)
 
     def targets(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
         r"""p*(t) and dp*/dt for all agents, shape ``T + (n,)``; followers by eq. (pro)."""
@@ -449,8 +448,9 @@ class Maneuver3D:
         planar = compose_targets(
             st.beta_p, st.dbeta_p, st.h, st.dh, st.theta, st.dtheta, st.s_p_L, st.ds_p_L
         )
-        return planar, compose_heights(st.beta_tau, st.dbeta_tau, st.h, st.dh, st.s_tau_L,
-                                       st.ds_tau_L)
+        return planar, compose_heights(
+            st.beta_tau, st.dbeta_tau, st.h, st.dh, st.s_tau_L, st.ds_tau_L
+        )
 
     def targets_split(self, t: np.ndarray | float):
         r"""((p*, dp*), (tau*, dtau*)) for all agents, followers by eq. (re1), ``T + (n,)``."""

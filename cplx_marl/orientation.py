@@ -69,12 +69,12 @@ MODES = ("nominal", "rebuild")
 ANGLE_NAMES = {"a": "yaw", "b": "pitch", "c": "roll"}
 
 
-
 def _ease(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Quintic smoothstep ``10u^3 - 15u^4 + 6u^5`` and its derivative, u clipped to [0, 1]."""
     c = np.clip(u, 0.0, 1.0)
-    return c**3 * (10.0 - 15.0 * c + 6.0 * c**2), np.where((u > 0) & (u < 1),
-                                                          30.0 * c**2 * (1.0 - c) ** 2, 0.0)
+    return c**3 * (10.0 - 15.0 * c + 6.0 * c**2), np.where(
+        (u > 0) & (u < 1), 30.0 * c**2 * (1.0 - c) ** 2, 0.0
+    )
 
 
 @dataclass(frozen=True)
@@ -94,13 +94,16 @@ class OrientationStage:
     def __post_init__(self) -> None:
         if not isinstance(self.plane, str) or self.plane not in PLANES:
             raise FormationError(
-                f"unknown plane {self.plane!r}; use 'a' (yaw), 'b' (pitch), 'c' (roll)")
+                f"unknown plane {self.plane!r}; use 'a' (yaw), 'b' (pitch), 'c' (roll)"
+            )
         for name in ("start", "end", "angle"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float | np.integer
-                                                         | np.floating):
+            if isinstance(value, bool) or not isinstance(
+                value, int | float | np.integer | np.floating
+            ):
                 raise FormationError(
-                    f"stage {name} must be a real number, got {value!r} ({type(value).__name__})")
+                    f"stage {name} must be a real number, got {value!r} ({type(value).__name__})"
+                )
             if not math.isfinite(float(value)):
                 raise FormationError(f"stage {name} must be finite, got {value}")
             object.__setattr__(self, name, float(value))
@@ -136,7 +139,8 @@ def _check_stages(stages: Sequence[OrientationStage]) -> list[OrientationStage]:
         if k and s.start < stages[k - 1].end:
             raise FormationError(
                 f"stage {k} ({s.name}) starts at {s.start} before stage {k - 1} ends at "
-                f"{stages[k - 1].end}; stages are sequential")
+                f"{stages[k - 1].end}; stages are sequential"
+            )
     return stages
 
 
@@ -147,8 +151,9 @@ class OrientationTargets:
     ``s_p, s_tau`` the plane-P parts of ``R_{k-1}(q - c)``, h = 1), held between stages.
     """
 
-    def __init__(self, q: np.ndarray, stages: Sequence[OrientationStage],
-                 center: np.ndarray | None = None) -> None:
+    def __init__(
+        self, q: np.ndarray, stages: Sequence[OrientationStage], center: np.ndarray | None = None
+    ) -> None:
         self.q = np.asarray(q, dtype=float)
         self.stages = _check_stages(stages)
         self.center = self.q.mean(axis=0) if center is None else np.asarray(center, float)
@@ -188,10 +193,12 @@ class OrientationTargets:
 
     def in_plane(self, plane: str, m: int):
         """Leader targets of eq. (vi23) in plane P: two callables ``t -> (target, velocity)``."""
+
         def split(t: float):
             x, v = self(t)
             (p, tau), (dp, dtau) = to_plane(x[:m], plane), to_plane(v[:m], plane)
             return (p, dp), (tau, dtau)
+
         return (lambda t: split(t)[0]), (lambda t: split(t)[1])
 
 
@@ -244,8 +251,15 @@ class OrientationRun:
     positions: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3)), repr=False)
 
 
-def _stage_formation(q: np.ndarray, neighbors: NeighborMap, m: int, stage: OrientationStage,
-                     index: int, mode: str, R_prev: np.ndarray) -> Formation3D:
+def _stage_formation(
+    q: np.ndarray,
+    neighbors: NeighborMap,
+    m: int,
+    stage: OrientationStage,
+    index: int,
+    mode: str,
+    R_prev: np.ndarray,
+) -> Formation3D:
     source = q if mode == "nominal" else q @ R_prev.T
     what = "the nominal q" if mode == "nominal" else "the rotated nominal R_prev q"
     try:
@@ -253,15 +267,17 @@ def _stage_formation(q: np.ndarray, neighbors: NeighborMap, m: int, stage: Orien
     except FormationError as exc:
         raise FormationError(
             f"stage {index} ({stage.name}, mode {mode!r}): no usable weights from {what} "
-            f"in {PLANE_NAMES[stage.plane]}: {exc}") from None
+            f"in {PLANE_NAMES[stage.plane]}: {exc}"
+        ) from None
 
 
 def _follower_deviation(x: np.ndarray, target: np.ndarray, m: int) -> float:
     return float(np.max(np.linalg.norm(x[m:] - target[m:], axis=-1)))
 
 
-def _run(q, neighbors, m, stages, mode, law, gain, dt, hold, center, x0,
-         integrator, record) -> OrientationRun:
+def _run(
+    q, neighbors, m, stages, mode, law, gain, dt, hold, center, x0, integrator, record
+) -> OrientationRun:
     if mode not in MODES:
         raise FormationError(f"unknown mode {mode!r}; choose one of {', '.join(MODES)}")
     q = np.asarray(q, dtype=float)
@@ -278,10 +294,22 @@ def _run(q, neighbors, m, stages, mode, law, gain, dt, hold, center, x0,
     ts, xs = [0.0], [x.copy()]
     t = 0.0
     if stages[0].start > 0:  # before the first stage: plane a, nominal weights, hold
-        x, t = _advance(_stage_formation(q, neighbors, m, OrientationStage("a", 0.0, 1.0, 0.0),
-                                         -1, "nominal", np.eye(3)),
-                        x, t, stages[0].start, dt, law, gain, integrator, targets, ts, xs,
-                        record)
+        x, t = _advance(
+            _stage_formation(
+                q, neighbors, m, OrientationStage("a", 0.0, 1.0, 0.0), -1, "nominal", np.eye(3)
+            ),
+            x,
+            t,
+            stages[0].start,
+            dt,
+            law,
+            gain,
+            integrator,
+            targets,
+            ts,
+            xs,
+            record,
+        )
     for k, s in enumerate(stages):
         R_prev = targets.before[k]
         try:
@@ -294,14 +322,21 @@ def _run(q, neighbors, m, stages, mode, law, gain, dt, hold, center, x0,
         t_end = stages[k + 1].start if k + 1 < len(stages) else s.end + hold
         x, t = _advance(F3, x, t, t_end, dt, law, gain, integrator, targets, ts, xs, record)
         x_star, _ = targets(t)
-        run.results.append(StageResult(
-            index=k, stage=s, mode=mode,
-            weights_from="q" if mode == "nominal" else "R_prev q",
-            switch_deviation=switch,
-            equilibrium_deviation=_follower_deviation(_equilibrium(F3, x_star, m), x_star, m),
-            final_deviation=_follower_deviation(x, x_star, m),
-            leader_error=float(np.max(np.linalg.norm(x[:m] - x_star[:m], axis=-1))),
-            final_time=t, final_positions=x.copy(), target_positions=x_star))
+        run.results.append(
+            StageResult(
+                index=k,
+                stage=s,
+                mode=mode,
+                weights_from="q" if mode == "nominal" else "R_prev q",
+                switch_deviation=switch,
+                equilibrium_deviation=_follower_deviation(_equilibrium(F3, x_star, m), x_star, m),
+                final_deviation=_follower_deviation(x, x_star, m),
+                leader_error=float(np.max(np.linalg.norm(x[:m] - x_star[:m], axis=-1))),
+                final_time=t,
+                final_positions=x.copy(),
+                target_positions=x_star,
+            )
+        )
     if record:
         run.t, run.positions = np.array(ts), np.array(xs)
     return run
@@ -331,11 +366,22 @@ def _advance(F3, x, t0, t1, dt, law, gain, integrator, targets, ts, xs, record):
     return from_plane(p, tau, plane), t1
 
 
-def run_orientation(q: np.ndarray, neighbors: NeighborMap, n_leaders: int,
-                    stages: Sequence[OrientationStage], *, mode: str = "nominal",
-                    law: str = "ff1", gain: float = 5.0, dt: float = 1e-2, hold: float = 2.0,
-                    center: np.ndarray | None = None, x0: np.ndarray | None = None,
-                    integrator: str = "exact", record: bool = False) -> OrientationRun:
+def run_orientation(
+    q: np.ndarray,
+    neighbors: NeighborMap,
+    n_leaders: int,
+    stages: Sequence[OrientationStage],
+    *,
+    mode: str = "nominal",
+    law: str = "ff1",
+    gain: float = 5.0,
+    dt: float = 1e-2,
+    hold: float = 2.0,
+    center: np.ndarray | None = None,
+    x0: np.ndarray | None = None,
+    integrator: str = "exact",
+    record: bool = False,
+) -> OrientationRun:
     r"""Simulate a sequence of orientation stages with the paper's weight switching.
 
     Parameters
@@ -367,15 +413,27 @@ def run_orientation(q: np.ndarray, neighbors: NeighborMap, n_leaders: int,
         If a stage's plane is unusable (the message names the stage, the plane and the
         follower); :func:`switching_drift_table` reports it instead.
     """
-    run = _run(q, neighbors, n_leaders, stages, mode, law, gain, float(dt), float(hold),
-               center, x0, integrator, record)
+    run = _run(
+        q,
+        neighbors,
+        n_leaders,
+        stages,
+        mode,
+        law,
+        gain,
+        float(dt),
+        float(hold),
+        center,
+        x0,
+        integrator,
+        record,
+    )
     if run.failure is not None:
         raise FormationError(run.failure[1])
     return run
 
 
-def plane_usability(q: np.ndarray, neighbors: NeighborMap,
-                    n_leaders: int) -> dict[str, str | None]:
+def plane_usability(q: np.ndarray, neighbors: NeighborMap, n_leaders: int) -> dict[str, str | None]:
     """For each plane a, b, c: None if the projection of q is localizable, else why not."""
     out: dict[str, str | None] = {}
     for plane in PLANES:

@@ -20,8 +20,15 @@ import numpy as np
 from .formation import Formation
 from .formation3d import Formation3D
 
-__all__ = ["PAPER_EPS", "PAPER_GRAPH", "PAPER_N_LEADERS", "PAPER_Q", "PAPER_R",
-           "paper_formation", "paper_formation_3d"]
+__all__ = [
+    "PAPER_EPS",
+    "PAPER_GRAPH",
+    "PAPER_N_LEADERS",
+    "PAPER_Q",
+    "PAPER_R",
+    "paper_formation",
+    "paper_formation_3d",
+]
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:

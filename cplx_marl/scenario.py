@@ -163,8 +163,11 @@ class Scenario:
         off.flags.writeable = False
         object.__setattr__(self, "initial_offsets", off)
         if self.duration / self.dt > MAX_STEPS:
-            raise _FieldError("dt", f"{self.dt:g} s over {self.duration:g} s would take "
-                              f"{self.duration / self.dt:.3g} steps (at most {MAX_STEPS:g})")
+            raise _FieldError(
+                "dt",
+                f"{self.dt:g} s over {self.duration:g} s would take "
+                f"{self.duration / self.dt:.3g} steps (at most {MAX_STEPS:g})",
+            )
         self._check_magnitudes()
 
     def _check_magnitudes(self) -> None:
@@ -186,9 +189,12 @@ class Scenario:
             values = np.asarray(values)
             if not np.all(np.isfinite(values)) or np.max(np.abs(values)) > bound:
                 what = "velocities" if values is v else "positions"
-                raise _FieldError(name, f"target {what} reach {np.max(np.abs(values)):.3g}, "
-                                  f"beyond {bound:.3g} ({MAX_MAGNITUDE:g} x the formation's "
-                                  "size): a value of the maneuver is too large")
+                raise _FieldError(
+                    name,
+                    f"target {what} reach {np.max(np.abs(values)):.3g}, "
+                    f"beyond {bound:.3g} ({MAX_MAGNITUDE:g} x the formation's "
+                    "size): a value of the maneuver is too large",
+                )
 
     @property
     def n(self) -> int:

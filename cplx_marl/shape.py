@@ -164,9 +164,7 @@ def leader_shape_for(
     exact = residual <= rtol * max(norm, np.finfo(float).tiny)
     gain = float(np.linalg.norm(s_L)) / norm if norm > 0 else 0.0
     well = gain <= MAX_LEADER_GAIN
-    conditioning = (
-        f"X = W_ff^{{-1}} W_fl has sigma_min = {smin:.3g}, condition number {cond_X:.3g}"
-    )
+    conditioning = f"X = W_ff^{{-1}} W_fl has sigma_min = {smin:.3g}, condition number {cond_X:.3g}"
     if not well and rank_aug == rank_X and not allow_approximate:
         raise FormationError(
             f"the desired follower shape needs a leader shape {gain:.3g} times larger than "

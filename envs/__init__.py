@@ -22,6 +22,15 @@ register("aec", ENV_ID, "cplx_marl.envs.formation_maneuver_v0:env")
 register("parallel", ENV_ID_V1, "cplx_marl.envs.formation_maneuver_v1:parallel_env")
 register("aec", ENV_ID_V1, "cplx_marl.envs.formation_maneuver_v1:env")
 
-__all__ = ["ENV_ID", "ENV_ID_V1", "ActionError", "FormationManeuverConfig",
-           "FormationManeuverEnv", "ResolvedConfig", "RewardWeights", "formation_maneuver_v0",
-           "formation_maneuver_v1", "resolve"]
+__all__ = [
+    "ENV_ID",
+    "ENV_ID_V1",
+    "ActionError",
+    "FormationManeuverConfig",
+    "FormationManeuverEnv",
+    "ResolvedConfig",
+    "RewardWeights",
+    "formation_maneuver_v0",
+    "formation_maneuver_v1",
+    "resolve",
+]

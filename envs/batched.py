@@ -72,8 +72,9 @@ class FormationBatch:
     #: Number of :meth:`reset` calls so far (0: no episode has started, the state is unset).
     resets = 0
 
-    def __init__(self, config: FormationManeuverConfig | ResolvedConfig,
-                 num_formations: int = 1) -> None:
+    def __init__(
+        self, config: FormationManeuverConfig | ResolvedConfig, num_formations: int = 1
+    ) -> None:
         B = check_num_formations(num_formations)
         rc = config if isinstance(config, ResolvedConfig) else resolve(config)
         #: Every setting, resolved once (:mod:`cplx_marl.envs.spec`); the properties of this
@@ -85,8 +86,13 @@ class FormationBatch:
         # formation b's task: a copy of the resolved planner with its own episode state
         self.task: TrackTask | PassageTask = rc.task if cfg.task == "track" else rc.task.spawn()
         analytical = cfg.followers == "analytical"
-        self.physics = FormationPhysics(sc.formation, rc.follower_law if analytical else None,
-                                        rc.follower_gain, rc.substeps, rc.real_law)
+        self.physics = FormationPhysics(
+            sc.formation,
+            rc.follower_law if analytical else None,
+            rc.follower_gain,
+            rc.substeps,
+            rc.real_law,
+        )
         self.shape_residual = LeaderShapeResidual(self.ch, self.nominal)
         self.proximity = Proximity(self.n)
         self.counts: dict[str, int] = dict(rc.counts)
@@ -98,7 +104,8 @@ class FormationBatch:
             self.tasks = [self.task]
             self.missions = None
             self.reference: TrackReference | PassageReference = TrackReference(
-                self.task, self.ch, h, self.max_cycles * self.substeps, self.commander)
+                self.task, self.ch, h, self.max_cycles * self.substeps, self.commander
+            )
         else:
             self.tasks = [self.task] + [self.task.spawn() for _ in range(B - 1)]
             self.missions = MissionArrays(B, d)
@@ -155,13 +162,13 @@ class FormationBatch:
     def _leader_targets_now(self) -> tuple[np.ndarray, np.ndarray]:
         """``track``: world leader targets and velocities ``(B, m, d)`` now, once per step."""
         if self._now[0] != self._version:
-            self._now = (self._version,
-                         self.reference.leader_world(self.steps * self.substeps))
+            self._now = (self._version, self.reference.leader_world(self.steps * self.substeps))
         return self._now[1]
 
     # ------------------------------------------------------------------ reset
-    def reset(self, idx: np.ndarray | None = None,
-              seeds: list[int | None] | None = None) -> dict[str, np.ndarray]:
+    def reset(
+        self, idx: np.ndarray | None = None, seeds: list[int | None] | None = None
+    ) -> dict[str, np.ndarray]:
         """Start new episodes in the formations ``idx`` (default all); returns their obs.
 
         ``seeds[k]`` (an int) re-seeds formation ``idx[k]``'s generator; ``None`` continues
@@ -173,8 +180,7 @@ class FormationBatch:
             seed = None if seeds is None else check_seed(seeds[k])
             if seed is not None:
                 self.rngs[b] = np.random.default_rng(seed)
-            self.x[b] = self.tasks[b if self.missions is not None else 0].reset(self.rngs[b],
-                                                                                 noise)
+            self.x[b] = self.tasks[b if self.missions is not None else 0].reset(self.rngs[b], noise)
             if self.missions is not None:
                 self.missions.set(b, self.tasks[b].geometry)
                 self.reference.sync(b)
@@ -197,8 +203,10 @@ class FormationBatch:
         Raises FloatingPointError (and applies nothing) if a state would turn non-finite.
         """
         cfg, dt, B = self.config, self.dt, self.B
-        acts = {k: np.minimum(np.maximum(np.asarray(actions[k], dtype=float), -1.0), 1.0)
-                for k in self.kinds}
+        acts = {
+            k: np.minimum(np.maximum(np.asarray(actions[k], dtype=float), -1.0), 1.0)
+            for k in self.kinds
+        }
         kw: dict[str, Any] = {}
         base = self.steps * self.substeps
         h = dt / self.substeps
@@ -221,7 +229,8 @@ class FormationBatch:
             where = f"formation {b}, " if B > 1 else ""
             raise FloatingPointError(
                 f"formation_maneuver_v0: the state of {where}agent {i} became non-finite at "
-                f"t = {self.t[b] + dt:g} s; the step was not applied")
+                f"t = {self.t[b] + dt:g} s; the step was not applied"
+            )
         if rates is not None:
             self.params.advance(dt, rates)
         self.v = (x_new - self.x) / dt
@@ -233,8 +242,11 @@ class FormationBatch:
     def _rates(self, a: np.ndarray) -> tuple:
         cfg, d, B = self.config, self.dim, a.shape[0]
         v_beta = self.max_leader_speed * a[:, :d]
-        doff = (cfg.max_shape_rate * a[:, d + 2:].reshape(B, self.m, d) if self.shape_actions
-                else np.zeros((B, self.m, d)))
+        doff = (
+            cfg.max_shape_rate * a[:, d + 2 :].reshape(B, self.m, d)
+            if self.shape_actions
+            else np.zeros((B, self.m, d))
+        )
         return v_beta, cfg.max_scale_rate * a[:, d], cfg.max_rotation_rate * a[:, d + 1], doff
 
     # ------------------------------------------------------------------ rewards
@@ -254,8 +266,10 @@ class FormationBatch:
     def _mission_terms(self) -> tuple[np.ndarray, np.ndarray]:
         """passage: the potential ``(B,)`` and success ``(B,)`` of the state, once per state."""
         if self._mission_at[0] != self._version:
-            self._mission_at = (self._version,
-                                self.missions.potential_and_success(self.centroids()))
+            self._mission_at = (
+                self._version,
+                self.missions.potential_and_success(self.centroids()),
+            )
         return self._mission_at[1]
 
     _mission_at: tuple[int, Any] = (-1, None)
@@ -274,8 +288,13 @@ class FormationBatch:
         """The ``reward_<term>`` info keys of every agent, in the order ``_score`` fills them."""
         if self.config.task == "track":
             return ("reward_tracking", "reward_collision", "reward_effort")
-        return ("reward_progress", "reward_formation", "reward_success", "reward_collision",
-                "reward_effort")
+        return (
+            "reward_progress",
+            "reward_formation",
+            "reward_success",
+            "reward_collision",
+            "reward_effort",
+        )
 
     def _score(self, acts: dict[str, np.ndarray]) -> StepResult:
         cfg, w, m, B = self.config, self.config.reward_weights, self.m, self.B
@@ -288,25 +307,25 @@ class FormationBatch:
             dL = self.x[:, :m] - targets
             err = {"leader": np.sqrt(np.einsum("bik,bik->bi", dL, dL)), "follower": eF}
             if self.commander:
-                err["commander"] = ((err["leader"].sum(axis=1) + eF.sum(axis=1))
-                                    / self.n)[:, None]
+                err["commander"] = ((err["leader"].sum(axis=1) + eF.sum(axis=1)) / self.n)[:, None]
         else:
             pot = self._mission_terms()[0]
             shared["reward_progress"] = w.progress * (pot - self.potential)[:, None]
             self.potential = pot
             shared["reward_formation"] = (-w.formation) * (
-                np.add.reduce(eF, axis=1) / eF.shape[1] + self.shape_residual(self.x))[:, None]
+                np.add.reduce(eF, axis=1) / eF.shape[1] + self.shape_residual(self.x)
+            )[:, None]
             shared["reward_success"] = np.where(success, w.success, 0.0)[:, None]
         rewards, terms = {}, {}
         for kind in self.kinds:
             count = self.counts[kind]
-            weighted = {k: v.repeat(count, axis=1) if count > 1 else v
-                        for k, v in shared.items()}
+            weighted = {k: v.repeat(count, axis=1) if count > 1 else v for k, v in shared.items()}
             if track:
                 weighted["reward_tracking"] = err[kind] * (-w.tracking)
             if kind == "commander":
-                weighted["reward_collision"] = collide.mean(axis=1, keepdims=True) * (
-                    -w.collision) + 0.0
+                weighted["reward_collision"] = (
+                    collide.mean(axis=1, keepdims=True) * (-w.collision) + 0.0
+                )
             else:
                 rows = collide[:, :m] if kind == "leader" else collide[:, m:]
                 weighted["reward_collision"] = np.where(rows, -w.collision, 0.0)
@@ -337,21 +356,29 @@ class FormationBatch:
         missions = None
         if self.missions is not None:
             M = self.missions
-            missions = SimpleNamespace(start=M.start[idx], gap_center=M.gap_center[idx],
-                                       goal=M.goal[idx], mission=M.mission[idx])
+            missions = SimpleNamespace(
+                start=M.start[idx],
+                gap_center=M.gap_center[idx],
+                goal=M.goal[idx],
+                mission=M.mission[idx],
+            )
         k = self.steps[idx] * self.substeps
         track = self.config.task == "track"
         if "leader" in self.counts:
             target = None
             if track:
-                target = (self._leader_targets_now() if isinstance(idx, slice)
-                          and idx == slice(None) else self.reference.leader_world(k))
+                target = (
+                    self._leader_targets_now()
+                    if isinstance(idx, slice) and idx == slice(None)
+                    else self.reference.leader_world(k)
+                )
             obs["leader"] = self.obs_model.leaders(x, t, self.nominal, target, missions)
         if "commander" in self.counts:
             params = self.params.subset(idx)
             tw = self.ch.join([p for p, _ in params.leader_targets()])
             obs["commander"] = self.obs_model.commanders(
-                params, x, t, tw, self.reference.parameters(k) if track else None, missions)
+                params, x, t, tw, self.reference.parameters(k) if track else None, missions
+            )
         if "follower" in self.counts:
             obs["follower"] = self.obs_model.followers(x, self.v[idx])
         noise = self.config.observation_noise
@@ -364,7 +391,7 @@ class FormationBatch:
                 o = 0
                 for kind, size, mask in zip(obs, sizes, masks, strict=True):
                     flat = obs[kind][r].reshape(-1)
-                    flat[:] = flat + mask * noise * z[o:o + size]
+                    flat[:] = flat + mask * noise * z[o : o + size]
                     o += size
         return obs
 
@@ -380,8 +407,12 @@ class FormationBatch:
         missions = None
         if self.missions is not None:
             M = self.missions
-            missions = SimpleNamespace(start=M.start[idx], gap_center=M.gap_center[idx],
-                                       goal=M.goal[idx], mission=M.mission[idx])
+            missions = SimpleNamespace(
+                start=M.start[idx],
+                gap_center=M.gap_center[idx],
+                goal=M.goal[idx],
+                mission=M.mission[idx],
+            )
         return self.obs_model.states(self.x[idx], targets, self.v[idx], self.t[idx], missions)
 
 

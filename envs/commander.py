@@ -42,13 +42,19 @@ class CommanderParams:
         B, the number of formations.
     """
 
-    def __init__(self, ch: Channels, s_l0_world: np.ndarray, beta0_world: np.ndarray,
-                 h0: float, theta0: float, scale_bounds: tuple[float, float],
-                 batch: int = 1) -> None:
+    def __init__(
+        self,
+        ch: Channels,
+        s_l0_world: np.ndarray,
+        beta0_world: np.ndarray,
+        h0: float,
+        theta0: float,
+        scale_bounds: tuple[float, float],
+        batch: int = 1,
+    ) -> None:
         self.ch = ch
         self.s_L0 = np.asarray(s_l0_world, dtype=float)
-        self.beta = np.broadcast_to(np.asarray(beta0_world, dtype=float),
-                                    (batch, ch.dim)).copy()
+        self.beta = np.broadcast_to(np.asarray(beta0_world, dtype=float), (batch, ch.dim)).copy()
         self.log_h = np.full(batch, math.log(h0))
         self.theta = np.full(batch, float(theta0))
         self.shape_offset = np.zeros((batch, *self.s_L0.shape))
@@ -64,15 +70,21 @@ class CommanderParams:
     def subset(self, idx) -> CommanderParams:
         """The parameters of the formations ``idx`` (a copy; index or slice)."""
         sub = CommanderParams.__new__(CommanderParams)
-        sub.__dict__.update(self.__dict__, beta=self.beta[idx], log_h=self.log_h[idx],
-                            theta=self.theta[idx], shape_offset=self.shape_offset[idx])
+        sub.__dict__.update(
+            self.__dict__,
+            beta=self.beta[idx],
+            log_h=self.log_h[idx],
+            theta=self.theta[idx],
+            shape_offset=self.shape_offset[idx],
+        )
         return sub
 
     def beta_world(self) -> np.ndarray:
         return self.beta
 
-    def leader_targets(self, tau: float = 0.0, rates: Rates | None = None
-                       ) -> list[tuple[np.ndarray, np.ndarray]]:
+    def leader_targets(
+        self, tau: float = 0.0, rates: Rates | None = None
+    ) -> list[tuple[np.ndarray, np.ndarray]]:
         r"""Per-channel ``(p_L*, dp_L*)``, each ``(B, m)``, after holding ``rates`` for ``tau`` s.
 
         Eq. (pro) with the parameters advanced by ``tau`` times the rates (ln h clipped to the
@@ -93,14 +105,20 @@ class CommanderParams:
         h = np.exp(log_h)
         s = self.s_L0 + off
         out = []
-        for c, (b, db, sc, dsc) in enumerate(zip(self.ch.split(beta[:, None]),
-                                                  self.ch.split(dbeta[:, None]),
-                                                  self.ch.split(s), self.ch.split(doff),
-                                                  strict=True)):
+        for c, (b, db, sc, dsc) in enumerate(
+            zip(
+                self.ch.split(beta[:, None]),
+                self.ch.split(dbeta[:, None]),
+                self.ch.split(s),
+                self.ch.split(doff),
+                strict=True,
+            )
+        ):
             # dh/dt = h d(ln h)/dt
             if c == 0:  # planar channel, eq. (ti)
-                out.append(compose_targets(b[:, 0], db[:, 0], h, dlog_h * h, theta, dtheta,
-                                           sc, dsc))
+                out.append(
+                    compose_targets(b[:, 0], db[:, 0], h, dlog_h * h, theta, dtheta, sc, dsc)
+                )
             else:  # height channel, eq. (ti1)
                 out.append(compose_heights(b[:, 0], db[:, 0], h, dlog_h * h, sc, dsc))
         return out

@@ -40,8 +40,11 @@ GROUP_ENV = {
     "commander": {"leaders": "agents", "leader_action": "maneuver", "followers": "analytical"},
     "follower": {"leaders": "scripted", "followers": "agents"},
 }
-GROUP_KEYS = {"leader": ("leaders", "leader_action"), "commander": ("leaders", "leader_action"),
-              "follower": ("followers",)}
+GROUP_KEYS = {
+    "leader": ("leaders", "leader_action"),
+    "commander": ("leaders", "leader_action"),
+    "follower": ("followers",),
+}
 
 #: Bound on the size of arguments (checked by :func:`cplx_marl.envs.spec.resolve`, which knows
 #: the scenario): lengths (noise stds, start_spread, gap_width, safety_radius) at most
@@ -74,8 +77,9 @@ def _choice(name: str, value: Any, allowed: tuple[str, ...]) -> str:
     return value
 
 
-def _number(name: str, value: Any, *, low: float | None = None, strict: bool = True,
-            optional: bool = False) -> float | None:
+def _number(
+    name: str, value: Any, *, low: float | None = None, strict: bool = True, optional: bool = False
+) -> float | None:
     if value is None and optional:
         return None
     if isinstance(value, bool) or not isinstance(value, int | float):
@@ -96,8 +100,9 @@ def _number(name: str, value: Any, *, low: float | None = None, strict: bool = T
     return v
 
 
-def _integer(name: str, value: Any, *, low: int, optional: bool = False,
-             high: int | None = None) -> int | None:
+def _integer(
+    name: str, value: Any, *, low: int, optional: bool = False, high: int | None = None
+) -> int | None:
     if value is None and optional:
         return None
     if isinstance(value, bool) or not isinstance(value, int):
@@ -130,11 +135,13 @@ def check_seed(seed: Any, name: str = "seed") -> int | None:
             if not isinstance(seed, np.integer):
                 raise TypeError
         except TypeError:
-            raise ConfigError(f"{name} must be None or a non-negative integer, got "
-                              f"{seed!r}") from None
+            raise ConfigError(
+                f"{name} must be None or a non-negative integer, got {seed!r}"
+            ) from None
     if seed < 0:
-        raise ConfigError(f"{name} must be a non-negative integer (numpy's generators need "
-                          f"one), got {int(seed)}")
+        raise ConfigError(
+            f"{name} must be a non-negative integer (numpy's generators need one), got {int(seed)}"
+        )
     return int(seed)
 
 
@@ -142,8 +149,7 @@ def check_num_formations(value: Any, name: str = "num_formations") -> int:
     """B >= 1, an integer (an integral float such as 4.0 is accepted)."""
     import numpy as np
 
-    ok = not isinstance(value, bool) and isinstance(value, int | float | np.integer
-                                                    | np.floating)
+    ok = not isinstance(value, bool) and isinstance(value, int | float | np.integer | np.floating)
     if ok and isinstance(value, float | np.floating):
         ok = math.isfinite(value) and float(value).is_integer()
     if not ok or value < 1:
@@ -179,19 +185,25 @@ class RewardWeights:
         if isinstance(value, RewardWeights):
             return value
         if not isinstance(value, Mapping):
-            raise _err("reward_weights", f"must be a mapping of term -> weight or a "
-                       f"RewardWeights, got {type(value).__name__}")
+            raise _err(
+                "reward_weights",
+                f"must be a mapping of term -> weight or a "
+                f"RewardWeights, got {type(value).__name__}",
+            )
         names = [f.name for f in dataclasses.fields(cls)]
         unknown = sorted(set(value) - set(names))
         if unknown:
-            raise _err("reward_weights", f"unknown term {unknown[0]!r}; terms are "
-                       f"{', '.join(names)}")
+            raise _err(
+                "reward_weights", f"unknown term {unknown[0]!r}; terms are {', '.join(names)}"
+            )
         out = {}
         for k, v in value.items():
             w = _number(f"reward_weights[{k!r}]", v, low=0.0, strict=False)
             if w > MAGNITUDE:
-                raise _err(f"reward_weights[{k!r}]", f"must be <= {MAGNITUDE:g} (rewards "
-                           f"would overflow), got {w:g}")
+                raise _err(
+                    f"reward_weights[{k!r}]",
+                    f"must be <= {MAGNITUDE:g} (rewards would overflow), got {w:g}",
+                )
             out[k] = w
         return cls(**out)
 
@@ -301,8 +313,9 @@ class FormationManeuverConfig:
 
                 s(self, "scenario", os.fspath(self.scenario))
             except TypeError:
-                raise _err("scenario", f"must be a scenario name or a TOML path, got "
-                           f"{self.scenario!r}") from None
+                raise _err(
+                    "scenario", f"must be a scenario name or a TOML path, got {self.scenario!r}"
+                ) from None
         _choice("task", self.task, TASKS)
         _choice("leaders", self.leaders, LEADER_MODES)
         _choice("leader_action", self.leader_action, LEADER_ACTIONS)
@@ -316,23 +329,41 @@ class FormationManeuverConfig:
                 "is the core simulator's job: `cplx-marl simulate` or cplx_marl.simulate()"
             )
         if self.leader_action == "maneuver" and self.leaders != "agents":
-            raise _err("leader_action", "'maneuver' needs leaders='agents' (the commander "
-                       "agent is the leaders' policy)")
-        s(self, "follower_gain", _number("follower_gain", self.follower_gain, low=0.0,
-                                         strict=False, optional=True))
-        if self.follower_gain is not None and self.follower_law == "ff1" \
-                and self.follower_gain == 0:
+            raise _err(
+                "leader_action",
+                "'maneuver' needs leaders='agents' (the commander agent is the leaders' policy)",
+            )
+        s(
+            self,
+            "follower_gain",
+            _number("follower_gain", self.follower_gain, low=0.0, strict=False, optional=True),
+        )
+        if (
+            self.follower_gain is not None
+            and self.follower_law == "ff1"
+            and self.follower_gain == 0
+        ):
             raise _err("follower_gain", "alpha_1 of eq. (ff1) must be > 0, got 0")
-        if self.follower_gain is not None and self.follower_law in REAL_LAPLACIAN_LAWS \
-                and self.follower_gain == 0:
-            raise _err("follower_gain", f"k of the {self.follower_law!r} law must be > 0, "
-                       "got 0")
+        if (
+            self.follower_gain is not None
+            and self.follower_law in REAL_LAPLACIAN_LAWS
+            and self.follower_gain == 0
+        ):
+            raise _err("follower_gain", f"k of the {self.follower_law!r} law must be > 0, got 0")
         s(self, "dt", _number("dt", self.dt, low=0.0, optional=True))
         s(self, "substeps", _integer("substeps", self.substeps, low=1, high=MAX_SUBSTEPS))
-        s(self, "max_cycles", _integer("max_cycles", self.max_cycles, low=1, optional=True,
-                                       high=MAX_CYCLES))
-        for name in ("max_leader_speed", "max_follower_speed", "start_spread",
-                     "safety_radius", "gap_width"):
+        s(
+            self,
+            "max_cycles",
+            _integer("max_cycles", self.max_cycles, low=1, optional=True, high=MAX_CYCLES),
+        )
+        for name in (
+            "max_leader_speed",
+            "max_follower_speed",
+            "start_spread",
+            "safety_radius",
+            "gap_width",
+        ):
             s(self, name, _number(name, getattr(self, name), low=0.0, optional=True))
         for name in ("max_scale_rate", "max_rotation_rate"):
             s(self, name, _number(name, getattr(self, name), low=0.0))
@@ -341,8 +372,9 @@ class FormationManeuverConfig:
         try:
             lo, hi = self.scale_bounds
         except (TypeError, ValueError):
-            raise _err("scale_bounds", f"must be a pair (h_min, h_max), got "
-                       f"{self.scale_bounds!r}") from None
+            raise _err(
+                "scale_bounds", f"must be a pair (h_min, h_max), got {self.scale_bounds!r}"
+            ) from None
         lo = _number("scale_bounds[0]", lo, low=0.0)
         hi = _number("scale_bounds[1]", hi, low=0.0)
         if not lo < 1.0 < hi:
@@ -353,16 +385,23 @@ class FormationManeuverConfig:
         if self.task == "track":
             for name in ("gap_width", "start_spread"):
                 if getattr(self, name) is not None:
-                    raise _err(name, "is a 'passage' argument; task='track' has no gap (got "
-                               f"{getattr(self, name):g})")
+                    raise _err(
+                        name,
+                        "is a 'passage' argument; task='track' has no gap (got "
+                        f"{getattr(self, name):g})",
+                    )
         if self.max_shape_rate > 0 and self.leader_action != "maneuver":
-            raise _err("max_shape_rate", "shape actions are the commander's: they need "
-                       "leaders='agents' and leader_action='maneuver' (got "
-                       f"leader_action={self.leader_action!r}, max_shape_rate="
-                       f"{self.max_shape_rate:g})")
+            raise _err(
+                "max_shape_rate",
+                "shape actions are the commander's: they need "
+                "leaders='agents' and leader_action='maneuver' (got "
+                f"leader_action={self.leader_action!r}, max_shape_rate="
+                f"{self.max_shape_rate:g})",
+            )
         if not isinstance(self.terminate_on_collision, bool):
-            raise _err("terminate_on_collision", f"must be a bool, got "
-                       f"{self.terminate_on_collision!r}")
+            raise _err(
+                "terminate_on_collision", f"must be a bool, got {self.terminate_on_collision!r}"
+            )
         s(self, "reward_weights", RewardWeights.from_value(self.reward_weights))
         if self.render_mode is not None:
             _choice("render_mode", self.render_mode, RENDER_MODES)
@@ -371,6 +410,10 @@ class FormationManeuverConfig:
 
     def replace(self, **changes: Any) -> FormationManeuverConfig:
         """A validated copy with some fields changed."""
-        return self.from_kwargs(**{**dataclasses.asdict(self), **changes,
-                                   "reward_weights": changes.get("reward_weights",
-                                                                 self.reward_weights)})
+        return self.from_kwargs(
+            **{
+                **dataclasses.asdict(self),
+                **changes,
+                "reward_weights": changes.get("reward_weights", self.reward_weights),
+            }
+        )

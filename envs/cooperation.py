@@ -61,11 +61,15 @@ def reward_sharing_weight(value: Any) -> float:
         try:
             return {"individual": 0.0, "team": 1.0}[value]
         except KeyError:
-            raise _err("reward_sharing", f"must be 'individual', 'team' or a mix weight in "
-                       f"[0, 1], got {value!r}") from None
+            raise _err(
+                "reward_sharing",
+                f"must be 'individual', 'team' or a mix weight in [0, 1], got {value!r}",
+            ) from None
     if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        raise _err("reward_sharing", f"must be 'individual', 'team' or a mix weight in [0, 1], "
-                   f"got {value!r}")
+        raise _err(
+            "reward_sharing",
+            f"must be 'individual', 'team' or a mix weight in [0, 1], got {value!r}",
+        )
     w = float(value)
     if not (0.0 <= w <= 1.0):
         raise _err("reward_sharing", f"mix weight must be in [0, 1], got {value!r}")
@@ -86,19 +90,33 @@ def comm_adjacency(value: Any, m: int) -> np.ndarray:
             for i in range(m):
                 A[i, (i + 1) % m] = A[(i + 1) % m, i] = True
         elif value != "none":
-            raise _err("comm_graph", f"must be one of {', '.join(map(repr, COMM_GRAPHS))} or a "
-                       f"list of leader index pairs, got {value!r}")
+            raise _err(
+                "comm_graph",
+                f"must be one of {', '.join(map(repr, COMM_GRAPHS))} or a "
+                f"list of leader index pairs, got {value!r}",
+            )
     else:
         try:
             edges = [tuple(e) for e in value]
         except TypeError:
-            raise _err("comm_graph", f"must be one of {', '.join(map(repr, COMM_GRAPHS))} or a "
-                       f"list of leader index pairs, got {value!r}") from None
+            raise _err(
+                "comm_graph",
+                f"must be one of {', '.join(map(repr, COMM_GRAPHS))} or a "
+                f"list of leader index pairs, got {value!r}",
+            ) from None
         for e in edges:
-            if len(e) != 2 or any(isinstance(i, bool) or not isinstance(i, int | np.integer)
-                                  or not 0 <= i < m for i in e) or e[0] == e[1]:
-                raise _err("comm_graph", f"edge {list(e)!r} is not a pair of two different "
-                           f"leader indices in 0..{m - 1}")
+            if (
+                len(e) != 2
+                or any(
+                    isinstance(i, bool) or not isinstance(i, int | np.integer) or not 0 <= i < m
+                    for i in e
+                )
+                or e[0] == e[1]
+            ):
+                raise _err(
+                    "comm_graph",
+                    f"edge {list(e)!r} is not a pair of two different leader indices in 0..{m - 1}",
+                )
             A[e[0], e[1]] = A[e[1], e[0]] = True
     np.fill_diagonal(A, False)
     return A
@@ -122,8 +140,12 @@ class CooperationConfig:
         reward_sharing_weight(self.reward_sharing)
         r = self.sensing_radius
         if r is not None:
-            if isinstance(r, bool) or not isinstance(r, int | float | np.integer | np.floating) \
-                    or math.isnan(r) or not r > 0:
+            if (
+                isinstance(r, bool)
+                or not isinstance(r, int | float | np.integer | np.floating)
+                or math.isnan(r)
+                or not r > 0
+            ):
                 raise _err("sensing_radius", f"must be a number > 0 (inf allowed), got {r!r}")
         k = self.k_nearest
         if isinstance(k, bool) or not isinstance(k, int | np.integer) or k < 0:
@@ -152,8 +174,7 @@ def split_v1_kwargs(kwargs: dict[str, Any]) -> tuple[dict[str, Any], dict[str, A
 
 
 # ---------------------------------------------------------------------- observation blocks
-def other_leaders_block(x: np.ndarray, v: np.ndarray, m: int, adjacency: np.ndarray
-                        ) -> np.ndarray:
+def other_leaders_block(x: np.ndarray, v: np.ndarray, m: int, adjacency: np.ndarray) -> np.ndarray:
     """``(B, m, (m - 1) (2 d + 1))``: for each leader i and each other leader j (index order),
     ``[p_j - p_i, v_j - v_i, mask_ij]``, zeros where the graph has no edge i-j."""
     B, _, d = x.shape
@@ -162,20 +183,22 @@ def other_leaders_block(x: np.ndarray, v: np.ndarray, m: int, adjacency: np.ndar
     others = np.array([[j for j in range(m) if j != i] for i in range(m)], dtype=np.intp)
     mask = adjacency[np.arange(m)[:, None], others].astype(float)[None, :, :, None]
     xl, vl = x[:, :m], v[:, :m]
-    rel = np.concatenate([xl[:, others] - xl[:, :, None], vl[:, others] - vl[:, :, None],
-                          np.ones((B, m, m - 1, 1))], axis=-1)
+    rel = np.concatenate(
+        [xl[:, others] - xl[:, :, None], vl[:, others] - vl[:, :, None], np.ones((B, m, m - 1, 1))],
+        axis=-1,
+    )
     return (rel * mask).reshape(B, m, -1)
 
 
-def nearest_agents_block(x: np.ndarray, v: np.ndarray, m: int, k: int, radius: float
-                         ) -> np.ndarray:
+def nearest_agents_block(x: np.ndarray, v: np.ndarray, m: int, k: int, radius: float) -> np.ndarray:
     """``(B, m, k (2 d + 1))``: for each leader its ``k`` nearest other agents within
     ``radius``, nearest first, ``[p_j - p_i, v_j - v_i, 1]``; empty slots are all 0."""
     B, n, d = x.shape
     if k == 0:
         return np.zeros((B, m, 0))
-    rel = np.concatenate([x[:, None, :, :] - x[:, :m, None, :],
-                          v[:, None, :, :] - v[:, :m, None, :]], axis=-1)  # (B, m, n, 2d)
+    rel = np.concatenate(
+        [x[:, None, :, :] - x[:, :m, None, :], v[:, None, :, :] - v[:, :m, None, :]], axis=-1
+    )  # (B, m, n, 2d)
     d2 = np.einsum("bink,bink->bin", rel[..., :d], rel[..., :d])
     d2[:, np.arange(m), np.arange(m)] = np.inf
     d2[d2 > radius * radius] = np.inf
@@ -204,15 +227,24 @@ def wall_block(xl: np.ndarray, rects: np.ndarray) -> np.ndarray:
     near_y = np.minimum(np.maximum(py, r[..., 2]), r[..., 3]) - py
     corner_x = np.broadcast_to(r[:, :, 0:1, 0] - px, near_x.shape)
     corner_y = np.concatenate([r[:, :, 0:1, 2] - py, r[:, :, 1:2, 3] - py], axis=-1)
-    pts = np.stack([np.concatenate([near_x, corner_x], axis=-1),
-                    np.concatenate([near_y, corner_y], axis=-1)], axis=-1)  # (B, m, 4, 2)
+    pts = np.stack(
+        [np.concatenate([near_x, corner_x], axis=-1), np.concatenate([near_y, corner_y], axis=-1)],
+        axis=-1,
+    )  # (B, m, 4, 2)
     if d > 2:
         pts = np.concatenate([pts, np.zeros((B, m, 4, d - 2))], axis=-1)
     return pts.reshape(B, m, 4 * d)
 
 
-def leader_blocks(x: np.ndarray, v: np.ndarray, m: int, adjacency: np.ndarray, k: int,
-                  radius: float, rects: np.ndarray | None) -> np.ndarray:
+def leader_blocks(
+    x: np.ndarray,
+    v: np.ndarray,
+    m: int,
+    adjacency: np.ndarray,
+    k: int,
+    radius: float,
+    rects: np.ndarray | None,
+) -> np.ndarray:
     """``other_leaders | nearest_agents [| wall_geometry]`` of every leader, ``(B, m, size)``.
 
     Equal to concatenating :func:`other_leaders_block`, :func:`nearest_agents_block` and
@@ -220,8 +252,9 @@ def leader_blocks(x: np.ndarray, v: np.ndarray, m: int, adjacency: np.ndarray, k
     formed once (what the engine calls every step).
     """
     B, n, d = x.shape
-    rel = np.concatenate([x[:, None, :, :] - x[:, :m, None, :],
-                          v[:, None, :, :] - v[:, :m, None, :]], axis=-1)  # (B, m, n, 2d)
+    rel = np.concatenate(
+        [x[:, None, :, :] - x[:, :m, None, :], v[:, None, :, :] - v[:, :m, None, :]], axis=-1
+    )  # (B, m, n, 2d)
     ones = np.ones((B, m, n, 1))
     rel1 = np.concatenate([rel, ones], axis=-1)  # (B, m, n, 2d + 1)
     parts = []
@@ -248,16 +281,16 @@ def leader_blocks(x: np.ndarray, v: np.ndarray, m: int, adjacency: np.ndarray, k
 
 def cooperation_layout(m: int, d: int, k: int, passage: bool) -> list[tuple[str, int]]:
     """The blocks v1 appends to a leader's v0 observation, ``(name, size)``."""
-    out = [("other_leaders", max(m - 1, 0) * (2 * d + 1)),
-           ("nearest_agents", k * (2 * d + 1))]
+    out = [("other_leaders", max(m - 1, 0) * (2 * d + 1)), ("nearest_agents", k * (2 * d + 1))]
     if passage:
         out.append(("wall_geometry", 4 * d))
     return out
 
 
 # ---------------------------------------------------------------------- rewards
-def share_collision(individual: np.ndarray, any_collision: np.ndarray, collision_weight: float,
-                    team_weight: float) -> tuple[np.ndarray, np.ndarray]:
+def share_collision(
+    individual: np.ndarray, any_collision: np.ndarray, collision_weight: float, team_weight: float
+) -> tuple[np.ndarray, np.ndarray]:
     """``(weighted individual term, weighted team term)``, both ``(B, count)``.
 
     ``individual`` is the agent's own weighted collision term ``(B, count)`` (``-weight`` or
@@ -281,8 +314,12 @@ class CooperativeBatch(FormationBatch):
         ``None``: v0 observations and rewards (only :meth:`critic_state` is added).
     """
 
-    def __init__(self, config: FormationManeuverConfig, num_formations: int = 1,
-                 coop: CooperationConfig | None = None) -> None:
+    def __init__(
+        self,
+        config: FormationManeuverConfig,
+        num_formations: int = 1,
+        coop: CooperationConfig | None = None,
+    ) -> None:
         super().__init__(config, num_formations)
         self.coop = coop
         self.terminal_states: dict[int, np.ndarray] = {}
@@ -291,12 +328,12 @@ class CooperativeBatch(FormationBatch):
             return
         self.comm = comm_adjacency(coop.comm_graph, self.m)
         R = float(np.max(np.linalg.norm(self.nominal, axis=1)))
-        self.sensing_radius = (2.0 * R if coop.sensing_radius is None
-                               else float(coop.sensing_radius))
+        self.sensing_radius = 2.0 * R if coop.sensing_radius is None else float(coop.sensing_radius)
         self.k_nearest = int(coop.k_nearest)
         self.team_weight = coop.team_weight
-        self.coop_layout = cooperation_layout(self.m, self.dim, self.k_nearest,
-                                              self.config.task == "passage")
+        self.coop_layout = cooperation_layout(
+            self.m, self.dim, self.k_nearest, self.config.task == "passage"
+        )
         self.coop_size = sum(s for _, s in self.coop_layout)
 
     # ------------------------------------------------------------ layouts
@@ -316,8 +353,9 @@ class CooperativeBatch(FormationBatch):
             return obs
         sl = slice(None) if idx is None else idx
         rects = None if self.missions is None else self.missions.rects[sl]
-        extra = leader_blocks(self.x[sl], self.v[sl], self.m, self.comm, self.k_nearest,
-                              self.sensing_radius, rects)
+        extra = leader_blocks(
+            self.x[sl], self.v[sl], self.m, self.comm, self.k_nearest, self.sensing_radius, rects
+        )
         obs["leader"] = np.concatenate([obs["leader"], extra.astype(np.float32)], axis=-1)
         return obs
 
@@ -339,8 +377,9 @@ class CooperativeBatch(FormationBatch):
             if kind == "commander":  # already counts every agent's collision
                 continue
             terms = res.terms[kind]
-            own, team = share_collision(terms["reward_collision"], res.collision, wc,
-                                        self.team_weight)
+            own, team = share_collision(
+                terms["reward_collision"], res.collision, wc, self.team_weight
+            )
             res.rewards[kind] = res.rewards[kind] - terms["reward_collision"] + own + team
             new = {}
             for name, val in terms.items():

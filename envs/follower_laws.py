@@ -55,10 +55,10 @@ REAL_LAWS: dict[str, tuple[str, str]] = {
 }
 
 
-
 @functools.lru_cache(maxsize=16)
-def _design(family: str, nominal: bytes, shape: tuple[int, int], m: int
-            ) -> BarycentricFormation | StressFormation:
+def _design(
+    family: str, nominal: bytes, shape: tuple[int, int], m: int
+) -> BarycentricFormation | StressFormation:
     q = np.frombuffer(nominal, dtype=float).reshape(shape)
     build = barycentric_formation if family == "barycentric" else stress_formation
     return build(q, m)
@@ -105,21 +105,30 @@ class RealLaplacianLaw:
         try:
             F = _design(self.family, np.ascontiguousarray(q).tobytes(), q.shape, self.m)
         except FormationError as exc:
-            raise ConfigError(f"formation_maneuver_v0: argument 'follower_law': {law!r} cannot "
-                              f"be used with scenario {where!r}: {exc}") from None
+            raise ConfigError(
+                f"formation_maneuver_v0: argument 'follower_law': {law!r} cannot "
+                f"be used with scenario {where!r}: {exc}"
+            ) from None
         self.formation = F
         if gain is None:
-            gain = (scenario.alpha_1 if self.feedforward
-                    else BANDWIDTH / float(np.max(np.abs(F.L_ff_eigenvalues))))
+            gain = (
+                scenario.alpha_1
+                if self.feedforward
+                else BANDWIDTH / float(np.max(np.abs(F.L_ff_eigenvalues)))
+            )
         if not gain > 0:
-            raise ConfigError(f"formation_maneuver_v0: argument 'follower_gain': k of the "
-                              f"{law!r} law must be > 0, got {gain:g}")
+            raise ConfigError(
+                f"formation_maneuver_v0: argument 'follower_gain': k of the "
+                f"{law!r} law must be > 0, got {gain:g}"
+            )
         self.gain = float(gain)
         try:
             self.controller = AffineFollowerController(F, self.law, self.gain, "exact")
         except FormationError as exc:
-            raise ConfigError(f"formation_maneuver_v0: argument 'follower_law': {law!r} on "
-                              f"scenario {where!r}: {exc}") from None
+            raise ConfigError(
+                f"formation_maneuver_v0: argument 'follower_law': {law!r} on "
+                f"scenario {where!r}: {exc}"
+            ) from None
         #: X ``(n_f, m)``: the method's follower targets ``p_F* = X p_L`` (every axis alike).
         self.follower_map = F.follower_map
         #: ``L_ff^{-1} L_f`` ``(n_f, n)``: ``e_F = p_F - X p_L`` as one product.
@@ -130,8 +139,10 @@ class RealLaplacianLaw:
         """Slot tables ``(n_f, K)``: neighbour index (padding: the follower itself), c_ij, mask."""
         F, m = self.formation, self.m
         if isinstance(F, BarycentricFormation):
-            lists = [list(zip(F.neighbors[g].tolist(), F.weights[g].tolist(), strict=True))
-                     for g in range(self.n_f)]
+            lists = [
+                list(zip(F.neighbors[g].tolist(), F.weights[g].tolist(), strict=True))
+                for g in range(self.n_f)
+            ]
         else:
             lists = [[] for _ in range(self.n_f)]
             for (a, b), w in zip(F.edges.tolist(), F.omega.tolist(), strict=True):
@@ -162,7 +173,7 @@ class RealLaplacianLaw:
     def with_targets(self, p: np.ndarray) -> np.ndarray:
         """A copy of world positions ``(..., n, d)`` whose followers are ``X p_L``."""
         out = np.array(p, dtype=float, copy=True)
-        out[..., self.m:, :] = self.follower_map @ out[..., :self.m, :]
+        out[..., self.m :, :] = self.follower_map @ out[..., : self.m, :]
         return out
 
     @property
@@ -183,9 +194,11 @@ class RealLaplacianLaw:
         """Follower observations ``(B, n_f, size)`` (float64) from world ``x``, ``v``."""
         B = x.shape[0]
         K, d, nb, mask = self.max_neighbors, self.d, self.neighbors, self.mask
-        rel = x[:, nb] - x[:, self.m:, None]  # padded slots point at i itself: 0
-        parts = [rel.reshape(B, self.n_f, K * d),
-                 np.broadcast_to(self.coefficients, (B, self.n_f, K))]
+        rel = x[:, nb] - x[:, self.m :, None]  # padded slots point at i itself: 0
+        parts = [
+            rel.reshape(B, self.n_f, K * d),
+            np.broadcast_to(self.coefficients, (B, self.n_f, K)),
+        ]
         if self.feedforward:
             parts.append((v[:, nb] * mask[..., None]).reshape(B, self.n_f, K * d))
         parts.append(np.broadcast_to(mask, (B, self.n_f, K)))

@@ -45,11 +45,14 @@ def real_action(act: Any, what: str) -> np.ndarray:
     except (TypeError, ValueError):
         raise ActionError(f"{what} is not numeric: {act!r}") from None
     if arr.dtype.kind == "c":
-        raise ActionError(f"{what} is complex ({arr.dtype}): actions are real, and casting "
-                          "would drop the imaginary part")
+        raise ActionError(
+            f"{what} is complex ({arr.dtype}): actions are real, and casting "
+            "would drop the imaginary part"
+        )
     if arr.dtype.kind not in REAL_KINDS:
-        raise ActionError(f"{what} is not numeric: {act!r} (dtype {arr.dtype}; actions are "
-                          "real numbers)")
+        raise ActionError(
+            f"{what} is not numeric: {act!r} (dtype {arr.dtype}; actions are real numbers)"
+        )
     return arr.astype(float)
 
 
@@ -70,11 +73,15 @@ class FormationManeuverEnv(ParallelEnv):
 
     def __init__(self, config: FormationManeuverConfig | None = None, **kwargs: Any) -> None:
         if config is not None and kwargs:
-            raise ConfigError("formation_maneuver_v0: give either config= or keyword "
-                              f"arguments, not both (got config and {sorted(kwargs)})")
+            raise ConfigError(
+                "formation_maneuver_v0: give either config= or keyword "
+                f"arguments, not both (got config and {sorted(kwargs)})"
+            )
         if config is not None and not isinstance(config, FormationManeuverConfig):
-            raise ConfigError("formation_maneuver_v0: config must be a FormationManeuverConfig, "
-                              f"got {type(config).__name__}")
+            raise ConfigError(
+                "formation_maneuver_v0: config must be a FormationManeuverConfig, "
+                f"got {type(config).__name__}"
+            )
         if config is None:
             config = FormationManeuverConfig.from_kwargs(**kwargs)
         self.config = config
@@ -91,8 +98,10 @@ class FormationManeuverEnv(ParallelEnv):
         self.possible_agents = rc.possible_agents
         self.agents: list[str] = []
         #: (kind, agents of that kind) in agent order, as the engine's arrays are laid out
-        self._groups = [(kind, self.leader_agents if kind != "follower" else self.follower_agents)
-                        for kind in rc.kinds]
+        self._groups = [
+            (kind, self.leader_agents if kind != "follower" else self.follower_agents)
+            for kind in rc.kinds
+        ]
 
         def box(size: int, bound: float = np.inf) -> spaces.Box:
             return spaces.Box(-bound, bound, shape=(size,), dtype=np.float32)
@@ -157,16 +166,21 @@ class FormationManeuverEnv(ParallelEnv):
             raise self._unknown(agent) from None
 
     def _unknown(self, agent: object) -> ActionError:
-        return ActionError(f"unknown agent {agent!r}; this environment's agents are "
-                           f"{', '.join(self.possible_agents)}")
+        return ActionError(
+            f"unknown agent {agent!r}; this environment's agents are "
+            f"{', '.join(self.possible_agents)}"
+        )
 
     # ------------------------------------------------------------------ reset
     def reset(self, seed: int | None = None, options: dict | None = None):
         obs = self.engine.reset(None, [check_seed(seed)])
         self.agents = self.possible_agents[:]
         dmin, collide, success = self.engine.diagnostics()
-        diag = {"t": self.t, "min_pairwise_distance": float(dmin[0]),
-                "collision": bool(collide[0].any())}
+        diag = {
+            "t": self.t,
+            "min_pairwise_distance": float(dmin[0]),
+            "collision": bool(collide[0].any()),
+        }
         if success is not None:
             diag["success"] = bool(success[0])
         # The same keys as step() infos (reward terms 0 at reset): wrappers such as TorchRL's
@@ -179,12 +193,16 @@ class FormationManeuverEnv(ParallelEnv):
         if not self.agents:
             if self.engine.resets == 0:
                 raise ActionError("step() called before reset(): call reset() first")
-            raise ActionError("step() called on a finished episode (all agents are done); "
-                              "call reset() first")
+            raise ActionError(
+                "step() called on a finished episode (all agents are done); call reset() first"
+            )
         res = self.engine.step(self._check_actions(actions))
         done, trunc = bool(res.terminated[0]), bool(res.truncated[0])
-        diag = {"t": float(res.t[0]), "min_pairwise_distance": float(res.min_pairwise_distance[0]),
-                "collision": bool(res.collision[0])}
+        diag = {
+            "t": float(res.t[0]),
+            "min_pairwise_distance": float(res.min_pairwise_distance[0]),
+            "collision": bool(res.collision[0]),
+        }
         if res.success is not None:
             diag["success"] = bool(res.success[0])
         rewards, infos = {}, {}
@@ -214,24 +232,24 @@ class FormationManeuverEnv(ParallelEnv):
     def _check_actions(self, actions: dict[str, Any]) -> dict[str, np.ndarray]:
         """Validate the action dict; returns the engine's ``{kind: (1, count, size)}`` arrays."""
         if not isinstance(actions, dict):
-            raise ActionError(f"actions must be a dict agent -> action, got "
-                              f"{type(actions).__name__}")
-        if len(actions) != len(self.agents) or any(a not in self.action_spaces
-                                                   for a in actions):
+            raise ActionError(
+                f"actions must be a dict agent -> action, got {type(actions).__name__}"
+            )
+        if len(actions) != len(self.agents) or any(a not in self.action_spaces for a in actions):
             live = set(self.agents)
             for a in actions:
                 if a not in self.action_spaces:
                     raise self._unknown(a)
                 if a not in live:
-                    raise ActionError(f"agent {a!r} got an action but is not live (done agents "
-                                      "take no actions)")
+                    raise ActionError(
+                        f"agent {a!r} got an action but is not live (done agents take no actions)"
+                    )
         out = {}
         for kind, names in self._groups:
             size = self.engine.action_sizes[kind]
             try:  # fast path: every action a real array of the right shape
                 items = [actions[a] for a in names]
-                ok = all(isinstance(x, np.ndarray) and x.dtype.kind in REAL_KINDS
-                         for x in items)
+                ok = all(isinstance(x, np.ndarray) and x.dtype.kind in REAL_KINDS for x in items)
                 if ok:
                     block = np.asarray(items)
                     ok = block.shape == (len(names), size)
@@ -240,8 +258,10 @@ class FormationManeuverEnv(ParallelEnv):
             block = block.astype(float) if ok else self._check_slowly(actions, names)
             if not np.isfinite(block).all():
                 i = int(np.argwhere(~np.isfinite(block))[0][0])
-                raise ActionError(f"action of agent {names[i]!r} is not finite: "
-                                  f"{block[i].tolist()} (NaN or infinite entries)")
+                raise ActionError(
+                    f"action of agent {names[i]!r} is not finite: "
+                    f"{block[i].tolist()} (NaN or infinite entries)"
+                )
             out[kind] = block[None]
         return out
 
@@ -251,8 +271,10 @@ class FormationManeuverEnv(ParallelEnv):
         for a in names:
             act = actions.get(a)
             if act is None:
-                raise ActionError(f"missing action for live agent {a!r}: every agent in "
-                                  f"env.agents needs an action ({len(self.agents)} agents)")
+                raise ActionError(
+                    f"missing action for live agent {a!r}: every agent in "
+                    f"env.agents needs an action ({len(self.agents)} agents)"
+                )
             rows.append(self._as_action(a, act))
         return np.stack(rows)
 
@@ -260,8 +282,10 @@ class FormationManeuverEnv(ParallelEnv):
         """One agent's action as a float array of its space's shape, or ActionError."""
         arr = real_action(act, f"action of agent {agent!r}")
         if arr.shape != self.action_spaces[agent].shape:
-            raise ActionError(f"action of agent {agent!r} has shape {arr.shape}, expected "
-                              f"{self.action_spaces[agent].shape}")
+            raise ActionError(
+                f"action of agent {agent!r} has shape {arr.shape}, expected "
+                f"{self.action_spaces[agent].shape}"
+            )
         return arr
 
     def check_action(self, agent: str, action: Any) -> np.ndarray:
@@ -273,14 +297,16 @@ class FormationManeuverEnv(ParallelEnv):
         if agent not in self.action_spaces:
             raise self._unknown(agent)
         if agent not in self.agents:
-            raise ActionError(f"agent {agent!r} got an action but is not live (done agents "
-                              "take no actions)")
+            raise ActionError(
+                f"agent {agent!r} got an action but is not live (done agents take no actions)"
+            )
         if action is None:
             raise ActionError(f"missing action for live agent {agent!r}")
         arr = self._as_action(agent, action)
         if not np.isfinite(arr).all():
-            raise ActionError(f"action of agent {agent!r} is not finite: {arr.tolist()} (NaN "
-                              "or infinite entries)")
+            raise ActionError(
+                f"action of agent {agent!r} is not finite: {arr.tolist()} (NaN or infinite entries)"
+            )
         return arr
 
     def state(self) -> np.ndarray:
@@ -291,8 +317,11 @@ class FormationManeuverEnv(ParallelEnv):
         if self.render_mode is None:
             import warnings
 
-            warnings.warn("formation_maneuver_v0: render() called without render_mode; pass "
-                          "render_mode='rgb_array' or 'human'", stacklevel=2)
+            warnings.warn(
+                "formation_maneuver_v0: render() called without render_mode; pass "
+                "render_mode='rgb_array' or 'human'",
+                stacklevel=2,
+            )
             return None
         if self._renderer is None:
             from .rendering import Renderer

@@ -272,8 +272,15 @@ from .config import FormationManeuverConfig, RewardWeights
 from .formation_maneuver import ActionError, FormationManeuverEnv
 from .wrappers import checked_aec
 
-__all__ = ["ActionError", "FormationManeuverConfig", "FormationManeuverEnv", "RewardWeights",
-           "env", "parallel_env", "raw_env"]
+__all__ = [
+    "ActionError",
+    "FormationManeuverConfig",
+    "FormationManeuverEnv",
+    "RewardWeights",
+    "env",
+    "parallel_env",
+    "raw_env",
+]
 
 
 def raw_env(**kwargs: Any) -> FormationManeuverEnv:

@@ -42,17 +42,24 @@ from .formation_maneuver import FormationManeuverEnv
 
 __all__ = ["FormationManeuverV1Env", "env", "parallel_env", "raw_env"]
 
+
 class FormationManeuverV1Env(FormationManeuverEnv):
     """The v1 ParallelEnv (module docstring); ``coop`` or the v1 keyword arguments."""
 
     metadata = {**FormationManeuverEnv.metadata, "name": "formation_maneuver_v1"}
 
-    def __init__(self, config: FormationManeuverConfig | None = None,
-                 coop: CooperationConfig | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        config: FormationManeuverConfig | None = None,
+        coop: CooperationConfig | None = None,
+        **kwargs: Any,
+    ) -> None:
         v0, v1 = split_v1_kwargs(kwargs)
         if coop is not None and v1:
-            raise ValueError("formation_maneuver_v1: give either coop= or the v1 keyword "
-                             f"arguments, not both (got coop and {sorted(v1)})")
+            raise ValueError(
+                "formation_maneuver_v1: give either coop= or the v1 keyword "
+                f"arguments, not both (got coop and {sorted(v1)})"
+            )
         self.coop = coop if coop is not None else CooperationConfig.from_kwargs(**v1)
         super().__init__(config, **v0)
 
@@ -61,8 +68,9 @@ class FormationManeuverV1Env(FormationManeuverEnv):
         eng = self.engine = CooperativeBatch(self.resolved, 1, self.coop)
         for a in self.possible_agents:
             if a.startswith("leader_"):
-                self.observation_spaces[a] = spaces.Box(-np.inf, np.inf,
-                                                        (eng.obs_size("leader"),), np.float32)
+                self.observation_spaces[a] = spaces.Box(
+                    -np.inf, np.inf, (eng.obs_size("leader"),), np.float32
+                )
 
 
 def raw_env(**kwargs: Any) -> FormationManeuverV1Env:

@@ -44,8 +44,16 @@ class ObservationModel:
         Follower agents under a real-Laplacian law: their layout and vectors are that law's.
     """
 
-    def __init__(self, ch: Channels, task: str, *, commander: bool = False,
-                 shape_actions: bool = False, follower_info=None, general=None) -> None:
+    def __init__(
+        self,
+        ch: Channels,
+        task: str,
+        *,
+        commander: bool = False,
+        shape_actions: bool = False,
+        follower_info=None,
+        general=None,
+    ) -> None:
         self.ch = ch
         self.task = task
         self.commander = commander
@@ -73,8 +81,16 @@ class ObservationModel:
     def layout(self, kind: str) -> list[tuple[str, int]]:
         """``(name, size)`` blocks of a leader, follower, commander or state vector."""
         d, m, n, R = self.d, self.ch.m, self.ch.n, self.max_readers
-        mission = ([("to_start", d), ("to_gap_center", d), ("to_goal", d),
-                    ("gap_width_thickness_goal_radius", 3)] if self.task == "passage" else [])
+        mission = (
+            [
+                ("to_start", d),
+                ("to_gap_center", d),
+                ("to_goal", d),
+                ("gap_width_thickness_goal_radius", 3),
+            ]
+            if self.task == "passage"
+            else []
+        )
         if kind == "leader":
             head = [("position", d), ("nominal_offset", d), ("time", 1)]
             if self.task == "track":
@@ -86,25 +102,51 @@ class ObservationModel:
             return list(self.general.layout)
         if kind == "follower":
             n_w = 4 if d == 2 else 6
-            return [("neighbor_j_minus_self", d), ("neighbor_k_minus_self", d),
-                    ("weights", n_w), ("neighbor_j_velocity", d), ("neighbor_k_velocity", d),
-                    ("messages", R * (2 if d == 2 else 3)),
-                    ("message_mask", R)]
+            return [
+                ("neighbor_j_minus_self", d),
+                ("neighbor_k_minus_self", d),
+                ("weights", n_w),
+                ("neighbor_j_velocity", d),
+                ("neighbor_k_velocity", d),
+                ("messages", R * (2 if d == 2 else 3)),
+                ("message_mask", R),
+            ]
         if kind == "commander":
-            out = [("beta", d), ("log_scale", 1), ("cos_sin_theta", 2), ("time", 1),
-                   ("leader_position_minus_target", m * d)]
+            out = [
+                ("beta", d),
+                ("log_scale", 1),
+                ("cos_sin_theta", 2),
+                ("time", 1),
+                ("leader_position_minus_target", m * d),
+            ]
             if self.shape_actions:
                 out.append(("shape_offsets", m * d))
             if self.task == "track":
-                return out + [("reference_beta_minus_beta", d), ("reference_log_scale_ratio", 1),
-                              ("reference_theta_minus_theta", 1), ("reference_beta_rate", d),
-                              ("reference_log_scale_rate", 1), ("reference_theta_rate", 1)]
+                return out + [
+                    ("reference_beta_minus_beta", d),
+                    ("reference_log_scale_ratio", 1),
+                    ("reference_theta_minus_theta", 1),
+                    ("reference_beta_rate", d),
+                    ("reference_log_scale_rate", 1),
+                    ("reference_theta_rate", 1),
+                ]
             return out + mission
         if kind == "state":
-            return [("positions", n * d), ("reference_targets", n * d),
-                    ("velocities", n * d), ("time", 1)] + (
-                [("start", d), ("gap_center", d), ("goal", d),
-                 ("gap_width_thickness_goal_radius", 3)] if self.task == "passage" else [])
+            return [
+                ("positions", n * d),
+                ("reference_targets", n * d),
+                ("velocities", n * d),
+                ("time", 1),
+            ] + (
+                [
+                    ("start", d),
+                    ("gap_center", d),
+                    ("goal", d),
+                    ("gap_width_thickness_goal_radius", 3),
+                ]
+                if self.task == "passage"
+                else []
+            )
         raise ValueError(f"unknown observation kind {kind!r}")
 
     def size(self, kind: str) -> int:
@@ -116,8 +158,14 @@ class ObservationModel:
             return self._sizes[kind]
 
     # ------------------------------------------------------------ vectors (batch first)
-    def leaders(self, x: np.ndarray, t: np.ndarray, nominal: np.ndarray,
-                target: tuple[np.ndarray, np.ndarray] | None, missions) -> np.ndarray:
+    def leaders(
+        self,
+        x: np.ndarray,
+        t: np.ndarray,
+        nominal: np.ndarray,
+        target: tuple[np.ndarray, np.ndarray] | None,
+        missions,
+    ) -> np.ndarray:
         """Observations of all leaders, ``(B, m, size)``, from positions ``x`` ``(B, n, d)``.
 
         ``target = (p_L*, dp_L*)`` (world ``(B, m, d)``) for ``track``; ``missions`` (a
@@ -128,16 +176,16 @@ class ObservationModel:
         out = np.empty((B, m, self.size("leader")), dtype=np.float32)
         xl = x[:, :m]
         out[..., :d] = xl
-        out[..., d:2 * d] = nominal[:m]
+        out[..., d : 2 * d] = nominal[:m]
         out[..., 2 * d] = t[:, None]
         o = 2 * d + 1
         if self.task == "track":
-            out[..., o:o + d] = target[0] - xl
-            out[..., o + d:o + 2 * d] = target[1]
+            out[..., o : o + d] = target[0] - xl
+            out[..., o + d : o + 2 * d] = target[1]
         else:
             for k, pt in enumerate((missions.start, missions.gap_center, missions.goal)):
-                out[..., o + k * d:o + (k + 1) * d] = pt[:, None] - xl
-            out[..., o + 3 * d:] = missions.mission[:, None]
+                out[..., o + k * d : o + (k + 1) * d] = pt[:, None] - xl
+            out[..., o + 3 * d :] = missions.mission[:, None]
         return out
 
     def followers(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -176,31 +224,38 @@ class ObservationModel:
         B, n_f = x.shape[0], xf.shape[1]
         out = np.empty((B, n_f, self.size("follower")))
         out[..., :d] = x[:, j] - xf
-        out[..., d:2 * d] = x[:, k] - xf
+        out[..., d : 2 * d] = x[:, k] - xf
         o = 2 * d
         for W in self.weights:
             if np.iscomplexobj(W):
                 w = np.stack([W[:, 0].real, W[:, 0].imag, W[:, 1].real, W[:, 1].imag], axis=1)
             else:
                 w = W.astype(float)
-            out[..., o:o + w.shape[1]] = w
+            out[..., o : o + w.shape[1]] = w
             o += w.shape[1]
-        out[..., o:o + d] = v[:, j]
-        out[..., o + d:o + 2 * d] = v[:, k]
+        out[..., o : o + d] = v[:, j]
+        out[..., o + d : o + 2 * d] = v[:, k]
         o += 2 * d
         per = 2 if d == 2 else 3
-        msg = out[..., o:o + R * per].reshape(B, n_f, R, per)
+        msg = out[..., o : o + R * per].reshape(B, n_f, R, per)
         for c, (F, p) in enumerate(zip(self.ch.formations, self.ch.split(x), strict=True)):
             g = ff3_messages(F, p)
             if np.iscomplexobj(g):
                 msg[..., 0], msg[..., 1] = g.real, g.imag
             else:
                 msg[..., c + 1] = g.real
-        out[..., o + R * per:] = self.tables[0].mask
+        out[..., o + R * per :] = self.tables[0].mask
         return out
 
-    def commanders(self, params, x: np.ndarray, t: np.ndarray,
-                   leader_targets_world: np.ndarray, reference, missions) -> np.ndarray:
+    def commanders(
+        self,
+        params,
+        x: np.ndarray,
+        t: np.ndarray,
+        leader_targets_world: np.ndarray,
+        reference,
+        missions,
+    ) -> np.ndarray:
         """Observations of ``commander_0`` of each formation, ``(B, 1, size)``."""
         m, d = self.ch.m, self.d
         B = x.shape[0]
@@ -213,39 +268,40 @@ class ObservationModel:
         o[:, d + 2] = np.sin(params.theta)
         o[:, d + 3] = t
         k = d + 4
-        o[:, k:k + m * d] = (x[:, :m] - leader_targets_world).reshape(B, m * d)
+        o[:, k : k + m * d] = (x[:, :m] - leader_targets_world).reshape(B, m * d)
         k += m * d
         if self.shape_actions:
-            o[:, k:k + m * d] = params.shape_offset.reshape(B, m * d)
+            o[:, k : k + m * d] = params.shape_offset.reshape(B, m * d)
             k += m * d
         if self.task == "track":
             beta_ref, log_h_ref, theta_ref, dbeta_ref, dlogh_ref, dtheta_ref = reference
             dth = (theta_ref - params.theta + np.pi) % (2 * np.pi) - np.pi
-            o[:, k:k + d] = beta_ref - beta
+            o[:, k : k + d] = beta_ref - beta
             o[:, k + d] = log_h_ref - params.log_h
             o[:, k + d + 1] = dth
-            o[:, k + d + 2:k + 2 * d + 2] = dbeta_ref
+            o[:, k + d + 2 : k + 2 * d + 2] = dbeta_ref
             o[:, k + 2 * d + 2] = dlogh_ref
             o[:, k + 2 * d + 3] = dtheta_ref
         else:
             for q, pt in enumerate((missions.start, missions.gap_center, missions.goal)):
-                o[:, k + q * d:k + (q + 1) * d] = pt - beta
-            o[:, k + 3 * d:] = missions.mission
+                o[:, k + q * d : k + (q + 1) * d] = pt - beta
+            o[:, k + 3 * d :] = missions.mission
         return out
 
-    def states(self, x: np.ndarray, targets: np.ndarray, v: np.ndarray, t: np.ndarray,
-               missions) -> np.ndarray:
+    def states(
+        self, x: np.ndarray, targets: np.ndarray, v: np.ndarray, t: np.ndarray, missions
+    ) -> np.ndarray:
         """Global states ``(B, size)`` (positions, reference targets, velocities, t[, mission])."""
         B, n, d = x.shape
         out = np.empty((B, self.size("state")), dtype=np.float32)
         nd = n * d
         out[:, :nd] = x.reshape(B, nd)
-        out[:, nd:2 * nd] = targets.reshape(B, nd)
-        out[:, 2 * nd:3 * nd] = v.reshape(B, nd)
+        out[:, nd : 2 * nd] = targets.reshape(B, nd)
+        out[:, 2 * nd : 3 * nd] = v.reshape(B, nd)
         out[:, 3 * nd] = t
         if self.task == "passage":
             o = 3 * nd + 1
             for q, pt in enumerate((missions.start, missions.gap_center, missions.goal)):
-                out[:, o + q * d:o + (q + 1) * d] = pt
-            out[:, o + 3 * d:] = missions.mission
+                out[:, o + q * d : o + (q + 1) * d] = pt
+            out[:, o + 3 * d :] = missions.mission
         return out

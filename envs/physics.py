@@ -80,21 +80,35 @@ class FormationPhysics:
     formations cost one vectorised call per channel and substep.
     """
 
-    def __init__(self, formation: Formation | Formation3D, follower_law: str | None,
-                 follower_gain: float, substeps: int = 1, real_law=None) -> None:
+    def __init__(
+        self,
+        formation: Formation | Formation3D,
+        follower_law: str | None,
+        follower_gain: float,
+        substeps: int = 1,
+        real_law=None,
+    ) -> None:
         self.ch = Channels(formation)
         self.substeps = int(substeps)
         self.real_law = real_law if follower_law is not None else None
         self.controllers = (
-            None if follower_law is None or self.real_law is not None else
-            [FollowerController(F, follower_law, follower_gain, "exact")
-             for F in self.ch.formations]
+            None
+            if follower_law is None or self.real_law is not None
+            else [
+                FollowerController(F, follower_law, follower_gain, "exact")
+                for F in self.ch.formations
+            ]
         )
 
-    def step(self, x: np.ndarray, dt: float, *,
-             leader_targets: SubstepTargets | None = None,
-             leader_velocity: np.ndarray | None = None,
-             follower_velocity: np.ndarray | None = None) -> np.ndarray:
+    def step(
+        self,
+        x: np.ndarray,
+        dt: float,
+        *,
+        leader_targets: SubstepTargets | None = None,
+        leader_velocity: np.ndarray | None = None,
+        follower_velocity: np.ndarray | None = None,
+    ) -> np.ndarray:
         """World positions ``(B, n, d)`` one env step ``dt`` after the world positions ``x``.
 
         Exactly one of ``leader_targets`` (scripted leaders, eq. vi2 exact flow; called with
@@ -120,21 +134,31 @@ class FormationPhysics:
         for k in range(self.substeps):
             if leader_targets is not None:
                 now, nxt = nxt, leader_targets(k + 1)
-                pL_next = [leader_exact_step(c[..., :m], a, b, h)
-                           for c, a, b in zip(chans, now, nxt, strict=True)]
+                pL_next = [
+                    leader_exact_step(c[..., :m], a, b, h)
+                    for c, a, b in zip(chans, now, nxt, strict=True)
+                ]
             else:
                 pL_next = [c[..., :m] + h * v for c, v in zip(chans, vL, strict=True)]
             if vF is not None:
                 pF_next = [c[..., m:] + h * v for c, v in zip(chans, vF, strict=True)]
             else:
-                pF_next = [ctrl.step(c, pl, h)
-                           for ctrl, c, pl in zip(self.controllers, chans, pL_next, strict=True)]
-            chans = [np.concatenate([pl, pf], axis=-1)
-                     for pl, pf in zip(pL_next, pF_next, strict=True)]
+                pF_next = [
+                    ctrl.step(c, pl, h)
+                    for ctrl, c, pl in zip(self.controllers, chans, pL_next, strict=True)
+                ]
+            chans = [
+                np.concatenate([pl, pf], axis=-1) for pl, pf in zip(pL_next, pF_next, strict=True)
+            ]
         return self.ch.join(chans)
 
-    def _step_real_law(self, x: np.ndarray, h: float, leader_targets: SubstepTargets | None,
-                       leader_velocity: np.ndarray | None) -> np.ndarray:
+    def _step_real_law(
+        self,
+        x: np.ndarray,
+        h: float,
+        leader_targets: SubstepTargets | None,
+        leader_velocity: np.ndarray | None,
+    ) -> np.ndarray:
         """:meth:`step` with analytical real-Laplacian followers (leaders as in :meth:`step`)."""
         m = self.ch.m
         nxt = leader_targets(0) if leader_targets is not None else None
@@ -142,8 +166,12 @@ class FormationPhysics:
             xL = x[..., :m, :]
             if leader_targets is not None:
                 now, nxt = nxt, leader_targets(k + 1)
-                xL_next = self.ch.join([leader_exact_step(c, a, b, h) for c, a, b in
-                                       zip(self.ch.split(xL), now, nxt, strict=True)])
+                xL_next = self.ch.join(
+                    [
+                        leader_exact_step(c, a, b, h)
+                        for c, a, b in zip(self.ch.split(xL), now, nxt, strict=True)
+                    ]
+                )
             else:
                 xL_next = xL + h * leader_velocity
             x = np.concatenate([xL_next, self.real_law.step(x, xL_next, h)], axis=-2)

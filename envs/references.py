@@ -48,8 +48,9 @@ class TrackReference:
         Also tabulate beta, ln h, theta and their rates (the commander's reference).
     """
 
-    def __init__(self, task: TrackTask, ch: Channels, h: float, last_index: int,
-                 commander: bool = False) -> None:
+    def __init__(
+        self, task: TrackTask, ch: Channels, h: float, last_index: int, commander: bool = False
+    ) -> None:
         self.task, self.ch, self.h = task, ch, float(h)
         self.maneuver = task.maneuver
         size = (last_index + 1) * ch.m * len(ch.formations)
@@ -77,8 +78,14 @@ class TrackReference:
             beta = F3.join(st.beta_p[..., None], st.beta_tau[..., None])[..., 0, :]
             dbeta = F3.join(st.dbeta_p[..., None], st.dbeta_tau[..., None])[..., 0, :]
         h = np.asarray(st.h, dtype=float)
-        return (beta, np.log(h), np.asarray(st.theta, float), dbeta,
-                np.asarray(st.dh, float) / h, np.asarray(st.dtheta, float))
+        return (
+            beta,
+            np.log(h),
+            np.asarray(st.theta, float),
+            dbeta,
+            np.asarray(st.dh, float) / h,
+            np.asarray(st.dtheta, float),
+        )
 
     def _tabulated(self, k: np.ndarray) -> bool:
         return self.last >= 0 and k.max() <= self.last
@@ -131,20 +138,30 @@ class PlanStack:
         self.counts = {k: len(first._schedule.by_kind[k]) for k in SEGMENT_KINDS}
         m = ch.m
         if ch.dim == 2:  # quantity -> (segment kind, value shape, dtype)
-            self.quantities = {"beta": ("translation", (), complex),
-                               "h": ("scale", (), float), "theta": ("rotation", (), float),
-                               "s": ("shape", (m,), complex)}
+            self.quantities = {
+                "beta": ("translation", (), complex),
+                "h": ("scale", (), float),
+                "theta": ("rotation", (), float),
+                "s": ("shape", (m,), complex),
+            }
         else:
-            self.quantities = {"beta_p": ("translation", (), complex),
-                               "beta_tau": ("translation", (), float),
-                               "h": ("scale", (), float), "theta": ("rotation", (), float),
-                               "s_p": ("shape", (m,), complex), "s_tau": ("shape", (m,), float)}
+            self.quantities = {
+                "beta_p": ("translation", (), complex),
+                "beta_tau": ("translation", (), float),
+                "h": ("scale", (), float),
+                "theta": ("rotation", (), float),
+                "s_p": ("shape", (m,), complex),
+                "s_tau": ("shape", (m,), float),
+            }
         B = self.B
-        self.v0 = {q: np.zeros((B, *shape), dtype) for q, (_, shape, dtype)
-                   in self.quantities.items()}
+        self.v0 = {
+            q: np.zeros((B, *shape), dtype) for q, (_, shape, dtype) in self.quantities.items()
+        }
         #: ``delta[q][j]`` ``(B, *shape)``: segment j's increment ``v_j - v_{j-1}``
-        self.delta = {q: np.zeros((self.counts[kind], B, *shape), dtype)
-                      for q, (kind, shape, dtype) in self.quantities.items()}
+        self.delta = {
+            q: np.zeros((self.counts[kind], B, *shape), dtype)
+            for q, (kind, shape, dtype) in self.quantities.items()
+        }
         #: segment start times and durations ``(K, B)``, the kinds' segments one after another
         self._offset, k0 = {}, 0
         for k, c in self.counts.items():
@@ -161,24 +178,32 @@ class PlanStack:
         by_kind = maneuver._schedule.by_kind  # the order Maneuver.parameters sums them in
         counts = {k: len(v) for k, v in by_kind.items()}
         if counts != self.counts:
-            raise ValueError(f"PlanStack: row {b}'s maneuver has segments {counts}, the "
-                             f"stack's layout is {self.counts}")
+            raise ValueError(
+                f"PlanStack: row {b}'s maneuver has segments {counts}, the "
+                f"stack's layout is {self.counts}"
+            )
         for kind, items in by_kind.items():
             for j, (_, seg) in enumerate(items):
                 self._start[self._offset[kind] + j, b] = seg.start
                 self._duration[self._offset[kind] + j, b] = seg.duration
         tg = maneuver._targets
         if self.ch.dim == 2:
-            values = {"beta": (maneuver.beta0, tg["translation"]),
-                      "h": (maneuver.h0, tg["scale"]), "theta": (maneuver.theta0, tg["rotation"]),
-                      "s": (maneuver.s_L0, tg["shape"])}
+            values = {
+                "beta": (maneuver.beta0, tg["translation"]),
+                "h": (maneuver.h0, tg["scale"]),
+                "theta": (maneuver.theta0, tg["rotation"]),
+                "s": (maneuver.s_L0, tg["shape"]),
+            }
         else:
             st = maneuver._start
-            values = {"beta_p": (st["translation"][0], [x[0] for x in tg["translation"]]),
-                      "beta_tau": (st["translation"][1], [x[1] for x in tg["translation"]]),
-                      "h": (maneuver.h0, tg["scale"]), "theta": (maneuver.theta0, tg["rotation"]),
-                      "s_p": (st["shape"][0], [x[0] for x in tg["shape"]]),
-                      "s_tau": (st["shape"][1], [x[1] for x in tg["shape"]])}
+            values = {
+                "beta_p": (st["translation"][0], [x[0] for x in tg["translation"]]),
+                "beta_tau": (st["translation"][1], [x[1] for x in tg["translation"]]),
+                "h": (maneuver.h0, tg["scale"]),
+                "theta": (maneuver.theta0, tg["rotation"]),
+                "s_p": (st["shape"][0], [x[0] for x in tg["shape"]]),
+                "s_tau": (st["shape"][1], [x[1] for x in tg["shape"]]),
+            }
         self._rot0[b] = np.exp(1j * np.asarray(maneuver.theta0, dtype=float))
         for q, (v0, tos) in values.items():
             prev = np.asarray(v0)
@@ -189,8 +214,7 @@ class PlanStack:
                 prev = to
         self.version += 1
 
-    def parameters(self, t: np.ndarray, rows=slice(None), rates: bool = True
-                   ) -> dict[str, tuple]:
+    def parameters(self, t: np.ndarray, rows=slice(None), rates: bool = True) -> dict[str, tuple]:
         """``{quantity: (value, d/dt)}`` of rows ``rows`` at their times ``t`` ``(R,)``.
 
         ``rates=False`` skips the derivatives (returned as None).
@@ -227,8 +251,10 @@ class PlanStack:
         theta, dtheta = p["theta"]
         if self.ch.dim == 2:
             return [compose_targets(*p["beta"], h, dh, theta, dtheta, *p["s"])]
-        return [compose_targets(*p["beta_p"], h, dh, theta, dtheta, *p["s_p"]),
-                compose_heights(*p["beta_tau"], h, dh, *p["s_tau"])]
+        return [
+            compose_targets(*p["beta_p"], h, dh, theta, dtheta, *p["s_p"]),
+            compose_heights(*p["beta_tau"], h, dh, *p["s_tau"]),
+        ]
 
     def leader_positions(self, t: np.ndarray, rows=slice(None)) -> list[np.ndarray]:
         """Per-channel p_L* ``(R, m)`` at times ``t``: :meth:`leader_split` without rates
@@ -241,14 +267,16 @@ class PlanStack:
             rot = self._rot0[rows]
         if self.ch.dim == 2:
             return [p["beta"][0][..., None] + h_ * rot * p["s"][0]]
-        return [p["beta_p"][0][..., None] + h_ * rot * p["s_p"][0],
-                p["beta_tau"][0][..., None] + h_ * p["s_tau"][0]]
+        return [
+            p["beta_p"][0][..., None] + h_ * rot * p["s_p"][0],
+            p["beta_tau"][0][..., None] + h_ * p["s_tau"][0],
+        ]
 
     def leader_world(self, t: np.ndarray, rows=slice(None)) -> tuple[np.ndarray, np.ndarray]:
         """World leader targets and velocities ``(R, m, d)`` at times ``t``."""
         chans = self.leader_split(t, rows)
         if self.ch.dim == 2:
-            (p, dp), = chans
+            ((p, dp),) = chans
             return self.ch.join([p]), self.ch.join([dp])
         (p, dp), (tau, dtau) = chans
         F: Formation3D = self.ch.formation

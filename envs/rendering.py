@@ -21,8 +21,9 @@ FOLLOWER_COLOR = "#c8312b"
 class Renderer:
     """Owns one matplotlib figure; :meth:`draw` returns an ``(H, W, 3)`` uint8 frame."""
 
-    def __init__(self, env, *, human: bool = False, size: tuple[float, float] = (6.4, 4.8),
-                 dpi: int = 80) -> None:
+    def __init__(
+        self, env, *, human: bool = False, size: tuple[float, float] = (6.4, 4.8), dpi: int = 80
+    ) -> None:
         from matplotlib.figure import Figure
 
         self.human = False
@@ -31,8 +32,12 @@ class Renderer:
             import matplotlib
 
             backend = matplotlib.get_backend().lower()
-            display = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") \
-                or os.name == "nt" or "macosx" in backend
+            display = (
+                os.environ.get("DISPLAY")
+                or os.environ.get("WAYLAND_DISPLAY")
+                or os.name == "nt"
+                or "macosx" in backend
+            )
             if display and "agg" not in backend:
                 import matplotlib.pyplot as plt
 
@@ -41,15 +46,18 @@ class Renderer:
                 self.fig = plt.figure(figsize=size, dpi=dpi)
                 self.human = True
             else:
-                warnings.warn("formation_maneuver_v0: render_mode='human' but matplotlib has no "
-                              "interactive display here; drawing off-screen", stacklevel=3)
+                warnings.warn(
+                    "formation_maneuver_v0: render_mode='human' but matplotlib has no "
+                    "interactive display here; drawing off-screen",
+                    stacklevel=3,
+                )
         if not self.human:
             from matplotlib.backends.backend_agg import FigureCanvasAgg
 
             self.fig = Figure(figsize=size, dpi=dpi)
             FigureCanvasAgg(self.fig)
         three_d = env.dim == 3
-        self.axes = (self.fig.subplots(1, 2) if three_d else [self.fig.subplots()])
+        self.axes = self.fig.subplots(1, 2) if three_d else [self.fig.subplots()]
         self.limits = self._limits(env)
 
     @staticmethod
@@ -62,8 +70,12 @@ class Renderer:
         allp = np.concatenate(pts)
         if geo is not None:
             rect = geo.rectangles()
-            extra = np.array([[rect[:, 0].min(), geo.gap_y - geo.gap_width],
-                              [rect[:, 1].max(), geo.gap_y + geo.gap_width]])
+            extra = np.array(
+                [
+                    [rect[:, 0].min(), geo.gap_y - geo.gap_width],
+                    [rect[:, 1].max(), geo.gap_y + geo.gap_width],
+                ]
+            )
             allp2 = np.concatenate([allp[:, :2], extra, geo.goal[None, :2]])
         else:
             allp2 = allp[:, :2]
@@ -90,15 +102,17 @@ class Renderer:
             if v == 0 and geo is not None:
                 for x0, x1, y0, y1 in geo.rectangles():
                     ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.15"))
-                ax.add_patch(Circle((geo.goal[0], geo.goal[1]), geo.goal_radius, color="#2e9e44",
-                                    alpha=0.25))
+                ax.add_patch(
+                    Circle((geo.goal[0], geo.goal[1]), geo.goal_radius, color="#2e9e44", alpha=0.25)
+                )
             for i, nbr in pairs:
-                ax.plot([x[i, a], x[nbr, a]], [x[i, b], x[nbr, b]], color="0.6", lw=0.8,
-                        zorder=1)
-            ax.scatter(targets[:m, a], targets[:m, b], s=60, color=LEADER_COLOR, alpha=0.2,
-                       zorder=2)
-            ax.scatter(targets[m:, a], targets[m:, b], s=60, color=FOLLOWER_COLOR, alpha=0.2,
-                       zorder=2)
+                ax.plot([x[i, a], x[nbr, a]], [x[i, b], x[nbr, b]], color="0.6", lw=0.8, zorder=1)
+            ax.scatter(
+                targets[:m, a], targets[:m, b], s=60, color=LEADER_COLOR, alpha=0.2, zorder=2
+            )
+            ax.scatter(
+                targets[m:, a], targets[m:, b], s=60, color=FOLLOWER_COLOR, alpha=0.2, zorder=2
+            )
             height = x[:, 2] if env.dim == 3 and v == 0 else None
             kw = {} if height is None else {"edgecolors": "k", "linewidths": 0.5}
             ax.scatter(x[:m, a], x[:m, b], s=40, color=LEADER_COLOR, zorder=3, **kw)
@@ -109,8 +123,9 @@ class Renderer:
             ax.set_aspect("equal", adjustable="box")
             ax.set_xlabel("x")
             ax.set_ylabel("y" if v == 0 else "z")
-        self.axes[0].set_title(f"{env.metadata['name']}  {env.config.task}  t = {env.t:.2f} s",
-                               fontsize=9)
+        self.axes[0].set_title(
+            f"{env.metadata['name']}  {env.config.task}  t = {env.t:.2f} s", fontsize=9
+        )
         self.fig.canvas.draw()
         if self.human:
             self._plt.pause(1.0 / env.metadata["render_fps"])

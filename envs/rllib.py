@@ -45,8 +45,15 @@ from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
 from .formation_maneuver import FormationManeuverEnv
 
-__all__ = ["MAPPINGS", "FormationManeuverRLlibEnv", "agent_group", "group_policy",
-           "mapping_fn", "policy_ids", "shared_policy"]
+__all__ = [
+    "MAPPINGS",
+    "FormationManeuverRLlibEnv",
+    "agent_group",
+    "group_policy",
+    "mapping_fn",
+    "policy_ids",
+    "shared_policy",
+]
 
 #: The policy mappings by name.
 MAPPINGS = ("shared", "group")
@@ -126,8 +133,9 @@ def mapping_fn(mapping: str):
         return shared_policy
     if mapping == "group":
         return group_policy
-    raise ValueError(f"policy mapping must be one of {', '.join(map(repr, MAPPINGS))}, "
-                     f"got {mapping!r}")
+    raise ValueError(
+        f"policy mapping must be one of {', '.join(map(repr, MAPPINGS))}, got {mapping!r}"
+    )
 
 
 def policy_ids(env_config: Mapping[str, Any], mapping: str) -> list[str]:
@@ -143,13 +151,17 @@ def policy_ids(env_config: Mapping[str, Any], mapping: str) -> list[str]:
     fn = mapping_fn(mapping)
     ids = list(dict.fromkeys(fn(a) for a in env.possible_agents))
     if mapping == "shared":
-        sizes = {(env.observation_space(a).shape, env.action_space(a).shape)
-                 for a in env.possible_agents}
+        sizes = {
+            (env.observation_space(a).shape, env.action_space(a).shape) for a in env.possible_agents
+        }
         if len(sizes) > 1:
             raise ValueError(
                 "policy mapping 'shared' needs equal spaces for all agents, but "
-                + ", ".join(f"{a}: obs {env.observation_space(a).shape} act "
-                            f"{env.action_space(a).shape}" for a in env.possible_agents)
-                + "; use the 'group' mapping")
+                + ", ".join(
+                    f"{a}: obs {env.observation_space(a).shape} act {env.action_space(a).shape}"
+                    for a in env.possible_agents
+                )
+                + "; use the 'group' mapping"
+            )
     env.close()
     return ids

@@ -45,30 +45,68 @@ from .physics import Channels
 from .references import default_cycles
 from .tasks import FollowerErrors, PassageTask, TrackTask, centred_shape
 
-__all__ = ["MEASURED", "RESOLVED_ATTRIBUTES", "ResolvedConfig", "closest_approach", "resolve",
-           "resolved_property"]
+__all__ = [
+    "MEASURED",
+    "RESOLVED_ATTRIBUTES",
+    "ResolvedConfig",
+    "closest_approach",
+    "resolve",
+    "resolved_property",
+]
 
 #: Observation blocks that are measurements (``observation_noise`` is added to them).
-MEASURED = frozenset({
-    "position", "target_minus_position", "to_start", "to_gap_center", "to_goal",
-    "neighbor_j_minus_self", "neighbor_k_minus_self", "neighbor_j_velocity",
-    "neighbor_k_velocity", "messages", "leader_position_minus_target",
-    "neighbors_minus_self", "neighbor_velocities", "ff1_term", "message_sum",
-})
+MEASURED = frozenset(
+    {
+        "position",
+        "target_minus_position",
+        "to_start",
+        "to_gap_center",
+        "to_goal",
+        "neighbor_j_minus_self",
+        "neighbor_k_minus_self",
+        "neighbor_j_velocity",
+        "neighbor_k_velocity",
+        "messages",
+        "leader_position_minus_target",
+        "neighbors_minus_self",
+        "neighbor_velocities",
+        "ff1_term",
+        "message_sum",
+    }
+)
 
 #: Attributes of the batched engine and of the PettingZoo env that read their
 #: :class:`ResolvedConfig` (properties made by :func:`resolved_property`: one source per fact;
 #: ``env.dt``, ``engine.safety_radius`` ... keep working).
 RESOLVED_ATTRIBUTES = (
-    "scenario", "ch", "dim", "n", "m", "n_f", "follower_law", "follower_family", "follower_gain",
-    "real_law", "dt", "substeps", "max_cycles", "max_leader_speed", "max_follower_speed",
-    "safety_radius", "agent_radius", "commander", "shape_actions", "obs_model", "nominal",
+    "scenario",
+    "ch",
+    "dim",
+    "n",
+    "m",
+    "n_f",
+    "follower_law",
+    "follower_family",
+    "follower_gain",
+    "real_law",
+    "dt",
+    "substeps",
+    "max_cycles",
+    "max_leader_speed",
+    "max_follower_speed",
+    "safety_radius",
+    "agent_radius",
+    "commander",
+    "shape_actions",
+    "obs_model",
+    "nominal",
     "follower_errors",
 )
 
 
 def resolved_property(name: str) -> property:
     """A read-only property returning ``self.resolved.<name>``."""
+
     def get(self):
         return getattr(self.resolved, name)
 
@@ -179,8 +217,11 @@ class ResolvedConfig:
 
     def agents_of(self, kind: str) -> list[str]:
         """The agent names of one kind, in agent order."""
-        return list(self.follower_agents if kind == "follower" else
-                    [a for a in self.leader_agents if a.startswith(kind + "_")])
+        return list(
+            self.follower_agents
+            if kind == "follower"
+            else [a for a in self.leader_agents if a.startswith(kind + "_")]
+        )
 
     def observation_layout(self, kind: str) -> list[tuple[str, int]]:
         """``(name, size)`` blocks of a leader, follower, commander or state vector."""
@@ -207,8 +248,10 @@ class ResolvedConfig:
 def resolve(config: FormationManeuverConfig) -> ResolvedConfig:
     """Load the scenario and derive every setting of ``config`` (the module docstring)."""
     if not isinstance(config, FormationManeuverConfig):
-        raise ConfigError(f"formation_maneuver_v0: config must be a FormationManeuverConfig, "
-                          f"got {type(config).__name__}")
+        raise ConfigError(
+            f"formation_maneuver_v0: config must be a FormationManeuverConfig, "
+            f"got {type(config).__name__}"
+        )
     cfg = config
     sc = load_scenario(cfg.scenario)  # ScenarioError names the file and key
     ch = Channels(sc.formation)
@@ -218,8 +261,11 @@ def resolve(config: FormationManeuverConfig) -> ResolvedConfig:
     dt = float(cfg.dt if cfg.dt is not None else sc.dt)
     if cfg.task == "track":
         if dt > sc.duration:
-            raise _err("dt", f"must be <= the scenario's duration {sc.duration:g} s (an "
-                       f"episode of one step), got {dt:g}")
+            raise _err(
+                "dt",
+                f"must be <= the scenario's duration {sc.duration:g} s (an "
+                f"episode of one step), got {dt:g}",
+            )
         _check_steps(dt, sc.duration)
     _check_magnitudes(cfg, S, dt)
 
@@ -229,32 +275,53 @@ def resolve(config: FormationManeuverConfig) -> ResolvedConfig:
         real_law = RealLaplacianLaw(sc, law, cfg.follower_gain)
         gain = real_law.gain
     else:
-        gain = cfg.follower_gain if cfg.follower_gain is not None else (
-            sc.alpha_1 if law == "ff1" else sc.alpha_2)
+        gain = (
+            cfg.follower_gain
+            if cfg.follower_gain is not None
+            else (sc.alpha_1 if law == "ff1" else sc.alpha_2)
+        )
     if law == "ff1" and not gain > 0:
         raise _err("follower_gain", f"alpha_1 of eq. (ff1) must be > 0, got {gain:g}")
 
     delta = sc.maneuver.max_leader_speed()
-    max_leader_speed = (cfg.max_leader_speed if cfg.max_leader_speed is not None
-                        else 1.25 * (delta + math.sqrt(2.0)))
+    max_leader_speed = (
+        cfg.max_leader_speed
+        if cfg.max_leader_speed is not None
+        else 1.25 * (delta + math.sqrt(2.0))
+    )
     xi = sc.formation.xi_u if isinstance(sc.formation, Formation3D) else sc.formation.xi
     if real_law is not None:  # the method's own leader-to-follower amplification
         xi = real_law.formation.xi
     m = ch.m
-    max_follower_speed = (cfg.max_follower_speed if cfg.max_follower_speed is not None
-                          else 2.0 * xi * m * max_leader_speed)
+    max_follower_speed = (
+        cfg.max_follower_speed
+        if cfg.max_follower_speed is not None
+        else 2.0 * xi * m * max_leader_speed
+    )
     with_targets = (lambda p: p) if real_law is None else real_law.with_targets
-    safety_radius = (cfg.safety_radius if cfg.safety_radius is not None
-                     else default_safety_radius(sc, ch, cfg.task, dt, with_targets))
+    safety_radius = (
+        cfg.safety_radius
+        if cfg.safety_radius is not None
+        else default_safety_radius(sc, ch, cfg.task, dt, with_targets)
+    )
     agent_radius = 0.5 * safety_radius
     if cfg.task == "track":
         task: TrackTask | PassageTask = TrackTask(sc, ch)
     else:
-        task = PassageTask(sc, ch, gap_width=cfg.gap_width, start_spread=cfg.start_spread,
-                           agent_radius=agent_radius, leader_speed=max_leader_speed)
+        task = PassageTask(
+            sc,
+            ch,
+            gap_width=cfg.gap_width,
+            start_spread=cfg.start_spread,
+            agent_radius=agent_radius,
+            leader_speed=max_leader_speed,
+        )
         if dt > task.time_limit:
-            raise _err("dt", f"must be <= the passage time limit {task.time_limit:g} s (an "
-                       f"episode of one step), got {dt:g}")
+            raise _err(
+                "dt",
+                f"must be <= the passage time limit {task.time_limit:g} s (an "
+                f"episode of one step), got {dt:g}",
+            )
         _check_steps(dt, task.time_limit)
     max_cycles = cfg.max_cycles if cfg.max_cycles is not None else default_cycles(task, dt)
 
@@ -264,15 +331,22 @@ def resolve(config: FormationManeuverConfig) -> ResolvedConfig:
     general = None
     if cfg.observation_layout == "general" and not analytical:
         if real_law is not None:
-            raise _err("observation_layout", f"'general' is the complex-Laplacian follower "
-                       f"layout; follower_law={law!r} observes its own neighbours")
+            raise _err(
+                "observation_layout",
+                f"'general' is the complex-Laplacian follower "
+                f"layout; follower_law={law!r} observes its own neighbours",
+            )
         from .follower_general import GeneralFollowerObservation
 
         general = GeneralFollowerObservation(sc.formation, cfg.max_readers)
-    obs_model = ObservationModel(ch, cfg.task, commander=commander,
-                                 shape_actions=shape_actions,
-                                 follower_info=None if analytical else real_law,
-                                 general=general)
+    obs_model = ObservationModel(
+        ch,
+        cfg.task,
+        commander=commander,
+        shape_actions=shape_actions,
+        follower_info=None if analytical else real_law,
+        general=general,
+    )
     kinds: list[str] = []
     counts: dict[str, int] = {}
     leader_agents: list[str] = []
@@ -287,53 +361,90 @@ def resolve(config: FormationManeuverConfig) -> ResolvedConfig:
         kinds.append("follower")
         counts["follower"] = n_f
     d = ch.dim
-    action_sizes = {"leader": d, "follower": d,
-                    "commander": d + 2 + (m * d if shape_actions else 0)}
-    noise_masks = {kind: np.concatenate([np.full(s, name in MEASURED)
-                                         for name, s in obs_model.layout(kind)])
-                   for kind in ("leader", "follower", "commander")}
+    action_sizes = {
+        "leader": d,
+        "follower": d,
+        "commander": d + 2 + (m * d if shape_actions else 0),
+    }
+    noise_masks = {
+        kind: np.concatenate([np.full(s, name in MEASURED) for name, s in obs_model.layout(kind)])
+        for kind in ("leader", "follower", "commander")
+    }
     return ResolvedConfig(
-        config=cfg, scenario=sc, ch=ch, follower_law=law,
+        config=cfg,
+        scenario=sc,
+        ch=ch,
+        follower_law=law,
         follower_family="real" if real_law is not None else "complex",
-        follower_gain=float(gain), real_law=real_law, dt=dt, substeps=cfg.substeps,
-        max_cycles=int(max_cycles), max_leader_speed=float(max_leader_speed),
-        max_follower_speed=float(max_follower_speed), safety_radius=float(safety_radius),
-        agent_radius=float(agent_radius), task=task, commander=commander,
-        shape_actions=shape_actions, obs_model=obs_model, nominal=nominal,
+        follower_gain=float(gain),
+        real_law=real_law,
+        dt=dt,
+        substeps=cfg.substeps,
+        max_cycles=int(max_cycles),
+        max_leader_speed=float(max_leader_speed),
+        max_follower_speed=float(max_follower_speed),
+        safety_radius=float(safety_radius),
+        agent_radius=float(agent_radius),
+        task=task,
+        commander=commander,
+        shape_actions=shape_actions,
+        obs_model=obs_model,
+        nominal=nominal,
         follower_errors=FollowerErrors(ch) if real_law is None else real_law.follower_errors,
-        kinds=tuple(kinds), counts=counts,
-        action_sizes=action_sizes, leader_agents=tuple(leader_agents),
-        follower_agents=tuple(follower_agents), noise_masks=noise_masks,
-        length_scale=S)
+        kinds=tuple(kinds),
+        counts=counts,
+        action_sizes=action_sizes,
+        leader_agents=tuple(leader_agents),
+        follower_agents=tuple(follower_agents),
+        noise_masks=noise_masks,
+        length_scale=S,
+    )
 
 
 def _check_steps(dt: float, horizon: float) -> None:
     """The episode (the track duration, the passage time limit) is at most MAX_CYCLES steps."""
     if horizon / dt > MAX_CYCLES:
-        raise _err("dt", f"{dt:g} s makes the {horizon:g} s episode {horizon / dt:.3g} steps "
-                   f"long, more than {MAX_CYCLES:.0e}: use a larger dt")
+        raise _err(
+            "dt",
+            f"{dt:g} s makes the {horizon:g} s episode {horizon / dt:.3g} steps "
+            f"long, more than {MAX_CYCLES:.0e}: use a larger dt",
+        )
 
 
 def _check_magnitudes(cfg: FormationManeuverConfig, size: float, dt: float) -> None:
     """Bounds relative to the scenario's size R (see ``MAGNITUDE`` in :mod:`.config`)."""
     length, speed, rate = MAGNITUDE * size, MAGNITUDE * size / dt, MAGNITUDE / dt
-    checks = [(name, length, "the scenario's size R") for name in
-              ("initial_noise", "observation_noise", "start_spread", "gap_width",
-               "safety_radius")]
-    checks += [(name, speed, "R / dt") for name in
-               ("max_leader_speed", "max_follower_speed", "max_shape_rate")]
-    checks += [(name, rate, "1 / dt") for name in ("max_scale_rate", "max_rotation_rate",
-                                                    "follower_gain")]
+    checks = [
+        (name, length, "the scenario's size R")
+        for name in (
+            "initial_noise",
+            "observation_noise",
+            "start_spread",
+            "gap_width",
+            "safety_radius",
+        )
+    ]
+    checks += [
+        (name, speed, "R / dt")
+        for name in ("max_leader_speed", "max_follower_speed", "max_shape_rate")
+    ]
+    checks += [
+        (name, rate, "1 / dt") for name in ("max_scale_rate", "max_rotation_rate", "follower_gain")
+    ]
     for name, bound, unit in checks:
         value = getattr(cfg, name)
         if value is not None and value > bound:
-            raise _err(name, f"{value:g} is beyond {MAGNITUDE:g} x {unit} = {bound:g} "
-                       f"(R = {size:g}, dt = {dt:g}): observations and rewards would overflow")
+            raise _err(
+                name,
+                f"{value:g} is beyond {MAGNITUDE:g} x {unit} = {bound:g} "
+                f"(R = {size:g}, dt = {dt:g}): observations and rewards would overflow",
+            )
 
 
 # ---------------------------------------------------------------------- safety radius
-def default_safety_radius(scenario: Scenario, ch: Channels, task: str, dt: float,
-                          with_targets=lambda p: p) -> float:
+def default_safety_radius(
+    scenario: Scenario, ch: Channels, task: str, dt: float, with_targets=lambda p: p
+) -> float:
     """1/4 of the nominal minimum distance; for ``track`` at most half the closest approach of
     two targets along the scenario maneuver (it may bring agents closer), sampled on the
     env's time grid ``k dt`` by :func:`closest_approach`.
@@ -347,25 +458,35 @@ def default_safety_radius(scenario: Scenario, ch: Channels, task: str, dt: float
     nominal = centred_shape(scenario.formation)
     d0, (i, j) = _closest_pair(nominal)
     if d0 == 0.0:
-        raise _err("safety_radius", f"no default: agents {i} and {j} share the nominal "
-                   f"position {nominal[i] + _centroid(scenario)} (the default is 1/4 of the "
-                   f"nominal minimum distance); give safety_radius explicitly or move one "
-                   f"of them in the scenario")
+        raise _err(
+            "safety_radius",
+            f"no default: agents {i} and {j} share the nominal "
+            f"position {nominal[i] + _centroid(scenario)} (the default is 1/4 of the "
+            f"nominal minimum distance); give safety_radius explicitly or move one "
+            f"of them in the scenario",
+        )
     r = 0.25 * d0
     if task == "track":
+
         def positions(ts: np.ndarray) -> np.ndarray:
             p, _ = scenario.maneuver.targets(ts)
             return with_targets(ch.join([p]) if ch.dim == 2 else p)
 
         # translations and rotations keep every distance; scale and shape segments change them
-        windows = [(s.start, s.end) for s in getattr(scenario.maneuver, "segments", ())
-                   if s.kind in ("scale", "shape")]
+        windows = [
+            (s.start, s.end)
+            for s in getattr(scenario.maneuver, "segments", ())
+            if s.kind in ("scale", "shape")
+        ]
         dmin, t, (i, j) = closest_approach(positions, scenario.duration, dt, windows)
         if dmin == 0.0:
-            raise _err("safety_radius", f"no default: the targets of agents {i} and {j} "
-                       f"coincide at t = {t:g} s of the maneuver (the default is at most half "
-                       "the closest approach); give safety_radius explicitly or change the "
-                       "maneuver")
+            raise _err(
+                "safety_radius",
+                f"no default: the targets of agents {i} and {j} "
+                f"coincide at t = {t:g} s of the maneuver (the default is at most half "
+                "the closest approach); give safety_radius explicitly or change the "
+                "maneuver",
+            )
         r = min(r, 0.5 * dmin)
     return r
 
@@ -402,13 +523,14 @@ def _min_distances(x: np.ndarray) -> np.ndarray:
     chunk = max(1, 1_000_000 // max(1, i.size * d))
     out = np.empty(T)
     for s in range(0, T, chunk):
-        diff = x[s:s + chunk, i] - x[s:s + chunk, j]
-        out[s:s + chunk] = np.sqrt(np.einsum("tpk,tpk->tp", diff, diff).min(axis=1))
+        diff = x[s : s + chunk, i] - x[s : s + chunk, j]
+        out[s : s + chunk] = np.sqrt(np.einsum("tpk,tpk->tp", diff, diff).min(axis=1))
     return out
 
 
-def closest_approach(positions, duration: float, dt: float, windows=()
-                     ) -> tuple[float, float, tuple[int, int]]:
+def closest_approach(
+    positions, duration: float, dt: float, windows=()
+) -> tuple[float, float, tuple[int, int]]:
     """``(distance, time, (i, j))``: the closest approach of two agents over ``t = k dt``.
 
     ``positions(ts)`` gives world positions ``(len(ts), n, d)`` at the times ``ts``; the
@@ -432,9 +554,10 @@ def closest_approach(positions, duration: float, dt: float, windows=()
     def evaluate(ks) -> None:
         new = np.array(sorted(set(int(k) for k in ks) - memo.keys()), dtype=np.int64)
         for s in range(0, len(new), 64):
-            part = new[s:s + 64]
-            for k, v in zip(part.tolist(), _min_distances(positions(part * dt)).tolist(),
-                            strict=True):
+            part = new[s : s + 64]
+            for k, v in zip(
+                part.tolist(), _min_distances(positions(part * dt)).tolist(), strict=True
+            ):
                 memo[k] = v
 
     def grid(lo: int, hi: int, count: int) -> np.ndarray:

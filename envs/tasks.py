@@ -179,8 +179,9 @@ class PassageGeometry:
         x0, x1 = self.wall_x, self.wall_x + self.wall_thickness
         top = self.gap_y + 0.5 * self.gap_width
         bot = self.gap_y - 0.5 * self.gap_width
-        return np.array([[x0, x1, top, top + self.wall_extent],
-                         [x0, x1, bot - self.wall_extent, bot]])
+        return np.array(
+            [[x0, x1, top, top + self.wall_extent], [x0, x1, bot - self.wall_extent, bot]]
+        )
 
     def obstacle_distance(self, x: np.ndarray) -> np.ndarray:
         """Distance of each world point ``(..., d)`` to the nearest wall (x-y), ``(...)``."""
@@ -218,8 +219,16 @@ class PassageTask:
 
     name = "passage"
 
-    def __init__(self, scenario, ch: Channels, *, gap_width: float | None,
-                 start_spread: float | None, agent_radius: float, leader_speed: float) -> None:
+    def __init__(
+        self,
+        scenario,
+        ch: Channels,
+        *,
+        gap_width: float | None,
+        start_spread: float | None,
+        agent_radius: float,
+        leader_speed: float,
+    ) -> None:
         self.scenario = scenario
         self.ch = ch
         if ch.dim == 3 and ch.formation.plane != "a":
@@ -303,30 +312,36 @@ class PassageTask:
         start = complex(geo.start[0], geo.start[1])
         goal = complex(geo.goal[0], geo.goal[1])
         R, v = self.R, self.plan_speed
-        dur_a = SMOOTHSTEP_PEAK * (abs(pre - start) + R * (1 - self.h_gap)
-                                   + R * abs(self.theta_gap)) / v
+        dur_a = (
+            SMOOTHSTEP_PEAK
+            * (abs(pre - start) + R * (1 - self.h_gap) + R * abs(self.theta_gap))
+            / v
+        )
         dur_b = SMOOTHSTEP_PEAK * abs(post - pre) / v
-        dur_c = SMOOTHSTEP_PEAK * (abs(goal - post) + R * (1 - self.h_gap)
-                                   + R * abs(self.theta_gap)) / v
+        dur_c = (
+            SMOOTHSTEP_PEAK
+            * (abs(goal - post) + R * (1 - self.h_gap) + R * abs(self.theta_gap))
+            / v
+        )
         t1, t2, t3 = t0 + dur_a, t0 + dur_a + dur_b, t0 + dur_a + dur_b + dur_c
         z = float(geo.start[2]) if self.ch.dim == 3 else 0.0
 
         def tr(c: complex):
             return c if self.ch.dim == 2 else (c.real, c.imag, z)
 
-        segs = [Segment("translation", t0, t1, tr(pre)),
-                Segment("scale", t0, t1, self.h_gap),
-                Segment("translation", t1, t2, tr(post)),
-                Segment("translation", t2, t3, tr(goal)),
-                Segment("scale", t2, t3, 1.0)]
+        segs = [
+            Segment("translation", t0, t1, tr(pre)),
+            Segment("scale", t0, t1, self.h_gap),
+            Segment("translation", t1, t2, tr(post)),
+            Segment("translation", t2, t3, tr(goal)),
+            Segment("scale", t2, t3, 1.0),
+        ]
         if self.theta_gap != 0.0:
-            segs += [Segment("rotation", t0, t1, self.theta_gap),
-                     Segment("rotation", t2, t3, 0.0)]
+            segs += [Segment("rotation", t0, t1, self.theta_gap), Segment("rotation", t2, t3, 0.0)]
         m = self.ch.m
         if self.ch.dim == 2:
             return Maneuver(self.ch.formation, segs, beta0=start, s_L0=s[:m])
-        return Maneuver3D(self.ch.formation, segs, beta0=tuple(geo.start),
-                          s_L0=self.shape[:m])
+        return Maneuver3D(self.ch.formation, segs, beta0=tuple(geo.start), s_L0=self.shape[:m])
 
     def leader_targets(self, t: float) -> list[tuple[np.ndarray, np.ndarray]]:
         """Per-channel ``(p_L*, dp_L*)`` of the scripted plan at time t."""
@@ -370,7 +385,7 @@ class MissionArrays:
             raise ValueError("MissionArrays: the two walls must share their x range")
         self._x_range[:, b, 0] = rects[0, :2]
         self._y_ranges[:, :, b, 0] = rects[:, 2:]
-        g = self.gap_center[b:b + 1, :2] - self.goal[b:b + 1, :2]
+        g = self.gap_center[b : b + 1, :2] - self.goal[b : b + 1, :2]
         self._gap_to_goal[b] = np.linalg.norm(g, axis=-1)[0]
 
     def obstacle_distance(self, x: np.ndarray) -> np.ndarray:

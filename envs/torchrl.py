@@ -38,9 +38,15 @@ from .torchrl_groups import GROUP_MAPS, _resolve_group_map, leader_follower_grou
 
 __all__ = ["GROUP_MAPS", "leader_follower_group_map", "make_torchrl_env"]
 
-def make_torchrl_env(group_map: str | Mapping[str, list[str]] = "default",
-                     return_state: bool = True, seed: int | None = None,
-                     device: Any = "cpu", num_envs: int | None = None, **env_kwargs: Any):
+
+def make_torchrl_env(
+    group_map: str | Mapping[str, list[str]] = "default",
+    return_state: bool = True,
+    seed: int | None = None,
+    device: Any = "cpu",
+    num_envs: int | None = None,
+    **env_kwargs: Any,
+):
     """A TorchRL env of ``formation_maneuver_v0``: serial wrapper or native batched env.
 
     With ``num_envs=None`` a ``torchrl.envs.PettingZooWrapper`` over
@@ -74,8 +80,14 @@ def make_torchrl_env(group_map: str | Mapping[str, list[str]] = "default",
 
     env = parallel_env(**env_kwargs)
     groups = _resolve_group_map(group_map, env.possible_agents)
-    return PettingZooWrapper(env=env, return_state=return_state, group_map=groups,
-                             categorical_actions=False, seed=seed, device=device)
+    return PettingZooWrapper(
+        env=env,
+        return_state=return_state,
+        group_map=groups,
+        categorical_actions=False,
+        seed=seed,
+        device=device,
+    )
 
 
 def _make_batched(group_map, return_state, seed, device, num_envs, env_kwargs):
@@ -84,8 +96,13 @@ def _make_batched(group_map, return_state, seed, device, num_envs, env_kwargs):
 
     check_num_envs(num_envs)  # before building anything: the error names num_envs
     _resolve_group_map(group_map, [])  # a bad group_map fails before the engine is built
-    env = FormationTorchRLEnv(FormationManeuverConfig.from_kwargs(**env_kwargs), num_envs,
-                              group_map, return_state=return_state, device=device)
+    env = FormationTorchRLEnv(
+        FormationManeuverConfig.from_kwargs(**env_kwargs),
+        num_envs,
+        group_map,
+        return_state=return_state,
+        device=device,
+    )
     if seed is not None:
         env.set_seed(seed)
     return env

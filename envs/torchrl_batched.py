@@ -59,17 +59,17 @@ __all__ = ["FormationTorchRLEnv", "check_num_envs"]
 
 def check_num_envs(num_envs: object) -> int:
     """``num_envs`` as an int >= 1, else a ConfigError (a ValueError) naming it."""
-    if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) \
-            or num_envs < 1:
-        raise ConfigError(f"num_envs must be an integer >= 1 (or None for the serial "
-                          f"PettingZooWrapper), got {num_envs!r}")
+    if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
+        raise ConfigError(
+            f"num_envs must be an integer >= 1 (or None for the serial "
+            f"PettingZooWrapper), got {num_envs!r}"
+        )
     return int(num_envs)
 
 
 def agent_names(engine: FormationBatch) -> list[tuple[str, str, int]]:
     """``(agent, kind, index within kind)`` in ``possible_agents`` order."""
-    return [(f"{kind}_{i}", kind, i) for kind in engine.kinds
-            for i in range(engine.counts[kind])]
+    return [(f"{kind}_{i}", kind, i) for kind in engine.kinds for i in range(engine.counts[kind])]
 
 
 class FormationTorchRLEnv(EnvBase):
@@ -89,9 +89,14 @@ class FormationTorchRLEnv(EnvBase):
         Device of the output tensors (the engine computes in numpy on the CPU).
     """
 
-    def __init__(self, config: FormationManeuverConfig, num_envs: int,
-                 group_map: str | Mapping[str, Sequence[str]] = "default",
-                 return_state: bool = True, device: Any = "cpu") -> None:
+    def __init__(
+        self,
+        config: FormationManeuverConfig,
+        num_envs: int,
+        group_map: str | Mapping[str, Sequence[str]] = "default",
+        return_state: bool = True,
+        device: Any = "cpu",
+    ) -> None:
         B = check_num_envs(num_envs)
         self.engine = eng = FormationBatch(config, B)
         super().__init__(device=device, batch_size=torch.Size([B]))
@@ -100,15 +105,18 @@ class FormationTorchRLEnv(EnvBase):
         agents = [a for a, _, _ in agent_names(eng)]
         groups = _resolve_group_map(group_map, agents)
         if groups is None:  # TorchRL's default: by name prefix, i.e. by agent kind
-            groups = {kind: [a for a in agents if a.rpartition("_")[0] == kind]
-                      for kind in eng.kinds}
+            groups = {
+                kind: [a for a in agents if a.rpartition("_")[0] == kind] for kind in eng.kinds
+            }
         self.group_map = self._check_group_map(groups)
         #: group -> (kind, agent indices within the kind)
         self._groups: dict[str, tuple[str, np.ndarray]] = {}
         kinds = {a: (kind, i) for a, kind, i in agent_names(eng)}
         for g, names in self.group_map.items():
-            self._groups[g] = (kinds[names[0]][0],
-                               np.array([kinds[a][1] for a in names], dtype=np.intp))
+            self._groups[g] = (
+                kinds[names[0]][0],
+                np.array([kinds[a][1] for a in names], dtype=np.intp),
+            )
         self._info_keys = list(eng.reward_keys) + ["t", "min_pairwise_distance", "collision"]
         if eng.missions is not None:
             self._info_keys.append("success")
@@ -123,32 +131,38 @@ class FormationTorchRLEnv(EnvBase):
     # ------------------------------------------------------------------ construction
     def _check_group_map(self, group_map: Mapping[str, Sequence[str]]) -> dict[str, list[str]]:
         if not isinstance(group_map, Mapping) or not group_map:
-            raise ConfigError(f"group_map must be a non-empty mapping group -> agents, got "
-                              f"{group_map!r}")
+            raise ConfigError(
+                f"group_map must be a non-empty mapping group -> agents, got {group_map!r}"
+            )
         agents = {a: kind for a, kind, _ in agent_names(self.engine)}
         out: dict[str, list[str]] = {}
         seen: set[str] = set()
         for g, names in group_map.items():
             names = list(names)
             if not isinstance(g, str) or not names:
-                raise ConfigError(f"group_map: group {g!r} must be a name with at least one "
-                                  "agent")
+                raise ConfigError(f"group_map: group {g!r} must be a name with at least one agent")
             for a in names:
                 if a not in agents:
-                    raise ConfigError(f"group_map: group {g!r} has {a!r}, which is not an "
-                                      f"agent of this env ({', '.join(agents)})")
+                    raise ConfigError(
+                        f"group_map: group {g!r} has {a!r}, which is not an "
+                        f"agent of this env ({', '.join(agents)})"
+                    )
                 if a in seen:
                     raise ConfigError(f"group_map: agent {a!r} is in more than one group")
                 seen.add(a)
             kinds = {agents[a] for a in names}
             if len(kinds) > 1:
-                raise ConfigError(f"group_map: group {g!r} mixes agent kinds "
-                                  f"{sorted(kinds)}; a group holds agents with equal spaces")
+                raise ConfigError(
+                    f"group_map: group {g!r} mixes agent kinds "
+                    f"{sorted(kinds)}; a group holds agents with equal spaces"
+                )
             out[g] = names
         missing = [a for a in agents if a not in seen]
         if missing:
-            raise ConfigError(f"group_map leaves out {', '.join(missing)}: every agent needs "
-                              "a group (the engine steps all agents)")
+            raise ConfigError(
+                f"group_map leaves out {', '.join(missing)}: every agent needs "
+                "a group (the engine steps all agents)"
+            )
         return out
 
     def _make_specs(self) -> None:
@@ -157,27 +171,50 @@ class FormationTorchRLEnv(EnvBase):
         act = Composite(shape=(B,), device=dev)
         rew = Composite(shape=(B,), device=dev)
         flags = ("done", "terminated", "truncated")
-        done = Composite({f: Categorical(2, (B, 1), dtype=torch.bool, device=dev)
-                          for f in flags}, shape=(B,), device=dev)
+        done = Composite(
+            {f: Categorical(2, (B, 1), dtype=torch.bool, device=dev) for f in flags},
+            shape=(B,),
+            device=dev,
+        )
         for g, (kind, rows) in self._groups.items():
             k = len(rows)
-            info = Composite({key: Unbounded((B, k), dtype=torch.float32, device=dev)
-                              for key in self._info_keys}, shape=(B, k), device=dev)
+            info = Composite(
+                {
+                    key: Unbounded((B, k), dtype=torch.float32, device=dev)
+                    for key in self._info_keys
+                },
+                shape=(B, k),
+                device=dev,
+            )
             obs[g] = Composite(
-                observation=Unbounded((B, k, eng.obs_model.size(kind)), dtype=torch.float32,
-                                      device=dev),
-                info=info, shape=(B, k), device=dev)
+                observation=Unbounded(
+                    (B, k, eng.obs_model.size(kind)), dtype=torch.float32, device=dev
+                ),
+                info=info,
+                shape=(B, k),
+                device=dev,
+            )
             act[g] = Composite(
-                action=Bounded(-1.0, 1.0, (B, k, eng.action_sizes[kind]),
-                               dtype=torch.float32, device=dev),
-                shape=(B, k), device=dev)
-            rew[g] = Composite(reward=Unbounded((B, k, 1), dtype=torch.float32, device=dev),
-                               shape=(B, k), device=dev)
-            done[g] = Composite({f: Categorical(2, (B, k, 1), dtype=torch.bool, device=dev)
-                                 for f in flags}, shape=(B, k), device=dev)
+                action=Bounded(
+                    -1.0, 1.0, (B, k, eng.action_sizes[kind]), dtype=torch.float32, device=dev
+                ),
+                shape=(B, k),
+                device=dev,
+            )
+            rew[g] = Composite(
+                reward=Unbounded((B, k, 1), dtype=torch.float32, device=dev),
+                shape=(B, k),
+                device=dev,
+            )
+            done[g] = Composite(
+                {f: Categorical(2, (B, k, 1), dtype=torch.bool, device=dev) for f in flags},
+                shape=(B, k),
+                device=dev,
+            )
         if self.return_state:
-            obs["state"] = Unbounded((B, eng.obs_model.size("state")), dtype=torch.float32,
-                                     device=dev)
+            obs["state"] = Unbounded(
+                (B, eng.obs_model.size("state")), dtype=torch.float32, device=dev
+            )
         self.observation_spec = obs
         self.action_spec = act
         self.reward_spec = rew
@@ -192,16 +229,21 @@ class FormationTorchRLEnv(EnvBase):
         t = torch.from_numpy(np.require(a, bool, ("C", "W")))
         return t if self.device is None or self.device.type == "cpu" else t.to(self.device)
 
-    def _output(self, terms: dict[str, dict[str, np.ndarray]] | None,
-                rewards: dict[str, np.ndarray] | None, diag: dict[str, np.ndarray]
-                ) -> TensorDictBase:
+    def _output(
+        self,
+        terms: dict[str, dict[str, np.ndarray]] | None,
+        rewards: dict[str, np.ndarray] | None,
+        diag: dict[str, np.ndarray],
+    ) -> TensorDictBase:
         """The TensorDict of one step (``rewards`` given) or reset (reward terms 0)."""
         B = self.B
         term, trunc = self._terminated, self._truncated
         done = term | trunc
-        src: dict[str, Any] = {"done": self._flags(done[:, None]),
-                               "terminated": self._flags(term[:, None]),
-                               "truncated": self._flags(trunc[:, None])}
+        src: dict[str, Any] = {
+            "done": self._flags(done[:, None]),
+            "terminated": self._flags(term[:, None]),
+            "truncated": self._flags(trunc[:, None]),
+        }
         for g, (kind, rows) in self._groups.items():
             k = len(rows)
             info = {}
@@ -281,17 +323,19 @@ class FormationTorchRLEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         eng = self.engine
-        acts: dict[str, np.ndarray] = {kind: np.empty((self.B, eng.counts[kind],
-                                                       eng.action_sizes[kind]))
-                                       for kind in eng.kinds}
+        acts: dict[str, np.ndarray] = {
+            kind: np.empty((self.B, eng.counts[kind], eng.action_sizes[kind])) for kind in eng.kinds
+        }
         for g, (kind, rows) in self._groups.items():
             a = tensordict.get((g, "action")).detach()
             a = a.cpu().numpy() if a.device.type != "cpu" else a.numpy()
             if not np.isfinite(a).all():
                 b, i = (int(q) for q in np.argwhere(~np.isfinite(a))[0][:2])
-                raise ValueError(f"FormationTorchRLEnv: action ({g!r}, 'action') of "
-                                 f"formation {b}, agent {self.group_map[g][i]!r} is not "
-                                 f"finite: {a[b, i].tolist()}")
+                raise ValueError(
+                    f"FormationTorchRLEnv: action ({g!r}, 'action') of "
+                    f"formation {b}, agent {self.group_map[g][i]!r} is not "
+                    f"finite: {a[b, i].tolist()}"
+                )
             acts[kind][:, rows] = a
         res: StepResult = eng.step(acts)
         self._obs = eng.observe()
@@ -299,12 +343,17 @@ class FormationTorchRLEnv(EnvBase):
             self._state = eng.state()
         self._terminated = np.asarray(res.terminated, dtype=bool)
         self._truncated = np.asarray(res.truncated, dtype=bool)
-        diag = {"t": res.t, "min_pairwise_distance": res.min_pairwise_distance,
-                "collision": res.collision}
+        diag = {
+            "t": res.t,
+            "min_pairwise_distance": res.min_pairwise_distance,
+            "collision": res.collision,
+        }
         if res.success is not None:
             diag["success"] = res.success
         return self._output(res.terms, res.rewards, diag)
 
     def __repr__(self) -> str:
-        return (f"{type(self).__name__}(num_envs={self.B}, groups={list(self.group_map)}, "
-                f"batch_size={self.batch_size}, device={self.device})")
+        return (
+            f"{type(self).__name__}(num_envs={self.B}, groups={list(self.group_map)}, "
+            f"batch_size={self.batch_size}, device={self.device})"
+        )

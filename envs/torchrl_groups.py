@@ -24,14 +24,17 @@ def leader_follower_group_map(agents: Sequence[str]) -> dict[str, list[str]]:
     for a in agents:
         kind = a.rpartition("_")[0]
         if kind not in ("leader", "commander", "follower"):
-            raise ValueError(f"agent {a!r} is not a formation_maneuver_v0 agent "
-                             "(leader_i, commander_0 or follower_i)")
+            raise ValueError(
+                f"agent {a!r} is not a formation_maneuver_v0 agent "
+                "(leader_i, commander_0 or follower_i)"
+            )
         groups["followers" if kind == "follower" else "leaders"].append(a)
     return {g: names for g, names in groups.items() if names}
 
 
-def _resolve_group_map(group_map: str | Mapping[str, list[str]],
-                       agents: Sequence[str]) -> dict[str, list[str]] | None:
+def _resolve_group_map(
+    group_map: str | Mapping[str, list[str]], agents: Sequence[str]
+) -> dict[str, list[str]] | None:
     """TorchRL's group map for ``group_map``; None is TorchRL's default (by name prefix)."""
     if isinstance(group_map, str) and group_map == "default":
         return None
@@ -39,5 +42,7 @@ def _resolve_group_map(group_map: str | Mapping[str, list[str]],
         return leader_follower_group_map(agents)
     if isinstance(group_map, Mapping):
         return {g: list(names) for g, names in group_map.items()}
-    raise ValueError(f"group_map must be one of {', '.join(map(repr, GROUP_MAPS))} or a "
-                     f"mapping group -> agents, got {group_map!r}")
+    raise ValueError(
+        f"group_map must be one of {', '.join(map(repr, GROUP_MAPS))} or a "
+        f"mapping group -> agents, got {group_map!r}"
+    )

@@ -81,8 +81,9 @@ def group_config(group: str, **env_kwargs: Any) -> FormationManeuverConfig:
     return FormationManeuverConfig.from_kwargs(**kw)
 
 
-def _other_drivers(engine: FormationBatch, kinds: list[str],
-                   policies: Mapping[str, Any] | None) -> list[tuple[str, list[int], Any]]:
+def _other_drivers(
+    engine: FormationBatch, kinds: list[str], policies: Mapping[str, Any] | None
+) -> list[tuple[str, list[int], Any]]:
     """``(kind, agent indices, policy)`` triples that act for the agents of ``kinds``.
 
     Agents of a kind that share one policy object are evaluated in one ``predict`` call.
@@ -93,16 +94,20 @@ def _other_drivers(engine: FormationBatch, kinds: list[str],
         # The analytical baselines live a layer above the envs, so they are not a silent
         # default here: the caller passes them (cplx_marl.training does for `train`).
         names = ", ".join(f"{k}_*" for k in kinds)
-        raise ConfigError(f"other_policies: the {names} agents are agents in this config too; "
-                          "give their policies, or use cplx_marl.baselines.vector, whose "
-                          "vector envs default them to the analytical baselines")
+        raise ConfigError(
+            f"other_policies: the {names} agents are agents in this config too; "
+            "give their policies, or use cplx_marl.baselines.vector, whose "
+            "vector envs default them to the analytical baselines"
+        )
     out = []
     for kind in kinds:
-        names = ([f"{kind}_{i}" for i in range(engine.counts[kind])])
+        names = [f"{kind}_{i}" for i in range(engine.counts[kind])]
         missing = [a for a in names if a not in policies]
         if missing:
-            raise ConfigError(f"other_policies needs a policy for {', '.join(missing)} (the "
-                              f"{kind}s are agents in this config)")
+            raise ConfigError(
+                f"other_policies needs a policy for {', '.join(missing)} (the "
+                f"{kind}s are agents in this config)"
+            )
         by_policy: dict[int, tuple[list[int], Any]] = {}
         for i, a in enumerate(names):
             by_policy.setdefault(id(policies[a]), ([], policies[a]))[0].append(i)
@@ -110,8 +115,9 @@ def _other_drivers(engine: FormationBatch, kinds: list[str],
     return out
 
 
-def _drive(engine: FormationBatch, obs: dict[str, np.ndarray],
-           drivers: list[tuple[str, list[int], Any]]) -> dict[str, np.ndarray]:
+def _drive(
+    engine: FormationBatch, obs: dict[str, np.ndarray], drivers: list[tuple[str, list[int], Any]]
+) -> dict[str, np.ndarray]:
     """Actions ``{kind: (B, count, size)}`` of the policy-driven agents."""
     out: dict[str, np.ndarray] = {}
     B = engine.B
@@ -138,8 +144,9 @@ class _Episodes:
 
     def close(self, b: int) -> list[dict[str, float]]:
         t = round(time.time() - self.t0, 6)
-        out = [{"r": round(float(r), 6), "l": int(self.lengths[b]), "t": t}
-               for r in self.returns[b]]
+        out = [
+            {"r": round(float(r), 6), "l": int(self.lengths[b]), "t": t} for r in self.returns[b]
+        ]
         self.returns[b] = 0.0
         self.lengths[b] = 0
         return out
@@ -158,18 +165,25 @@ class FormationVecEnv(VecEnv):
     infos : {"full", "episode"}
     """
 
-    def __init__(self, config: FormationManeuverConfig, num_formations: int, group: str,
-                 other_policies: Mapping[str, Any] | None = None, infos: str = "full") -> None:
+    def __init__(
+        self,
+        config: FormationManeuverConfig,
+        num_formations: int,
+        group: str,
+        other_policies: Mapping[str, Any] | None = None,
+        infos: str = "full",
+    ) -> None:
         if infos not in INFO_MODES:
             raise ConfigError(f"infos must be one of {INFO_MODES}, got {infos!r}")
         self.engine = eng = FormationBatch(config, num_formations)
         if group not in eng.counts:
-            raise ConfigError(f"group {group!r} is not agents in this config (agent kinds: "
-                              f"{', '.join(eng.kinds) or 'none'})")
+            raise ConfigError(
+                f"group {group!r} is not agents in this config (agent kinds: "
+                f"{', '.join(eng.kinds) or 'none'})"
+            )
         self.group, self.k, self.full_infos = group, eng.counts[group], infos == "full"
         self.render_mode = None
-        self.drivers = _other_drivers(eng, [k for k in eng.kinds if k != group],
-                                      other_policies)
+        self.drivers = _other_drivers(eng, [k for k in eng.kinds if k != group], other_policies)
         obs_space = spaces.Box(-np.inf, np.inf, (eng.obs_model.size(group),), np.float32)
         act_space = spaces.Box(-1.0, 1.0, (eng.action_sizes[group],), np.float32)
         super().__init__(eng.B * self.k, obs_space, act_space)
@@ -206,20 +220,23 @@ class FormationVecEnv(VecEnv):
         array would otherwise be read scrambled.
         """
         if not self._obs:
-            raise ActionError("FormationVecEnv: step() called before reset(): call reset() "
-                              "first")
+            raise ActionError("FormationVecEnv: step() called before reset(): call reset() first")
         a = real_action(actions, "FormationVecEnv: actions")
         want = (self.num_envs, *self.action_space.shape)
         if a.shape == (self.num_envs,) and want[1:] == (1,):
             a = a[:, None]
         if a.shape != want:
-            raise ActionError(f"FormationVecEnv: actions have shape {a.shape}, expected "
-                              f"{want} (num_envs, action_dim)")
+            raise ActionError(
+                f"FormationVecEnv: actions have shape {a.shape}, expected "
+                f"{want} (num_envs, action_dim)"
+            )
         if not np.isfinite(a).all():
             row = int(np.argwhere(~np.isfinite(a))[0][0])
-            raise ActionError(f"FormationVecEnv: action of sub-env {row} (formation "
-                              f"{row // self.k}, {self.group}_{row % self.k}) is not finite: "
-                              f"{a[row].tolist()}")
+            raise ActionError(
+                f"FormationVecEnv: action of sub-env {row} (formation "
+                f"{row // self.k}, {self.group}_{row % self.k}) is not finite: "
+                f"{a[row].tolist()}"
+            )
         self._actions = a
 
     def step_wait(self):
@@ -248,8 +265,7 @@ class FormationVecEnv(VecEnv):
                     info["episode"] = summaries[i]
         self._obs = obs
         dones = np.repeat(ended, k)
-        return (self._flat(obs[self.group]), rewards.reshape(-1).astype(np.float32), dones,
-                infos)
+        return (self._flat(obs[self.group]), rewards.reshape(-1).astype(np.float32), dones, infos)
 
     def _infos(self, res: StepResult) -> list[dict[str, Any]]:
         if not self.full_infos:
@@ -257,8 +273,11 @@ class FormationVecEnv(VecEnv):
         k = self.k
         keys = list(res.terms[self.group])
         cols = [v.reshape(-1).tolist() for v in res.terms[self.group].values()]
-        diag = {"t": res.t, "min_pairwise_distance": res.min_pairwise_distance,
-                "collision": res.collision}
+        diag = {
+            "t": res.t,
+            "min_pairwise_distance": res.min_pairwise_distance,
+            "collision": res.collision,
+        }
         if res.success is not None:
             diag["success"] = res.success
         keys += list(diag)
@@ -283,9 +302,11 @@ class FormationVecEnv(VecEnv):
 
     def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
         if attr_name in RESOLVED_ATTRIBUTES:
-            raise ConfigError(f"set_attr: {attr_name!r} is resolved once when the env is built "
-                              "(cplx_marl.envs.spec.resolve); build a new env with that "
-                              "argument instead")
+            raise ConfigError(
+                f"set_attr: {attr_name!r} is resolved once when the env is built "
+                "(cplx_marl.envs.spec.resolve); build a new env with that "
+                "argument instead"
+            )
         setattr(self.engine, attr_name, value)
 
     def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs):
@@ -296,9 +317,15 @@ class FormationVecEnv(VecEnv):
         return [False] * len(self._indices(indices))
 
 
-def make_sb3_vec_env(group: str, num_formations: int, seed: int | None = None,
-                     other_policies: dict | None = None, *, infos: str = "full",
-                     **env_kwargs: Any) -> VecEnv:
+def make_sb3_vec_env(
+    group: str,
+    num_formations: int,
+    seed: int | None = None,
+    other_policies: dict | None = None,
+    *,
+    infos: str = "full",
+    **env_kwargs: Any,
+) -> VecEnv:
     """An SB3 ``VecEnv`` of ``num_formations`` formations for training ``group``.
 
     Parameters
@@ -318,8 +345,9 @@ def make_sb3_vec_env(group: str, num_formations: int, seed: int | None = None,
     **env_kwargs
         Arguments of ``formation_maneuver_v0``; the group is made agents if not given.
     """
-    venv = FormationVecEnv(group_config(group, **env_kwargs), num_formations, group,
-                           other_policies, infos)
+    venv = FormationVecEnv(
+        group_config(group, **env_kwargs), num_formations, group, other_policies, infos
+    )
     if seed is not None:
         venv.seed(seed)
     return venv
@@ -337,31 +365,41 @@ class LeaderGroupVectorEnv(gymnasium.vector.VectorEnv):
     resets only the sub-envs where ``m`` is True.
     """
 
-    metadata = {"autoreset_mode": gymnasium.vector.AutoresetMode.SAME_STEP,
-                "render_modes": []}
+    metadata = {"autoreset_mode": gymnasium.vector.AutoresetMode.SAME_STEP, "render_modes": []}
 
     #: Seed of the first :meth:`reset` when that call gives none (``make_gym_vector_env``).
     first_seed: int | None = None
 
-    def __init__(self, config: FormationManeuverConfig, num_envs: int,
-                 follower_policies: Mapping[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        config: FormationManeuverConfig,
+        num_envs: int,
+        follower_policies: Mapping[str, Any] | None = None,
+    ) -> None:
         if config.leaders != "agents":
-            raise ConfigError("make_gym_vector_env: leaders must be 'agents' (the policy is "
-                              f"the leader group), got leaders={config.leaders!r}")
+            raise ConfigError(
+                "make_gym_vector_env: leaders must be 'agents' (the policy is "
+                f"the leader group), got leaders={config.leaders!r}"
+            )
         self.engine = eng = FormationBatch(config, check_num_formations(num_envs, "num_envs"))
         self.kind = eng.kinds[0]
         self.num_envs = eng.B
-        self.drivers = _other_drivers(eng, [k for k in eng.kinds if k != self.kind],
-                                      follower_policies)
+        self.drivers = _other_drivers(
+            eng, [k for k in eng.kinds if k != self.kind], follower_policies
+        )
         k = eng.counts[self.kind]
         self.single_observation_space = spaces.Box(
-            -np.inf, np.inf, (k * eng.obs_model.size(self.kind),), np.float32)
-        self.single_action_space = spaces.Box(-1.0, 1.0, (k * eng.action_sizes[self.kind],),
-                                              np.float32)
+            -np.inf, np.inf, (k * eng.obs_model.size(self.kind),), np.float32
+        )
+        self.single_action_space = spaces.Box(
+            -1.0, 1.0, (k * eng.action_sizes[self.kind],), np.float32
+        )
         self.observation_space = gymnasium.vector.utils.batch_space(
-            self.single_observation_space, self.num_envs)
-        self.action_space = gymnasium.vector.utils.batch_space(self.single_action_space,
-                                                               self.num_envs)
+            self.single_observation_space, self.num_envs
+        )
+        self.action_space = gymnasium.vector.utils.batch_space(
+            self.single_action_space, self.num_envs
+        )
         self.render_mode = None
         self._obs: dict[str, np.ndarray] = {}
         self._episodes = _Episodes(eng.B, 1)
@@ -369,8 +407,7 @@ class LeaderGroupVectorEnv(gymnasium.vector.VectorEnv):
     def _joint(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         return obs[self.kind].reshape(self.num_envs, -1)
 
-    def reset(self, *, seed: int | list[int | None] | None = None,
-              options: dict | None = None):
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
         """Reset all sub-envs, or those of ``options["reset_mask"]``.
 
         The mask follows Gymnasium's ``SyncVectorEnv``: a bool array of shape ``(num_envs,)``
@@ -403,33 +440,41 @@ class LeaderGroupVectorEnv(gymnasium.vector.VectorEnv):
 
     def _check_mask(self, mask: Any) -> np.ndarray:
         if not self._obs:
-            raise ConfigError("reset_mask: given before the first reset(); call reset() "
-                              "without a reset_mask first (a partial reset needs every other "
-                              "sub-env to have an episode)")
+            raise ConfigError(
+                "reset_mask: given before the first reset(); call reset() "
+                "without a reset_mask first (a partial reset needs every other "
+                "sub-env to have an episode)"
+            )
         m = np.asarray(mask)
         if m.dtype != np.bool_:
             raise ConfigError(f"reset_mask: must be a bool array, got dtype {m.dtype}")
         if m.shape != (self.num_envs,):
-            raise ConfigError(f"reset_mask: must have shape ({self.num_envs},) (num_envs), "
-                              f"got {m.shape}")
+            raise ConfigError(
+                f"reset_mask: must have shape ({self.num_envs},) (num_envs), got {m.shape}"
+            )
         if not m.any():
-            raise ConfigError("reset_mask: must contain at least one True (as Gymnasium's "
-                              "vector envs require)")
+            raise ConfigError(
+                "reset_mask: must contain at least one True (as Gymnasium's vector envs require)"
+            )
         return m
 
     def step(self, actions):
         eng = self.engine
         if not self._obs:
-            raise ActionError("LeaderGroupVectorEnv: step() called before reset(): call "
-                              "reset() first")
+            raise ActionError(
+                "LeaderGroupVectorEnv: step() called before reset(): call reset() first"
+            )
         a = real_action(actions, "LeaderGroupVectorEnv: actions")
         if a.shape != self.action_space.shape:
-            raise ActionError(f"LeaderGroupVectorEnv: actions have shape {a.shape}, expected "
-                              f"{self.action_space.shape}")
+            raise ActionError(
+                f"LeaderGroupVectorEnv: actions have shape {a.shape}, expected "
+                f"{self.action_space.shape}"
+            )
         if not np.isfinite(a).all():
             row = int(np.argwhere(~np.isfinite(a))[0][0])
-            raise ActionError(f"LeaderGroupVectorEnv: action of sub-env {row} is not finite: "
-                              f"{a[row].tolist()}")
+            raise ActionError(
+                f"LeaderGroupVectorEnv: action of sub-env {row} is not finite: {a[row].tolist()}"
+            )
         acts = _drive(eng, self._obs, self.drivers)
         acts[self.kind] = a.reshape(eng.B, eng.counts[self.kind], -1)
         res = eng.step(acts)
@@ -437,8 +482,9 @@ class LeaderGroupVectorEnv(gymnasium.vector.VectorEnv):
         reward = res.rewards[self.kind].sum(axis=1)
         self._episodes.add(reward[:, None])
         infos: dict[str, Any] = {name: v.sum(axis=1) for name, v in res.terms[self.kind].items()}
-        infos.update(t=res.t.copy(), min_pairwise_distance=res.min_pairwise_distance,
-                     collision=res.collision)
+        infos.update(
+            t=res.t.copy(), min_pairwise_distance=res.min_pairwise_distance, collision=res.collision
+        )
         if res.success is not None:
             infos["success"] = res.success
         ended = res.terminated | res.truncated
@@ -448,20 +494,23 @@ class LeaderGroupVectorEnv(gymnasium.vector.VectorEnv):
             fresh = eng.reset(idx)
             for kind in obs:
                 obs[kind][idx] = fresh[kind]
-            ep = {"r": np.zeros(eng.B), "l": np.zeros(eng.B, dtype=np.int64),
-                  "t": np.zeros(eng.B)}
+            ep = {"r": np.zeros(eng.B), "l": np.zeros(eng.B, dtype=np.int64), "t": np.zeros(eng.B)}
             for b in idx:
                 s = self._episodes.close(b)[0]
                 ep["r"][b], ep["l"][b], ep["t"][b] = s["r"], s["l"], s["t"]
-            infos.update(episode=ep, _episode=ended.copy(), final_obs=final,
-                         _final_obs=ended.copy())
+            infos.update(
+                episode=ep, _episode=ended.copy(), final_obs=final, _final_obs=ended.copy()
+            )
         self._obs = obs
         return self._joint(obs), reward, res.terminated.copy(), res.truncated.copy(), infos
 
 
-def make_gym_vector_env(num_envs: int, seed: int | None = None,
-                        follower_policies: Mapping[str, Any] | None = None,
-                        **env_kwargs: Any) -> gymnasium.vector.VectorEnv:
+def make_gym_vector_env(
+    num_envs: int,
+    seed: int | None = None,
+    follower_policies: Mapping[str, Any] | None = None,
+    **env_kwargs: Any,
+) -> gymnasium.vector.VectorEnv:
     """A Gymnasium ``VectorEnv`` of ``num_envs`` formations for a joint leader policy.
 
     ``seed`` is applied at the first ``reset()`` if that call gives none (formation b gets
@@ -469,8 +518,9 @@ def make_gym_vector_env(num_envs: int, seed: int | None = None,
     (:func:`cplx_marl.baselines.vector.make_gym_vector_env` defaults them to the analytical
     baselines).
     """
-    env = LeaderGroupVectorEnv(FormationManeuverConfig.from_kwargs(**env_kwargs), num_envs,
-                               follower_policies)
+    env = LeaderGroupVectorEnv(
+        FormationManeuverConfig.from_kwargs(**env_kwargs), num_envs, follower_policies
+    )
     env.first_seed = seed  # state, not a patched reset: the env pickles and copies
     return env
 
@@ -514,15 +564,18 @@ class SuperSuitFix(VecEnvWrapper):
         for e in np.flatnonzero(dones):
             info = infos[e]
             ended_early = info.get("reward_success", 0.0) > 0 or (
-                self.terminate_on_collision and info.get("reward_collision", 0.0) < 0)
-            info["TimeLimit.truncated"] = bool(self._lengths[e] >= self.max_cycles
-                                               and not ended_early)
+                self.terminate_on_collision and info.get("reward_collision", 0.0) < 0
+            )
+            info["TimeLimit.truncated"] = bool(
+                self._lengths[e] >= self.max_cycles and not ended_early
+            )
             self._lengths[e] = 0
         return obs, rewards, dones, infos
 
 
-def supersuit_vec_env(num_copies: int, seed: int | None = None, fix: bool = True,
-                      **env_kwargs: Any) -> VecEnv:
+def supersuit_vec_env(
+    num_copies: int, seed: int | None = None, fix: bool = True, **env_kwargs: Any
+) -> VecEnv:
     """The PettingZoo tutorial's path: ``pettingzoo_env_to_vec_env_v1`` + ``concat_vec_envs_v1``.
 
     Needs ``supersuit`` (``pip install supersuit==3.11.0``) and an env whose agents share one
@@ -535,8 +588,9 @@ def supersuit_vec_env(num_copies: int, seed: int | None = None, fix: bool = True
     from .formation_maneuver import FormationManeuverEnv
 
     env = FormationManeuverEnv(**env_kwargs)
-    venv = ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(env), num_copies,
-                                 num_cpus=0, base_class="stable_baselines3")
+    venv = ss.concat_vec_envs_v1(
+        ss.pettingzoo_env_to_vec_env_v1(env), num_copies, num_cpus=0, base_class="stable_baselines3"
+    )
     if not fix:
         return venv
     out = SuperSuitFix(venv, env.max_cycles, env.config.terminate_on_collision)

@@ -40,16 +40,20 @@ class LeaderGroupEnv(gym.Env):
 
     def __init__(self, follower_policies: Mapping[str, Any] | None = None, **kwargs: Any) -> None:
         if kwargs.get("leaders", "agents") != "agents":
-            raise ConfigError("LeaderGroupEnv: leaders must be 'agents' (the wrapped policy "
-                              f"is the leader group), got leaders={kwargs['leaders']!r}")
+            raise ConfigError(
+                "LeaderGroupEnv: leaders must be 'agents' (the wrapped policy "
+                f"is the leader group), got leaders={kwargs['leaders']!r}"
+            )
         self.env = FormationManeuverEnv(**kwargs)
         self.render_mode = self.env.render_mode
         self.group = self.env.leader_agents
         self.others = self.env.follower_agents
         missing = [a for a in self.others if a not in (follower_policies or {})]
         if missing:
-            raise ConfigError(f"LeaderGroupEnv: followers are agents, so follower_policies "
-                              f"needs a policy for {', '.join(missing)}")
+            raise ConfigError(
+                f"LeaderGroupEnv: followers are agents, so follower_policies "
+                f"needs a policy for {', '.join(missing)}"
+            )
         self.follower_policies = dict(follower_policies or {})
         obs_sizes = [self.env.observation_space(a).shape[0] for a in self.group]
         self._act_sizes = [self.env.action_space(a).shape[0] for a in self.group]
@@ -68,8 +72,10 @@ class LeaderGroupEnv(gym.Env):
     def step(self, action):
         a = real_action(action, "LeaderGroupEnv: joint action of the leader group")
         if a.shape != self.action_space.shape:
-            raise ActionError(f"LeaderGroupEnv: joint action of the leader group has shape "
-                              f"{a.shape}, expected {self.action_space.shape}")
+            raise ActionError(
+                f"LeaderGroupEnv: joint action of the leader group has shape "
+                f"{a.shape}, expected {self.action_space.shape}"
+            )
         parts = np.split(a, np.cumsum(self._act_sizes)[:-1])
         actions = dict(zip(self.group, parts, strict=True))
         for f in self.others:
@@ -104,8 +110,7 @@ class CheckedParallelToAEC(parallel_to_aec_wrapper):
         if not done:
             action = self.env.check_action(agent, action)
         elif action is not None:
-            raise ActionError(f"agent {agent!r} is done: its action must be None, got "
-                              f"{action!r}")
+            raise ActionError(f"agent {agent!r} is done: its action must be None, got {action!r}")
         super().step(action)
 
 

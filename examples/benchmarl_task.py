@@ -33,7 +33,7 @@ def main(frames: int = 6000, seed: int = 0) -> dict:
     cfg = ExperimentConfig.get_from_yaml()
     cfg.max_n_frames = frames
     cfg.on_policy_collected_frames_per_batch = 1000
-    cfg.on_policy_n_envs_per_worker = 10      # the batched env's num_envs (batch size (10,))
+    cfg.on_policy_n_envs_per_worker = 10  # the batched env's num_envs (batch size (10,))
     cfg.on_policy_n_minibatch_iters = 4
     cfg.on_policy_minibatch_size = 250
     cfg.evaluation = False
@@ -41,13 +41,20 @@ def main(frames: int = 6000, seed: int = 0) -> dict:
     cfg.loggers = ["csv"]
     cfg.create_json = False
     cfg.save_folder = tempfile.mkdtemp(prefix="benchmarl_")
-    experiment = Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(),
-                            model_config=MlpConfig.get_from_yaml(),
-                            critic_model_config=MlpConfig.get_from_yaml(), seed=seed,
-                            config=cfg)
+    experiment = Experiment(
+        task=task,
+        algorithm_config=MappoConfig.get_from_yaml(),
+        model_config=MlpConfig.get_from_yaml(),
+        critic_model_config=MlpConfig.get_from_yaml(),
+        seed=seed,
+        config=cfg,
+    )
     experiment.run()
-    return {"groups": experiment.group_map, "frames": experiment.total_frames,
-            "folder": str(experiment.folder_name)}
+    return {
+        "groups": experiment.group_map,
+        "frames": experiment.total_frames,
+        "folder": str(experiment.folder_name),
+    }
 
 
 if __name__ == "__main__":

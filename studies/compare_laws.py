@@ -55,7 +55,6 @@ from cplx_marl.training.arguments import output_dir
 SETTLE_TOL = 0.02
 
 
-
 # ============================================================================ formations
 @dataclass
 class Case:
@@ -99,32 +98,68 @@ def _random_3d(n: int, seed: int) -> np.ndarray:
 def cases(quick: bool) -> list[Case]:
     """The formations of the study (``quick`` drops the large ones)."""
     paper = np.column_stack([PAPER_R.real, PAPER_R.imag])
-    chevron = np.array([[0, 0], [-1, 2], [-1, -2], [-1.5, 0.6], [-1.5, -0.6], [-2.5, 2.8],
-                        [-2.5, -2.8], [-0.2, 3.6], [-0.2, -3.6]], float)
+    chevron = np.array(
+        [
+            [0, 0],
+            [-1, 2],
+            [-1, -2],
+            [-1.5, 0.6],
+            [-1.5, -0.6],
+            [-2.5, 2.8],
+            [-2.5, -2.8],
+            [-0.2, 3.6],
+            [-0.2, -3.6],
+        ],
+        float,
+    )
     gx, gy = np.meshgrid(np.arange(4.0), np.arange(3.0))
     grid = np.column_stack([gx.ravel(), gy.ravel()])
     lead = [0, 3, 8]
     grid = np.vstack([grid[lead], np.delete(grid, lead, axis=0)])
     convoy = np.column_stack([np.array([0, 1.0, 2.5, 3.5, 5.0, 6.0]), np.zeros(6)])
-    coll = np.array([[0, 0], [2, 0], [4, 0], [1, 1.5], [3, 1.5], [2, 3], [1, -1.5], [3, -1.5]],
-                    float)
+    coll = np.array(
+        [[0, 0], [2, 0], [4, 0], [1, 1.5], [3, 1.5], [2, 3], [1, -1.5], [3, -1.5]], float
+    )
     out = [
-        Case("paper-2d", paper, 3, "the paper's r (eq. sj1) and graph (docs/paper-notes.md)",
-             complex_neighbors=dict(PAPER_GRAPH), noise=True),
+        Case(
+            "paper-2d",
+            paper,
+            3,
+            "the paper's r (eq. sj1) and graph (docs/paper-notes.md)",
+            complex_neighbors=dict(PAPER_GRAPH),
+            noise=True,
+        ),
         Case("chevron-2d", chevron, 3, "non-convex (chevron) shape"),
         Case("grid-2d", grid, 3, "non-generic: 3x4 lattice, many collinear triples"),
         Case("convoy-2d", convoy, 2, "non-generic: all agents collinear"),
         Case("collinear-leaders-2d", coll, 3, "leaders on a line, followers off it"),
-        Case("random-20-2d", _random_2d(20, 3), 3, "20 random agents",
-             prune_budget=0 if quick else 200, noise=not quick),
-        Case("paper-3d", np.column_stack([paper, PAPER_EPS]), 3,
-             "the paper's [r, eps] (3 leaders)", complex_neighbors=dict(PAPER_GRAPH)),
-        Case("random-12-3d", _random_3d(12, 5), 4, "12 random agents, 4 leaders",
-             prune_budget=0 if quick else 100),
+        Case(
+            "random-20-2d",
+            _random_2d(20, 3),
+            3,
+            "20 random agents",
+            prune_budget=0 if quick else 200,
+            noise=not quick,
+        ),
+        Case(
+            "paper-3d",
+            np.column_stack([paper, PAPER_EPS]),
+            3,
+            "the paper's [r, eps] (3 leaders)",
+            complex_neighbors=dict(PAPER_GRAPH),
+        ),
+        Case(
+            "random-12-3d",
+            _random_3d(12, 5),
+            4,
+            "12 random agents, 4 leaders",
+            prune_budget=0 if quick else 100,
+        ),
     ]
     if not quick:
-        out.insert(6, Case("random-100-2d", _random_2d(100, 4), 3, "100 random agents",
-                           prune_budget=0))
+        out.insert(
+            6, Case("random-100-2d", _random_2d(100, 4), 3, "100 random agents", prune_budget=0)
+        )
     return out
 
 
@@ -162,9 +197,14 @@ class AffineManeuver:
     def complex_maneuver(self, F: Formation) -> Maneuver:
         """The same maneuver as a :class:`cplx_marl.Maneuver` (2-D only)."""
         b = complex(self.beta_end[0], self.beta_end[1])
-        return Maneuver(F, [Segment("translation", 0.0, 6.0, b),
-                            Segment("rotation", 2.0, 6.0, self.theta_end),
-                            Segment("scale", 4.0, 5.0, self.h_end)])
+        return Maneuver(
+            F,
+            [
+                Segment("translation", 0.0, 6.0, b),
+                Segment("rotation", 2.0, 6.0, self.theta_end),
+                Segment("scale", 4.0, 5.0, self.h_end),
+            ],
+        )
 
 
 def _maneuver_for(case: Case) -> AffineManeuver:
@@ -193,8 +233,9 @@ class Method:
     def leader_targets(self, man: AffineManeuver, t: float) -> np.ndarray:
         return man(t)[0][: self.m]
 
-    def step_followers(self, p: np.ndarray, p_L_next: np.ndarray, dt: float,
-                       sigma: float, rng: np.random.Generator) -> np.ndarray:
+    def step_followers(
+        self, p: np.ndarray, p_L_next: np.ndarray, dt: float, sigma: float, rng: np.random.Generator
+    ) -> np.ndarray:
         raise NotImplementedError
 
     def follower_targets(self, p_L: np.ndarray) -> np.ndarray:
@@ -228,8 +269,9 @@ class ComplexMethod(Method):
 
     family = "complex"
 
-    def __init__(self, nominal: np.ndarray, neighbors: dict, m: int, law: str,
-                 man: AffineManeuver) -> None:
+    def __init__(
+        self, nominal: np.ndarray, neighbors: dict, m: int, law: str, man: AffineManeuver
+    ) -> None:
         self.law = law
         self.n, self.d = nominal.shape
         self.m = m
@@ -249,8 +291,10 @@ class ComplexMethod(Method):
             # alpha_2 per channel: 1.2 |X|_inf (delta + sqrt 2), delta = max leader target speed
             ts = np.linspace(0, 10, 401)
             delta = max(float(np.max(np.linalg.norm(man(t)[1][:m], axis=-1))) for t in ts)
-            self.alpha_2 = [1.2 * float(np.max(np.sum(np.abs(F.follower_map), axis=1)))
-                            * (delta + math.sqrt(2)) for F in chans]
+            self.alpha_2 = [
+                1.2 * float(np.max(np.sum(np.abs(F.follower_map), axis=1))) * (delta + math.sqrt(2))
+                for F in chans
+            ]
         else:
             self.chans = base
         self._maneuver = man.complex_maneuver(base[0]) if self.d == 2 else None
@@ -290,13 +334,14 @@ class ComplexMethod(Method):
             else:
                 shift = 0 if eta is None else F.solve_ff(eta)
                 xs = x.copy()
-                xs[self.m:] = x[self.m:] + shift
+                xs[self.m :] = x[self.m :] + shift
                 out.append(dyn.ff3_implicit_step(F, xs, xL, self.alpha_2[c], dt) - shift)
         return self._join(out)
 
     def follower_targets(self, p_L):
-        return self._join([F.follower_targets(x) for F, x in
-                           zip(self.base, self._split(p_L), strict=True)])
+        return self._join(
+            [F.follower_targets(x) for F, x in zip(self.base, self._split(p_L), strict=True)]
+        )
 
 
 # ============================================================================ building
@@ -358,8 +403,17 @@ def methods(b: Built, man: AffineManeuver) -> list[Method]:
 
 
 # ============================================================================ simulation
-def simulate(meth: Method, man: AffineManeuver, p0: np.ndarray, dt: float, T: float, *,
-             sigma: float = 0.0, seed: int = 0, static: bool = False) -> np.ndarray:
+def simulate(
+    meth: Method,
+    man: AffineManeuver,
+    p0: np.ndarray,
+    dt: float,
+    T: float,
+    *,
+    sigma: float = 0.0,
+    seed: int = 0,
+    static: bool = False,
+) -> np.ndarray:
     """Leaders under eq. (vi2) (exact tanh flow), followers by ``meth``; ``(steps+1, n, d)``.
 
     ``static``: leaders hold the nominal leaders (no maneuver).
@@ -375,37 +429,49 @@ def simulate(meth: Method, man: AffineManeuver, p0: np.ndarray, dt: float, T: fl
         if static:
             p_L_next = p[:m]
         else:
-            p_L_next = dyn.leader_exact_step(p[:m], meth.leader_targets(man, t),
-                                             meth.leader_targets(man, t + dt), dt)
+            p_L_next = dyn.leader_exact_step(
+                p[:m], meth.leader_targets(man, t), meth.leader_targets(man, t + dt), dt
+            )
         p_F = meth.step_followers(p, p_L_next, dt, sigma, rng)
         p = np.concatenate([p_L_next, p_F], axis=0)
         out[s + 1] = p
     return out
 
 
-def tracking_metrics(meth: Method, man: AffineManeuver, traj: np.ndarray, dt: float,
-                     R: float) -> dict:
+def tracking_metrics(
+    meth: Method, man: AffineManeuver, traj: np.ndarray, dt: float, R: float
+) -> dict:
     t = np.arange(traj.shape[0]) * dt
     tgt = np.stack([man(tt)[0] for tt in t])
-    err = np.linalg.norm(traj[:, meth.m:] - tgt[:, meth.m:], axis=-1)
+    err = np.linalg.norm(traj[:, meth.m :] - tgt[:, meth.m :], axis=-1)
     emax = err.max(axis=1)
     win = (t >= 2.0) & (t <= 6.0)
     tol = SETTLE_TOL * R
     above = np.flatnonzero(emax > tol)
-    settle = 0.0 if above.size == 0 else (math.inf if above[-1] == t.size - 1
-                                          else float(t[above[-1] + 1]))
-    return {"rms": float(np.sqrt(np.mean(err**2))) / R, "max_2_6": float(emax[win].max()) / R,
-            "settle": settle, "final": float(emax[-1]) / R}
+    settle = (
+        0.0
+        if above.size == 0
+        else (math.inf if above[-1] == t.size - 1 else float(t[above[-1] + 1]))
+    )
+    return {
+        "rms": float(np.sqrt(np.mean(err**2))) / R,
+        "max_2_6": float(emax[win].max()) / R,
+        "settle": settle,
+        "final": float(emax[-1]) / R,
+    }
 
 
 def static_metrics(meth: Method, traj: np.ndarray, dt: float) -> dict:
     """Static leaders: peak ``|p_F - p_F*| / |p_F(0) - p_F*|`` and time to 1 %."""
     tgt = meth.follower_targets(traj[0, : meth.m])
-    e = np.linalg.norm((traj[:, meth.m:] - tgt).reshape(traj.shape[0], -1), axis=1)
+    e = np.linalg.norm((traj[:, meth.m :] - tgt).reshape(traj.shape[0], -1), axis=1)
     ratio = e / e[0]
     below = np.flatnonzero(ratio > 1e-2)
-    t1 = math.inf if below.size and below[-1] == ratio.size - 1 else (
-        float((below[-1] + 1) * dt) if below.size else 0.0)
+    t1 = (
+        math.inf
+        if below.size and below[-1] == ratio.size - 1
+        else (float((below[-1] + 1) * dt) if below.size else 0.0)
+    )
     return {"peak": float(ratio.max()), "t1pct": t1}
 
 
@@ -419,16 +485,24 @@ def counts(b: Built) -> dict:
         ff_reads = sum(1 for js in b.complex_nb.values() for j in js if j >= c.n_leaders)
         out["complex"] = {"links": 2 * n_f, "ff1": 2 * n_f, "ff3": ff_reads}
     if b.bary is not None:
-        out["barycentric"] = {"links": (c.d + 1) * n_f, "feedforward": (c.d + 1) * n_f,
-                              "relative": 0}
+        out["barycentric"] = {
+            "links": (c.d + 1) * n_f,
+            "feedforward": (c.d + 1) * n_f,
+            "relative": 0,
+        }
     if b.stress is not None:
         S = b.stress
         deg = S.degrees()
-        links = int(deg[c.n_leaders:].sum())
+        links = int(deg[c.n_leaders :].sum())
         ll = int(np.sum((S.edges[:, 0] < c.n_leaders) & (S.edges[:, 1] < c.n_leaders)))
-        out["stress"] = {"links": links, "feedforward": links, "relative": 0,
-                         "edges": int(S.edges.shape[0]), "leader_edges": ll,
-                         "stress_dim": S.stress_dimension}
+        out["stress"] = {
+            "links": links,
+            "feedforward": links,
+            "relative": 0,
+            "edges": int(S.edges.shape[0]),
+            "leader_edges": ll,
+            "stress_dim": S.stress_dimension,
+        }
     return out
 
 
@@ -459,41 +533,50 @@ def shape_study() -> dict:
     R = config_scale(r2)
     out["shear"] = {
         "complex": float(np.max(np.abs(zs - (target[3:, 0] + 1j * target[3:, 1])))) / R,
-        "barycentric": float(np.max(np.linalg.norm(B.follower_targets(target[:3])
-                                                   - target[3:], axis=1))) / R,
-        "stress": float(np.max(np.linalg.norm(S.follower_targets(target[:3])
-                                              - target[3:], axis=1))) / R,
+        "barycentric": float(
+            np.max(np.linalg.norm(B.follower_targets(target[:3]) - target[3:], axis=1))
+        )
+        / R,
+        "stress": float(np.max(np.linalg.norm(S.follower_targets(target[:3]) - target[3:], axis=1)))
+        / R,
     }
     # (c) dimension of the follower configurations reachable by moving the leaders
     rank_c = int(np.linalg.matrix_rank(F.follower_map))
-    out["dims"] = {"complex": 2 * rank_c,
-                   "barycentric": 2 * int(np.linalg.matrix_rank(B.follower_map)),
-                   "stress": 2 * int(np.linalg.matrix_rank(S.follower_map)),
-                   "xi_complex": F.xi, "xi_barycentric": B.xi, "xi_stress": S.xi}
+    out["dims"] = {
+        "complex": 2 * rank_c,
+        "barycentric": 2 * int(np.linalg.matrix_rank(B.follower_map)),
+        "stress": 2 * int(np.linalg.matrix_rank(S.follower_map)),
+        "xi_complex": F.xi,
+        "xi_barycentric": B.xi,
+        "xi_stress": S.xi,
+    }
     return out
 
 
 # ============================================================================ noise
-def noise_study(b: Built, man: AffineManeuver, sigmas: list[float], dt: float, T: float
-                ) -> dict[str, list[float]]:
+def noise_study(
+    b: Built, man: AffineManeuver, sigmas: list[float], dt: float, T: float
+) -> dict[str, list[float]]:
     """RMS follower error / R over the second half, static leaders, per noise std / R."""
     R = config_scale(b.case.nominal)
     out: dict[str, list[float]] = {}
     for meth in methods(b, man):
         vals = []
         for k, sig in enumerate(sigmas):
-            traj = simulate(meth, man, b.case.nominal.copy(), dt, T, sigma=sig * R, seed=k,
-                            static=True)
+            traj = simulate(
+                meth, man, b.case.nominal.copy(), dt, T, sigma=sig * R, seed=k, static=True
+            )
             tgt = meth.follower_targets(b.case.nominal[: meth.m])
-            half = traj[traj.shape[0] // 2:, meth.m:] - tgt
+            half = traj[traj.shape[0] // 2 :, meth.m :] - tgt
             vals.append(float(np.sqrt(np.mean(np.sum(half**2, axis=-1)))) / R)
         out[meth.name] = vals
     return out
 
 
 # ============================================================================ plots
-def _plot_tracking(path: Path, curves: dict[str, tuple[np.ndarray, np.ndarray]], title: str
-                   ) -> None:
+def _plot_tracking(
+    path: Path, curves: dict[str, tuple[np.ndarray, np.ndarray]], title: str
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -569,8 +652,9 @@ def _fmt(x: float) -> str:
 
 def _table(header: list[str], rows: list[list]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(_fmt(x) if not isinstance(x, str) else x for x in r) + " |"
-              for r in rows]
+    lines += [
+        "| " + " | ".join(_fmt(x) if not isinstance(x, str) else x for x in r) + " |" for r in rows
+    ]
     return "\n".join(lines)
 
 
@@ -584,52 +668,88 @@ def run(out: Path, quick: bool = False) -> Path:
     built = [build(c) for c in cs]
     results: dict = {"track": {}, "rates": {}, "amp": {}, "noise": {}}
     md: list[str] = [
-        "# compare-laws: complex Laplacian vs barycentric and stress-matrix followers", "",
+        "# compare-laws: complex Laplacian vs barycentric and stress-matrix followers",
+        "",
         f"Command: `cplx-marl compare-laws --out {out}{' --quick' if quick else ''}` "
         f"(dt = {dt} s, T = {T} s). Each method runs on its own minimal graph "
         "(`cplx_marl.affine.graphs`). Feed-forward laws (complex ff1, barycentric "
         "feedforward, Zhao with neighbour velocities) use k = 2; relative-position laws "
         f"(complex ff3, barycentric relative, Zhao without velocities) are normalised to "
         f"the same bandwidth B = {BANDWIDTH} 1/s (fastest linear mode). Errors are "
-        "relative to the formation size R (largest distance from the centroid).", ""]
+        "relative to the formation size R (largest distance from the centroid).",
+        "",
+    ]
 
     # ---- edges and messages
-    md += ["## Edges and messages per step", "",
-           "links = directed sensing links (follower i measures p_j - p_i); messages = "
-           "vectors received per step (ff1/feed-forward: neighbour velocities; ff3: the "
-           "gamma messages of followers that read a follower; relative laws: none). Stress: "
-           "undirected edges in total (of which leader-leader) and the dimension of the "
-           "equilibrium-stress space.", ""]
+    md += [
+        "## Edges and messages per step",
+        "",
+        "links = directed sensing links (follower i measures p_j - p_i); messages = "
+        "vectors received per step (ff1/feed-forward: neighbour velocities; ff3: the "
+        "gamma messages of followers that read a follower; relative laws: none). Stress: "
+        "undirected edges in total (of which leader-leader) and the dimension of the "
+        "equilibrium-stress space.",
+        "",
+    ]
     rows = []
     for b in built:
         c = counts(b)
         cc, bb, ss = c.get("complex"), c.get("barycentric"), c.get("stress")
-        rows.append([b.case.name, str(b.case.n), str(b.case.n_leaders),
-                     f"{cc['links']} / {cc['ff1']} / {cc['ff3']}" if cc else "rejected",
-                     f"{bb['links']} / {bb['feedforward']} / 0" if bb else "rejected",
-                     (f"{ss['links']} / {ss['feedforward']} / 0 ({ss['edges']} edges, "
-                      f"{ss['leader_edges']} leader-leader, stress dim {ss['stress_dim']})")
-                     if ss else "rejected"])
-    md += [_table(["formation", "n", "m", "complex links / ff1 msgs / ff3 msgs",
-                   "barycentric links / ff msgs / rel msgs",
-                   "stress links / ff msgs / rel msgs"], rows), ""]
+        rows.append(
+            [
+                b.case.name,
+                str(b.case.n),
+                str(b.case.n_leaders),
+                f"{cc['links']} / {cc['ff1']} / {cc['ff3']}" if cc else "rejected",
+                f"{bb['links']} / {bb['feedforward']} / 0" if bb else "rejected",
+                (
+                    f"{ss['links']} / {ss['feedforward']} / 0 ({ss['edges']} edges, "
+                    f"{ss['leader_edges']} leader-leader, stress dim {ss['stress_dim']})"
+                )
+                if ss
+                else "rejected",
+            ]
+        )
+    md += [
+        _table(
+            [
+                "formation",
+                "n",
+                "m",
+                "complex links / ff1 msgs / ff3 msgs",
+                "barycentric links / ff msgs / rel msgs",
+                "stress links / ff msgs / rel msgs",
+            ],
+            rows,
+        ),
+        "",
+    ]
 
     # ---- rejections
     md += ["## Which configurations each method rejects, and why", ""]
     rows = []
     for b in built:
         for fam in ("complex", "barycentric", "stress"):
-            rows.append([b.case.name, b.case.note, fam,
-                         "accepted" if fam not in b.errors else "`" + b.errors[fam] + "`"])
+            rows.append(
+                [
+                    b.case.name,
+                    b.case.note,
+                    fam,
+                    "accepted" if fam not in b.errors else "`" + b.errors[fam] + "`",
+                ]
+            )
     md += [_table(["formation", "what", "method", "result"], rows), ""]
 
     # ---- tracking
-    md += ["## Tracking over the paper-like maneuver", "",
-           "Translation by 4R (3-D: and R in z) 0-6 s, rotation 60 deg 2-6 s, scale 0.5 4-5 s; "
-           "leaders by eq. (vi2) from offsets N(0, (0.15 R)^2). rms = RMS follower distance "
-           "to p*(t) over [0, 10] s; max[2,6] = largest follower error while the formation "
-           f"rotates; settle = time after which every follower stays within {SETTLE_TOL} R.",
-           ""]
+    md += [
+        "## Tracking over the paper-like maneuver",
+        "",
+        "Translation by 4R (3-D: and R in z) 0-6 s, rotation 60 deg 2-6 s, scale 0.5 4-5 s; "
+        "leaders by eq. (vi2) from offsets N(0, (0.15 R)^2). rms = RMS follower distance "
+        "to p*(t) over [0, 10] s; max[2,6] = largest follower error while the formation "
+        f"rotates; settle = time after which every follower stays within {SETTLE_TOL} R.",
+        "",
+    ]
     rows = []
     curves_paper: dict = {}
     run_times: dict[str, float] = {}
@@ -645,30 +765,60 @@ def run(out: Path, quick: bool = False) -> Path:
             tm = tracking_metrics(meth, man, traj, dt, R)
             pstat = p0.copy()
             pstat[: meth.m] = b.case.nominal[: meth.m]
-            pstat[meth.m:] = b.case.nominal[meth.m:] + 0.15 * R * rng.normal(
-                size=(b.case.n - meth.m, b.case.d))
+            pstat[meth.m :] = b.case.nominal[meth.m :] + 0.15 * R * rng.normal(
+                size=(b.case.n - meth.m, b.case.d)
+            )
             sm = static_metrics(meth, simulate(meth, man, pstat, dt, T, static=True), dt)
-            rows.append([b.case.name, meth.name, tm["rms"], tm["max_2_6"], tm["settle"],
-                         tm["final"], sm["peak"], sm["t1pct"]])
+            rows.append(
+                [
+                    b.case.name,
+                    meth.name,
+                    tm["rms"],
+                    tm["max_2_6"],
+                    tm["settle"],
+                    tm["final"],
+                    sm["peak"],
+                    sm["t1pct"],
+                ]
+            )
             results["track"][(b.case.name, meth.name)] = tm | sm
             if b.case.name == "paper-2d":
                 t = np.arange(traj.shape[0]) * dt
                 tgt = np.stack([man(tt)[0] for tt in t])
-                e = np.linalg.norm(traj[:, meth.m:] - tgt[:, meth.m:], axis=-1).max(axis=1)
+                e = np.linalg.norm(traj[:, meth.m :] - tgt[:, meth.m :], axis=-1).max(axis=1)
                 curves_paper[meth.name] = (t, e / R)
-    md += [_table(["formation", "law", "rms / R", "max[2,6] / R", "settle [s]", "final / R",
-                   "static: peak |e_F|/|e_F(0)|", "static: time to 1 % [s]"], rows), ""]
+    md += [
+        _table(
+            [
+                "formation",
+                "law",
+                "rms / R",
+                "max[2,6] / R",
+                "settle [s]",
+                "final / R",
+                "static: peak |e_F|/|e_F(0)|",
+                "static: time to 1 % [s]",
+            ],
+            rows,
+        ),
+        "",
+    ]
     md += ["![tracking error, paper formation](tracking_paper_2d.png)", ""]
-    _plot_tracking(out / "tracking_paper_2d.png", curves_paper,
-                   "paper formation: max follower error / R")
+    _plot_tracking(
+        out / "tracking_paper_2d.png", curves_paper, "paper formation: max follower error / R"
+    )
 
     # ---- linear-mode analysis
-    md += ["## Linear modes at equal bandwidth (relative-position laws)", "",
-           f"Slowest decay rate when the fastest mode is B = {BANDWIDTH}: complex ff3 linear "
-           "part B / cond(D_ff) (D_ff = W_ff^H W_ff, so cond(D_ff) = cond(W_ff)^2); stress "
-           "B / cond(Omega_ff); barycentric B min Re(eig) / rho(I - A_ff). |X|_inf = largest "
-           "row sum of |L_ff^{-1} L_fl| (leader-error amplification of the feed-forward "
-           "laws; complex: max over channels).", ""]
+    md += [
+        "## Linear modes at equal bandwidth (relative-position laws)",
+        "",
+        f"Slowest decay rate when the fastest mode is B = {BANDWIDTH}: complex ff3 linear "
+        "part B / cond(D_ff) (D_ff = W_ff^H W_ff, so cond(D_ff) = cond(W_ff)^2); stress "
+        "B / cond(Omega_ff); barycentric B min Re(eig) / rho(I - A_ff). |X|_inf = largest "
+        "row sum of |L_ff^{-1} L_fl| (leader-error amplification of the feed-forward "
+        "laws; complex: max over channels).",
+        "",
+    ]
     rows = []
     for b in built:
         row = [b.case.name]
@@ -677,79 +827,137 @@ def run(out: Path, quick: bool = False) -> Path:
             chans = [Formation(q[:, 0] + 1j * q[:, 1], b.complex_nb, b.case.n_leaders)]
             if b.case.d == 3:
                 chans.append(AxisFormation(q[:, 2], b.complex_nb, b.case.n_leaders))
-            rate = min(BANDWIDTH * F.D_ff_eigenvalues[0] / F.D_ff_eigenvalues[-1]
-                       for F in chans)
+            rate = min(BANDWIDTH * F.D_ff_eigenvalues[0] / F.D_ff_eigenvalues[-1] for F in chans)
             amp = max(float(np.max(np.sum(np.abs(F.follower_map), axis=1))) for F in chans)
             row += [rate, amp]
         else:
             row += ["-", "-"]
         if b.bary is not None:
             ev = b.bary.L_ff_eigenvalues
-            row += [BANDWIDTH * ev[0].real / np.max(np.abs(ev)),
-                    float(np.max(np.sum(np.abs(b.bary.follower_map), axis=1)))]
+            row += [
+                BANDWIDTH * ev[0].real / np.max(np.abs(ev)),
+                float(np.max(np.sum(np.abs(b.bary.follower_map), axis=1))),
+            ]
         else:
             row += ["-", "-"]
         if b.stress is not None:
             w = np.linalg.eigvalsh(b.stress.L_ff)
-            row += [BANDWIDTH * w[0] / w[-1],
-                    float(np.max(np.sum(np.abs(b.stress.follower_map), axis=1)))]
+            row += [
+                BANDWIDTH * w[0] / w[-1],
+                float(np.max(np.sum(np.abs(b.stress.follower_map), axis=1))),
+            ]
         else:
             row += ["-", "-"]
         rows.append(row)
         results["rates"][b.case.name] = row[1::2]
         results["amp"][b.case.name] = row[2::2]
-    md += [_table(["formation", "complex ff3 rate", "complex |X|_inf", "barycentric rate",
-                   "barycentric |X|_inf", "stress rate", "stress |X|_inf"], rows), ""]
+    md += [
+        _table(
+            [
+                "formation",
+                "complex ff3 rate",
+                "complex |X|_inf",
+                "barycentric rate",
+                "barycentric |X|_inf",
+                "stress rate",
+                "stress |X|_inf",
+            ],
+            rows,
+        ),
+        "",
+    ]
 
     # ---- shapes
     sh = shape_study()
     _plot_shapes(out / "shapes_collinear_leaders.png", sh)
-    md += ["## Shapes reachable by moving the leaders only", "",
-           "On the paper's nominal formation (all three methods accept it): (a) the leaders "
-           "are moved onto the x axis; the table gives the largest distance of a follower "
-           "from that line. With real weights each coordinate is constrained separately and "
-           "rows sum to zero, so y_L = 0 forces y_F = 0: the affine methods provably keep the "
-           "followers on the leaders' line; the complex Laplacian does not. (b) the "
-           "leaders are moved by a shear x -> A x (A = [[1, 0.8], [0, 0.5]]), an affine map "
-           "that is not a similarity; the table gives the distance of the followers from the "
-           "sheared nominal / R: the affine methods follow exactly, the complex Laplacian "
-           "cannot (its reachable shapes are complex-linear in the leaders). (c) real "
-           "dimension of the reachable follower configurations (2 rank X).", ""]
-    rows = [["(a) followers off the leaders' line", sh["collinear"]["complex"],
-             sh["collinear"]["barycentric"], sh["collinear"]["stress"]],
-            ["(b) distance to the sheared nominal / R", sh["shear"]["complex"],
-             sh["shear"]["barycentric"], sh["shear"]["stress"]],
-            ["(c) dimension of reachable follower configurations", str(sh["dims"]["complex"]),
-             str(sh["dims"]["barycentric"]), str(sh["dims"]["stress"])],
-            ["xi = max |X_ij|", sh["dims"]["xi_complex"], sh["dims"]["xi_barycentric"],
-             sh["dims"]["xi_stress"]]]
-    md += [_table(["", "complex", "barycentric", "stress"], rows), "",
-           "![collinear leaders](shapes_collinear_leaders.png)", ""]
+    md += [
+        "## Shapes reachable by moving the leaders only",
+        "",
+        "On the paper's nominal formation (all three methods accept it): (a) the leaders "
+        "are moved onto the x axis; the table gives the largest distance of a follower "
+        "from that line. With real weights each coordinate is constrained separately and "
+        "rows sum to zero, so y_L = 0 forces y_F = 0: the affine methods provably keep the "
+        "followers on the leaders' line; the complex Laplacian does not. (b) the "
+        "leaders are moved by a shear x -> A x (A = [[1, 0.8], [0, 0.5]]), an affine map "
+        "that is not a similarity; the table gives the distance of the followers from the "
+        "sheared nominal / R: the affine methods follow exactly, the complex Laplacian "
+        "cannot (its reachable shapes are complex-linear in the leaders). (c) real "
+        "dimension of the reachable follower configurations (2 rank X).",
+        "",
+    ]
+    rows = [
+        [
+            "(a) followers off the leaders' line",
+            sh["collinear"]["complex"],
+            sh["collinear"]["barycentric"],
+            sh["collinear"]["stress"],
+        ],
+        [
+            "(b) distance to the sheared nominal / R",
+            sh["shear"]["complex"],
+            sh["shear"]["barycentric"],
+            sh["shear"]["stress"],
+        ],
+        [
+            "(c) dimension of reachable follower configurations",
+            str(sh["dims"]["complex"]),
+            str(sh["dims"]["barycentric"]),
+            str(sh["dims"]["stress"]),
+        ],
+        [
+            "xi = max |X_ij|",
+            sh["dims"]["xi_complex"],
+            sh["dims"]["xi_barycentric"],
+            sh["dims"]["xi_stress"],
+        ],
+    ]
+    md += [
+        _table(["", "complex", "barycentric", "stress"], rows),
+        "",
+        "![collinear leaders](shapes_collinear_leaders.png)",
+        "",
+    ]
 
     # ---- noise
     sigmas = [0.003, 0.01, 0.03] if quick else [0.001, 0.003, 0.01, 0.03, 0.1]
     Tn = 6.0 if quick else 20.0
-    md += ["## Sensitivity to measurement noise", "",
-           "Leaders hold the nominal; every follower's relative-position measurements "
-           "p_j - p_i carry i.i.d. Gaussian noise of std sigma per coordinate, drawn afresh "
-           f"every step (dt = {dt} s) and held over the step (exact steps for this "
-           f"zero-order hold; ff3 by its backward-Euler step). Steady RMS follower error / R "
-           f"over the second half of {Tn} s.", ""]
+    md += [
+        "## Sensitivity to measurement noise",
+        "",
+        "Leaders hold the nominal; every follower's relative-position measurements "
+        "p_j - p_i carry i.i.d. Gaussian noise of std sigma per coordinate, drawn afresh "
+        f"every step (dt = {dt} s) and held over the step (exact steps for this "
+        f"zero-order hold; ff3 by its backward-Euler step). Steady RMS follower error / R "
+        f"over the second half of {Tn} s.",
+        "",
+    ]
     for b in built:
         if not b.case.noise:
             continue
         res = noise_study(b, _maneuver_for(b.case), sigmas, dt, Tn)
         results["noise"][b.case.name] = {k: v[-1] / sigmas[-1] for k, v in res.items()}
         rows = [[name] + vals + [vals[-1] / sigmas[-1]] for name, vals in res.items()]
-        md += [f"### {b.case.name}", "",
-               _table(["law"] + [f"sigma = {s} R" for s in sigmas]
-                      + ["gain (error / sigma, largest sigma)"], rows), ""]
+        md += [
+            f"### {b.case.name}",
+            "",
+            _table(
+                ["law"]
+                + [f"sigma = {s} R" for s in sigmas]
+                + ["gain (error / sigma, largest sigma)"],
+                rows,
+            ),
+            "",
+        ]
         fname = f"noise_{b.case.name.replace('-', '_')}.png"
         _plot_noise(out / fname, sigmas, res)
         md += [f"![noise]({fname})", ""]
 
-    md += ["## Where the complex Laplacian loses (measured above)", "",
-           *_losses(results, sh, built), ""]
+    md += [
+        "## Where the complex Laplacian loses (measured above)",
+        "",
+        *_losses(results, sh, built),
+        "",
+    ]
     md += ["## Where it wins (measured above)", "", *_wins(results, sh, built), ""]
     md += [f"Total run time {time.perf_counter() - t_start:.1f} s.", ""]
     path = out / "report.md"
@@ -768,43 +976,59 @@ def _losses(res: dict, sh: dict, built: list[Built]) -> list[str]:
         f"of the leaders exactly ({_fmt(sh['shear']['stress'])} R), the complex Laplacian "
         f"leaves its followers {_fmt(sh['shear']['complex'])} R from the sheared shape: its "
         "reachable shapes are complex-linear in the leaders, so it cannot scale the axes "
-        "independently or shear."]
+        "independently or shear."
+    ]
     if sh["dims"]["complex"] < sh["dims"]["barycentric"]:
         out.append(
             f"- On the paper's own graph the complex followers reach a "
             f"{sh['dims']['complex']}-dimensional set of configurations by moving the leaders, "
             f"the affine methods {sh['dims']['barycentric']} (rank W_fl = 2: follower 5 reads "
-            "no leader, docs/paper-notes.md#shape-rank).")
+            "no leader, docs/paper-notes.md#shape-rank)."
+        )
     slow = []
     for name, (c, bb, ss) in res["rates"].items():
         c, bb, ss = _num(c), _num(bb), _num(ss)
         if not math.isnan(c) and not math.isnan(ss) and c < min(bb, ss):
             slow.append(f"{name}: {_fmt(c)} vs stress {_fmt(ss)}, barycentric {_fmt(bb)}")
     if slow:
-        out.append("- Slower linear decay of the relative-position law at equal bandwidth "
-                   "(ff3's linear part decays at B / cond(W_ff)^2; per second): "
-                   + "; ".join(slow) + ". Only the sliding term alpha_2 F(zeta) makes ff3 fast.")
+        out.append(
+            "- Slower linear decay of the relative-position law at equal bandwidth "
+            "(ff3's linear part decays at B / cond(W_ff)^2; per second): "
+            + "; ".join(slow)
+            + ". Only the sliding term alpha_2 F(zeta) makes ff3 fast."
+        )
     for name, gains in res["noise"].items():
         ff3 = gains.get("complex ff3", math.nan)
-        best_rel = min(gains.get("barycentric relative", math.inf),
-                       gains.get("stress relative", math.inf))
+        best_rel = min(
+            gains.get("barycentric relative", math.inf), gains.get("stress relative", math.inf)
+        )
         if ff3 > best_rel:
-            out.append(f"- Noise ({name}): ff3's error/sigma gain is {_fmt(ff3)} against "
-                       f"{_fmt(best_rel)} for the best real-Laplacian relative law (the "
-                       "sliding term alpha_2 F(zeta) responds to noise on zeta at full "
-                       "speed alpha_2, a likely cause; not isolated here).")
+            out.append(
+                f"- Noise ({name}): ff3's error/sigma gain is {_fmt(ff3)} against "
+                f"{_fmt(best_rel)} for the best real-Laplacian relative law (the "
+                "sliding term alpha_2 F(zeta) responds to noise on zeta at full "
+                "speed alpha_2, a likely cause; not isolated here)."
+            )
         ff1 = gains.get("complex ff1", math.nan)
-        best_ff = min(gains.get("barycentric feedforward", math.inf),
-                      gains.get("stress feedforward", math.inf))
+        best_ff = min(
+            gains.get("barycentric feedforward", math.inf),
+            gains.get("stress feedforward", math.inf),
+        )
         if ff1 > best_ff:
             out.append(f"- Noise ({name}): ff1 gain {_fmt(ff1)} vs {_fmt(best_ff)}.")
-    amp = [f"{name}: {_fmt(_num(a[0]))} vs {_fmt(_num(a[1]))}"
-           for name, a in res["amp"].items()
-           if not math.isnan(_num(a[0])) and not math.isnan(_num(a[1]))
-           and _num(a[0]) > min(_num(a[1]), _num(a[2]))]
+    amp = [
+        f"{name}: {_fmt(_num(a[0]))} vs {_fmt(_num(a[1]))}"
+        for name, a in res["amp"].items()
+        if not math.isnan(_num(a[0]))
+        and not math.isnan(_num(a[1]))
+        and _num(a[0]) > min(_num(a[1]), _num(a[2]))
+    ]
     if amp:
-        out.append("- Larger leader-error amplification |X|_inf (complex vs barycentric): "
-                   + "; ".join(amp) + ".")
+        out.append(
+            "- Larger leader-error amplification |X|_inf (complex vs barycentric): "
+            + "; ".join(amp)
+            + "."
+        )
     worse = []
     for b in built:
         n = b.case.name
@@ -814,27 +1038,37 @@ def _losses(res: dict, sh: dict, built: list[Built]) -> list[str]:
             worse.append(f"{n}: {_fmt(min(cm))} vs {_fmt(min(am))}")
     if worse:
         out.append("- Higher best-law tracking RMS error / R: " + "; ".join(worse) + ".")
-    out.append("- Communication: ff3 needs messages (gamma) from the followers that read a "
-               "follower; the barycentric and stress laws without velocities need none, only "
-               "sensing (at the price of more links).")
+    out.append(
+        "- Communication: ff3 needs messages (gamma) from the followers that read a "
+        "follower; the barycentric and stress laws without velocities need none, only "
+        "sensing (at the price of more links)."
+    )
     return out
 
 
 def _wins(res: dict, sh: dict, built: list[Built]) -> list[str]:
-    out = [f"- Collinear leaders: the complex followers stay up to "
-           f"{_fmt(sh['collinear']['complex'])} off the leaders' line; the affine methods "
-           f"keep them on it ({_fmt(sh['collinear']['stress'])}), provably."]
-    rej = [b.case.name for b in built if "complex" not in b.errors
-           and ("stress" in b.errors or "barycentric" in b.errors)]
+    out = [
+        f"- Collinear leaders: the complex followers stay up to "
+        f"{_fmt(sh['collinear']['complex'])} off the leaders' line; the affine methods "
+        f"keep them on it ({_fmt(sh['collinear']['stress'])}), provably."
+    ]
+    rej = [
+        b.case.name
+        for b in built
+        if "complex" not in b.errors and ("stress" in b.errors or "barycentric" in b.errors)
+    ]
     if rej:
         out.append("- Accepted by the complex Laplacian only: " + ", ".join(rej) + ".")
-    fewer = [f"{b.case.name} ({counts(b)['complex']['links']} vs "
-             f"{counts(b)['barycentric']['links']} / {counts(b)['stress']['links']})"
-             for b in built if b.complex_nb is not None and b.bary is not None
-             and b.stress is not None]
+    fewer = [
+        f"{b.case.name} ({counts(b)['complex']['links']} vs "
+        f"{counts(b)['barycentric']['links']} / {counts(b)['stress']['links']})"
+        for b in built
+        if b.complex_nb is not None and b.bary is not None and b.stress is not None
+    ]
     if fewer:
-        out.append("- Fewer sensing links (complex vs barycentric / stress): "
-                   + "; ".join(fewer) + ".")
+        out.append(
+            "- Fewer sensing links (complex vs barycentric / stress): " + "; ".join(fewer) + "."
+        )
     better = []
     for b in built:
         n = b.case.name
@@ -843,20 +1077,28 @@ def _wins(res: dict, sh: dict, built: list[Built]) -> list[str]:
         if cm and am and min(cm) <= min(am):
             better.append(f"{n}: {_fmt(min(cm))} vs {_fmt(min(am))}")
     if better:
-        out.append("- Lower or equal best-law tracking RMS error / R: " + "; ".join(better)
-                   + ". ff3 tracks moving leaders exactly once sliding, where Zhao's law "
-                   "without velocities keeps a bounded error.")
-    out.append("- With m = d + 1 leaders both affine methods have the same map X (the unique "
-               "affine map fixed by the leaders), so their feed-forward laws give identical "
-               "trajectories; the comparison is then complex vs affine.")
+        out.append(
+            "- Lower or equal best-law tracking RMS error / R: "
+            + "; ".join(better)
+            + ". ff3 tracks moving leaders exactly once sliding, where Zhao's law "
+            "without velocities keeps a bounded error."
+        )
+    out.append(
+        "- With m = d + 1 leaders both affine methods have the same map X (the unique "
+        "affine map fixed by the leaders), so their feed-forward laws give identical "
+        "trajectories; the comparison is then complex vs affine."
+    )
     return out
 
 
 def register(sub) -> argparse.ArgumentParser:
     """Add the ``compare-laws`` sub-command to ``sub`` (an argparse sub-parser action)."""
-    ap = sub.add_parser("compare-laws", help="complex vs real-Laplacian (barycentric, stress) "
-                        "followers: report with tables and plots",
-                        description=__doc__.split("\n")[0])
+    ap = sub.add_parser(
+        "compare-laws",
+        help="complex vs real-Laplacian (barycentric, stress) "
+        "followers: report with tables and plots",
+        description=__doc__.split("\n")[0],
+    )
     ap.add_argument("--out", default="results/compare-laws", help="output directory")
     ap.add_argument("--quick", action="store_true", help="small formations, coarse dt (< 60 s)")
     ap.set_defaults(func=command)

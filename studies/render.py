@@ -46,16 +46,20 @@ def check_out(path: str | os.PathLike, option: str = "--out") -> Path:
     p = Path(path)
     suffix = p.suffix.lower()
     if suffix not in SUFFIXES:
-        raise ArgumentError(f"{option} {str(p)!r}: a video is written as .gif or .mp4, not "
-                            f"{suffix or 'a file without an extension'}")
+        raise ArgumentError(
+            f"{option} {str(p)!r}: a video is written as .gif or .mp4, not "
+            f"{suffix or 'a file without an extension'}"
+        )
     output_file(p, option)
     if suffix == ".mp4":
         from matplotlib.animation import FFMpegWriter
 
         if not FFMpegWriter.isAvailable():
-            raise ArgumentError(f"{option} {str(p)!r}: writing .mp4 needs ffmpeg, which is "
-                                "missing here (not on PATH nor in matplotlib's "
-                                "animation.ffmpeg_path): install it or write a .gif")
+            raise ArgumentError(
+                f"{option} {str(p)!r}: writing .mp4 needs ffmpeg, which is "
+                "missing here (not on PATH nor in matplotlib's "
+                "animation.ffmpeg_path): install it or write a .gif"
+            )
     return p
 
 
@@ -65,8 +69,13 @@ def default_fps(dt: float, every: int, out: str | os.PathLike) -> float:
     return min(fps, GIF_MAX_FPS) if Path(out).suffix.lower() == ".gif" else fps
 
 
-def _env_kwargs(source, task: str | None, group: str | None,
-                env_overrides: Mapping[str, Any] | None, env_from=None) -> dict[str, Any]:
+def _env_kwargs(
+    source,
+    task: str | None,
+    group: str | None,
+    env_overrides: Mapping[str, Any] | None,
+    env_from=None,
+) -> dict[str, Any]:
     """The env of a trained run (its config), or of a baseline (``env_from``'s config, else
     ``task`` and ``group``)."""
     from cplx_marl.training.config import GROUP_ENV
@@ -77,8 +86,10 @@ def _env_kwargs(source, task: str | None, group: str | None,
         cfg = run.config
         for option, given, own in (("--task", task, cfg.task), ("--group", group, cfg.group)):
             if given is not None and given != own:
-                raise ArgumentError(f"{option} {given}: the run {str(run.path)!r} was "
-                                    f"trained with {option} {own}; leave {option} out")
+                raise ArgumentError(
+                    f"{option} {given}: the run {str(run.path)!r} was "
+                    f"trained with {option} {own}; leave {option} out"
+                )
         kwargs = cfg.env_kwargs()
     else:
         if group is None:
@@ -87,10 +98,20 @@ def _env_kwargs(source, task: str | None, group: str | None,
     return {**kwargs, **(env_overrides or {}), "render_mode": "rgb_array"}
 
 
-def render_episode(source, out: str | os.PathLike, *, task: str | None = None,
-                   group: str | None = None, env_overrides: Mapping[str, Any] | None = None,
-                   seed: int = 0, max_steps: int | None = None, fps: float | None = None,
-                   every: int = 1, best: bool = True, env_from=None) -> RenderedEpisode:
+def render_episode(
+    source,
+    out: str | os.PathLike,
+    *,
+    task: str | None = None,
+    group: str | None = None,
+    env_overrides: Mapping[str, Any] | None = None,
+    seed: int = 0,
+    max_steps: int | None = None,
+    fps: float | None = None,
+    every: int = 1,
+    best: bool = True,
+    env_from=None,
+) -> RenderedEpisode:
     """Run one episode of ``source`` and write it as a video at ``out`` (``.gif``/``.mp4``).
 
     Parameters
@@ -146,8 +167,9 @@ def render_episode(source, out: str | os.PathLike, *, task: str | None = None,
     if isinstance(source, LoadedRun) and env_from is not None:
         raise ArgumentError("--env-from is for a baseline; a trained run uses its own env")
     if env_from is not None and not isinstance(env_from, LoadedRun):
-        raise ArgumentError(f"--env-from {env_from!r}: a trained run folder or model, not a "
-                            "baseline")
+        raise ArgumentError(
+            f"--env-from {env_from!r}: a trained run folder or model, not a baseline"
+        )
     tap = make_env(_env_kwargs(source, task, group, env_overrides, env_from))
     try:
         try:
@@ -194,8 +216,11 @@ def _write(path: Path, first, frames, fps: float) -> int:
     ax = fig.add_axes((0, 0, 1, 1))
     ax.set_axis_off()
     image = ax.imshow(first, interpolation="nearest")
-    writer = (PillowWriter(fps=fps) if path.suffix.lower() == ".gif"
-              else FFMpegWriter(fps=fps, codec="h264"))
+    writer = (
+        PillowWriter(fps=fps)
+        if path.suffix.lower() == ".gif"
+        else FFMpegWriter(fps=fps, codec="h264")
+    )
     # Written next to ``path`` and renamed at the end: an episode that fails half-way (or
     # Ctrl-C) leaves no truncated video, nor an older one overwritten.
     partial = path.with_name(f".{path.stem}.partial{path.suffix}")
@@ -216,35 +241,72 @@ def _write(path: Path, first, frames, fps: float) -> int:
 # ------------------------------------------------------------------------ command line
 def register(sub) -> argparse.ArgumentParser:
     """Add the ``render`` sub-command to ``sub`` (an argparse sub-parser action)."""
-    p = sub.add_parser("render", help="write a video (.gif, .mp4) of one episode of a run, "
-                       "model or baseline",
-                       description="Run one seeded episode of a trained run (folder or .zip) "
-                       "or a baseline (scripted, ff1, ff3, ff3-bl) and write the env's "
-                       "frames as a .gif (or .mp4 with ffmpeg).")
-    p.add_argument("policy", metavar="RUN_OR_MODEL_OR_BASELINE",
-                   help="run folder, model .zip, or baseline name")
-    p.add_argument("--task", choices=("passage", "track"), default=None,
-                   help=f"env task of a baseline (default {BASELINE_TASK}); a run uses its own")
-    p.add_argument("--group", choices=("leader", "commander", "follower"), default=None,
-                   help="learning group of a baseline (default leader for scripted, follower "
-                   "for ff*); a run uses its own")
-    p.add_argument("--env-from", metavar="RUN", default=None,
-                   help="a baseline on the env of this trained run (its task, group and env "
-                   "arguments), e.g. scripted --env-from models/passage_commander")
-    p.add_argument("--set", action="append", metavar="ENV_ARG=VALUE", dest="env_set",
-                   help="env argument, e.g. --set scenario=paper_3d (repeatable)")
+    p = sub.add_parser(
+        "render",
+        help="write a video (.gif, .mp4) of one episode of a run, model or baseline",
+        description="Run one seeded episode of a trained run (folder or .zip) "
+        "or a baseline (scripted, ff1, ff3, ff3-bl) and write the env's "
+        "frames as a .gif (or .mp4 with ffmpeg).",
+    )
+    p.add_argument(
+        "policy",
+        metavar="RUN_OR_MODEL_OR_BASELINE",
+        help="run folder, model .zip, or baseline name",
+    )
+    p.add_argument(
+        "--task",
+        choices=("passage", "track"),
+        default=None,
+        help=f"env task of a baseline (default {BASELINE_TASK}); a run uses its own",
+    )
+    p.add_argument(
+        "--group",
+        choices=("leader", "commander", "follower"),
+        default=None,
+        help="learning group of a baseline (default leader for scripted, follower "
+        "for ff*); a run uses its own",
+    )
+    p.add_argument(
+        "--env-from",
+        metavar="RUN",
+        default=None,
+        help="a baseline on the env of this trained run (its task, group and env "
+        "arguments), e.g. scripted --env-from models/passage_commander",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="ENV_ARG=VALUE",
+        dest="env_set",
+        help="env argument, e.g. --set scenario=paper_3d (repeatable)",
+    )
     p.add_argument("--seed", type=int, metavar="S", default=0, help="episode seed (default 0)")
-    p.add_argument("--max-steps", type=int, metavar="N", default=None,
-                   help="stop after N steps (default: the whole episode)")
-    p.add_argument("--every", type=int, metavar="K", default=1,
-                   help="one frame every K steps (default 1)")
-    p.add_argument("--fps", type=float, metavar="F", default=None,
-                   help="frames per second (default: real time, 1 / (dt * every), at most "
-                   f"{GIF_MAX_FPS} for a .gif: use --every for real time at a small dt)")
-    p.add_argument("--final", action="store_true",
-                   help="use model.zip of a run folder instead of best_model.zip")
-    p.add_argument("--out", required=True, metavar="FILE",
-                   help="video file: .gif, or .mp4 (needs ffmpeg)")
+    p.add_argument(
+        "--max-steps",
+        type=int,
+        metavar="N",
+        default=None,
+        help="stop after N steps (default: the whole episode)",
+    )
+    p.add_argument(
+        "--every", type=int, metavar="K", default=1, help="one frame every K steps (default 1)"
+    )
+    p.add_argument(
+        "--fps",
+        type=float,
+        metavar="F",
+        default=None,
+        help="frames per second (default: real time, 1 / (dt * every), at most "
+        f"{GIF_MAX_FPS} for a .gif: use --every for real time at a small dt)",
+    )
+    p.add_argument(
+        "--final",
+        action="store_true",
+        help="use model.zip of a run folder instead of best_model.zip",
+    )
+    p.add_argument(
+        "--out", required=True, metavar="FILE", help="video file: .gif, or .mp4 (needs ffmpeg)"
+    )
     p.set_defaults(func=run)
     return p
 
@@ -258,9 +320,18 @@ def run(args: argparse.Namespace) -> int:
     _check_policy_argument(args.policy, best=not args.final)
     if args.env_from is not None:
         _check_policy_argument(args.env_from, best=not args.final)
-    video = render_episode(args.policy, args.out, task=args.task, group=args.group,
-                           env_overrides=overrides, seed=args.seed, max_steps=args.max_steps,
-                           fps=args.fps, every=args.every, best=not args.final,
-                           env_from=args.env_from)
+    video = render_episode(
+        args.policy,
+        args.out,
+        task=args.task,
+        group=args.group,
+        env_overrides=overrides,
+        seed=args.seed,
+        max_steps=args.max_steps,
+        fps=args.fps,
+        every=args.every,
+        best=not args.final,
+        env_from=args.env_from,
+    )
     print(f"wrote {video.path} ({video.frames} frames)")
     return 0

@@ -34,11 +34,18 @@ NAN, INF = float("nan"), float("inf")
 
 #: Each example is small, but building an env takes a few ms: keep the counts modest and
 #: skip the deadline (CI machines are shared). Shrinking stays on for real failures.
-FAST = settings(max_examples=60, deadline=None,
-                suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+FAST = settings(
+    max_examples=60,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
+)
 #: For the huge-value cases: fewer examples, no shrinking (each example builds an env).
-PENDING = settings(max_examples=15, deadline=None, phases=[Phase.explicit, Phase.generate],
-                   suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+PENDING = settings(
+    max_examples=15,
+    deadline=None,
+    phases=[Phase.explicit, Phase.generate],
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
+)
 
 #: Huge but finite numbers: pending in the configuration code, drawn only by *_pending tests.
 HUGE = [1e200, 1e300, 1.7e308]
@@ -50,11 +57,15 @@ NON_FINITE = st.sampled_from([NAN, INF, -INF])
 
 def _real(lo: float, hi: float, *, optional: bool = False, huge: bool = False):
     """Numbers for a real argument: in range, out of range, non-finite, wrong types."""
-    good = st.one_of(st.floats(lo, hi), st.integers(int(math.ceil(lo)), int(hi)),
-                     st.sampled_from([np.float32(0.5), np.float64(hi), np.int64(1)]))
+    good = st.one_of(
+        st.floats(lo, hi),
+        st.integers(int(math.ceil(lo)), int(hi)),
+        st.sampled_from([np.float32(0.5), np.float64(hi), np.int64(1)]),
+    )
     bad = st.one_of(st.floats(-1e3, 0.0), NON_FINITE, BAD_TYPES, st.just(True))
-    parts = [good, bad] + ([st.none()] if optional else []) + ([st.sampled_from(HUGE)]
-                                                                 if huge else [])
+    parts = (
+        [good, bad] + ([st.none()] if optional else []) + ([st.sampled_from(HUGE)] if huge else [])
+    )
     return st.one_of(*parts)
 
 
@@ -62,11 +73,16 @@ def _choice(*good, bad=("bogus", 1, None, "")):
     return st.sampled_from(list(good) + list(bad))
 
 
-BASES = [{}, {"followers": "agents"}, {"task": "passage"},
-         {"task": "passage", "followers": "agents", "leaders": "scripted"},
-         {"leader_action": "maneuver"}, {"scenario": "paper_3d", "followers": "agents"},
-         {"scenario": "paper_3d", "task": "passage"},
-         {"follower_law": "stress_ff", "followers": "agents"}]
+BASES = [
+    {},
+    {"followers": "agents"},
+    {"task": "passage"},
+    {"task": "passage", "followers": "agents", "leaders": "scripted"},
+    {"leader_action": "maneuver"},
+    {"scenario": "paper_3d", "followers": "agents"},
+    {"scenario": "paper_3d", "task": "passage"},
+    {"follower_law": "stress_ff", "followers": "agents"},
+]
 
 
 def argument_pool(huge: bool = False) -> dict:
@@ -78,11 +94,25 @@ def argument_pool(huge: bool = False) -> dict:
         "leaders": _choice("agents", "scripted"),
         "leader_action": _choice("velocity", "maneuver"),
         "followers": _choice("analytical", "agents"),
-        "follower_law": _choice(None, "ff1", "ff3", "barycentric", "barycentric_ff", "stress",
-                                "stress_ff", bad=("ff9", 1)),
+        "follower_law": _choice(
+            None,
+            "ff1",
+            "ff3",
+            "barycentric",
+            "barycentric_ff",
+            "stress",
+            "stress_ff",
+            bad=("ff9", 1),
+        ),
         "follower_gain": _real(0.0, 200.0, **opt),
-        "dt": st.one_of(st.floats(0.002, 0.2), st.floats(-1.0, 0.0), NON_FINITE, BAD_TYPES,
-                        st.none(), *([st.sampled_from(HUGE)] if huge else [])),
+        "dt": st.one_of(
+            st.floats(0.002, 0.2),
+            st.floats(-1.0, 0.0),
+            NON_FINITE,
+            BAD_TYPES,
+            st.none(),
+            *([st.sampled_from(HUGE)] if huge else []),
+        ),
         "substeps": st.one_of(st.integers(-2, 3), st.sampled_from([1.5, "2", None, True])),
         "max_cycles": st.one_of(st.integers(-1, 3), st.sampled_from([2.5, "3", True, NAN])),
         "max_leader_speed": _real(0.0, 20.0, **opt),
@@ -90,17 +120,38 @@ def argument_pool(huge: bool = False) -> dict:
         "max_scale_rate": _real(0.0, 2.0, huge=huge),
         "max_rotation_rate": _real(0.0, 2.0, huge=huge),
         "max_shape_rate": _real(0.0, 2.0, huge=huge),
-        "scale_bounds": st.sampled_from([(0.2, 3.0), (0.5, 2.0), (1.0, 2.0), (2.0, 0.5),
-                                         (0.1,), "ab", None, (NAN, 2.0), (0.1, INF),
-                                         (-1.0, 2.0)]),
+        "scale_bounds": st.sampled_from(
+            [
+                (0.2, 3.0),
+                (0.5, 2.0),
+                (1.0, 2.0),
+                (2.0, 0.5),
+                (0.1,),
+                "ab",
+                None,
+                (NAN, 2.0),
+                (0.1, INF),
+                (-1.0, 2.0),
+            ]
+        ),
         "initial_noise": _real(0.0, 1.0, huge=huge),
         "observation_noise": _real(0.0, 1.0, huge=huge),
         "safety_radius": _real(0.0, 3.0, **opt),
         "terminate_on_collision": st.sampled_from([False, True, 0, "yes", None]),
-        "reward_weights": st.sampled_from([None, {}, {"tracking": 2.0}, {"bogus": 1.0},
-                                           {"collision": -1.0}, {"effort": NAN}, "x", [1.0],
-                                           {"success": "a"}]
-                                          + ([{"collision": h} for h in HUGE] if huge else [])),
+        "reward_weights": st.sampled_from(
+            [
+                None,
+                {},
+                {"tracking": 2.0},
+                {"bogus": 1.0},
+                {"collision": -1.0},
+                {"effort": NAN},
+                "x",
+                [1.0],
+                {"success": "a"},
+            ]
+            + ([{"collision": h} for h in HUGE] if huge else [])
+        ),
         "render_mode": st.sampled_from([None, "bogus", 3]),
         "gap_width": _real(0.0, 10.0, **opt),  # passage only
         "start_spread": _real(0.0, 5.0, **opt),  # passage only
@@ -155,8 +206,10 @@ def _run(env, seed=0, actions=None) -> None:
         if not env.agents:
             break
         if actions == "saturated":  # +-1 in every entry: the largest speeds the box allows
-            acts = {a: np.where(np.arange(env.action_space(a).shape[0]) % 2, 1.0, -1.0)
-                    for a in env.agents}
+            acts = {
+                a: np.where(np.arange(env.action_space(a).shape[0]) % 2, 1.0, -1.0)
+                for a in env.agents
+            }
         else:
             acts = actions or {a: np.zeros(env.action_space(a).shape) for a in env.agents}
         obs, rewards, term, trunc, infos = env.step(acts)
@@ -216,14 +269,22 @@ def one_action(size: int):
     return st.one_of(
         good,
         good.map(lambda a: a.astype(np.float32)),
-        st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=size,
-                 max_size=size).map(np.array),
+        st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=size, max_size=size).map(
+            np.array
+        ),
         st.sampled_from([k for k in range(5) if k != size]).map(np.zeros),  # wrong length
-        st.just(np.zeros((size, 1))), st.just(np.zeros((1, size))), st.just(np.float64(0.3)),
+        st.just(np.zeros((size, 1))),
+        st.just(np.zeros((1, size))),
+        st.just(np.float64(0.3)),
         good.map(lambda a: a.astype(complex) + 1j),
-        good.map(lambda a: a.astype(object)), good.map(lambda a: a.astype(str)),
-        st.just(np.zeros(size, dtype=bool)), st.just(np.arange(size)),
-        st.just([0.0] * size), st.just(None), st.just("go"), st.just({"a": 1}),
+        good.map(lambda a: a.astype(object)),
+        good.map(lambda a: a.astype(str)),
+        st.just(np.zeros(size, dtype=bool)),
+        st.just(np.arange(size)),
+        st.just([0.0] * size),
+        st.just(None),
+        st.just("go"),
+        st.just({"a": 1}),
     )
 
 
@@ -292,17 +353,30 @@ def test_vector_env_actions_give_a_clear_error_or_a_finite_step(data):
     venv = _VENVS["v"]
     n, d = venv.num_envs, venv.action_space.shape[0]
     shape = data.draw(st.sampled_from([(n, d), (d, n), (n * d,), (n,), (n, d, 1), ()]))
-    base = data.draw(st.sampled_from(["float", "float32", "int", "complex", "object", "str",
-                                      "bool", "nan", "inf", "huge"]))
+    base = data.draw(
+        st.sampled_from(
+            ["float", "float32", "int", "complex", "object", "str", "bool", "nan", "inf", "huge"]
+        )
+    )
     a = np.full(shape, 0.5)
-    a = {"float": a, "float32": a.astype(np.float32), "int": a.astype(int),
-         "complex": a + 1j, "object": a.astype(object), "str": a.astype(str),
-         "bool": a > 0, "nan": a * NAN, "inf": a * INF, "huge": a * 1e308}[base]
+    a = {
+        "float": a,
+        "float32": a.astype(np.float32),
+        "int": a.astype(int),
+        "complex": a + 1j,
+        "object": a.astype(object),
+        "str": a.astype(str),
+        "bool": a > 0,
+        "nan": a * NAN,
+        "inf": a * INF,
+        "huge": a * 1e308,
+    }[base]
     try:
         obs, rewards, _, infos = venv.step(a)
     except FormationError as exc:
-        assert "FormationVecEnv" in str(exc) and ("actions" in str(exc)
-                                                 or "action of sub-env" in str(exc))
+        assert "FormationVecEnv" in str(exc) and (
+            "actions" in str(exc) or "action of sub-env" in str(exc)
+        )
         venv.step(np.zeros((n, d)))
         return
     assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rewards))
@@ -310,10 +384,17 @@ def test_vector_env_actions_give_a_clear_error_or_a_finite_step(data):
 
 
 # ---------------------------------------------------------------------- seeds
-GOOD_SEEDS = st.one_of(st.none(), st.integers(0, 2**128), st.integers(0, 2**31).map(np.int64),
-                       st.integers(0, 255).map(np.uint8))
-PENDING_SEEDS = st.one_of(st.integers(-(2**70), -1), st.floats(allow_nan=True),
-                          st.sampled_from([True, False, "3", [1.5], 1j]))
+GOOD_SEEDS = st.one_of(
+    st.none(),
+    st.integers(0, 2**128),
+    st.integers(0, 2**31).map(np.int64),
+    st.integers(0, 255).map(np.uint8),
+)
+PENDING_SEEDS = st.one_of(
+    st.integers(-(2**70), -1),
+    st.floats(allow_nan=True),
+    st.sampled_from([True, False, "3", [1.5], 1j]),
+)
 
 
 @FAST
@@ -328,11 +409,28 @@ def test_valid_seeds_reset_reproducibly(seed):
 
 
 # ---------------------------------------------------------------------- scenario files
-_BASE = "\n".join(line.split("#")[0].rstrip() if '"' not in line else line
-                  for line in load_scenario("paper_2d").to_toml().splitlines())
+_BASE = "\n".join(
+    line.split("#")[0].rstrip() if '"' not in line else line
+    for line in load_scenario("paper_2d").to_toml().splitlines()
+)
 _LINES = [line for line in _BASE.splitlines() if line.strip()]
-VALUES = ['"text"', "true", "[]", "[1]", "[[1, 2]]", "[[1, 2], [3]]", "nan", "inf", "-inf", "-1",
-          "0", "2.5", "{ a = 1 }", '[["a", "b"]]', "[1, 2, 3, 4, 5, 6, 7]"]
+VALUES = [
+    '"text"',
+    "true",
+    "[]",
+    "[1]",
+    "[[1, 2]]",
+    "[[1, 2], [3]]",
+    "nan",
+    "inf",
+    "-inf",
+    "-1",
+    "0",
+    "2.5",
+    "{ a = 1 }",
+    '[["a", "b"]]',
+    "[1, 2, 3, 4, 5, 6, 7]",
+]
 
 
 @st.composite
@@ -375,8 +473,11 @@ def broken_scenarios(draw, huge: bool = False) -> tuple[str, bytes]:
 
 HUGE_VALUES = ["1e200", "1e300", "1.7e308", "1e-300"]
 #: lines holding one number (``key = 1.5``)
-_NUMERIC = [i for i, line in enumerate(_LINES) if "=" in line
-            and line.split("=", 1)[1].strip().lstrip("-").replace(".", "", 1).isdigit()]
+_NUMERIC = [
+    i
+    for i, line in enumerate(_LINES)
+    if "=" in line and line.split("=", 1)[1].strip().lstrip("-").replace(".", "", 1).isdigit()
+]
 
 
 def check_scenario_file(name: str, data: bytes) -> None:
@@ -410,10 +511,21 @@ def test_broken_scenario_files_give_an_error_naming_the_file_or_a_finite_run(cas
 # or a default (np.arange over duration / dt), a seed such as -1 or 1.5 raised numpy's own
 # ValueError/TypeError, num_formations NaN or None a bare ValueError/TypeError, and
 # gap_width/start_spread were silently ignored with task='track'.
-HUGE_ARGUMENTS = ["follower_gain", "dt", "max_leader_speed", "max_follower_speed",
-                  "max_scale_rate", "max_rotation_rate", "max_shape_rate", "initial_noise",
-                  "observation_noise", "safety_radius", "gap_width", "start_spread",
-                  "reward_weights"]
+HUGE_ARGUMENTS = [
+    "follower_gain",
+    "dt",
+    "max_leader_speed",
+    "max_follower_speed",
+    "max_scale_rate",
+    "max_rotation_rate",
+    "max_shape_rate",
+    "initial_noise",
+    "observation_noise",
+    "safety_radius",
+    "gap_width",
+    "start_spread",
+    "reward_weights",
+]
 
 
 @PENDING
@@ -443,10 +555,15 @@ def test_num_formations_nan_or_none_gives_a_config_error(num_formations):
 
 
 @PENDING
-@given(st.one_of(st.fixed_dictionaries({"gap_width": st.floats(0.5, 5.0)}),
-                st.fixed_dictionaries({"start_spread": st.floats(0.0, 3.0)}),
-                st.fixed_dictionaries({"gap_width": st.floats(0.5, 5.0),
-                                       "start_spread": st.floats(0.0, 3.0)})))
+@given(
+    st.one_of(
+        st.fixed_dictionaries({"gap_width": st.floats(0.5, 5.0)}),
+        st.fixed_dictionaries({"start_spread": st.floats(0.0, 3.0)}),
+        st.fixed_dictionaries(
+            {"gap_width": st.floats(0.5, 5.0), "start_spread": st.floats(0.0, 3.0)}
+        ),
+    )
+)
 def test_passage_arguments_with_task_track_are_refused(kw):
     assert ignored_with_track({"task": "track", **kw})
     with pytest.raises(FormationError, match="gap_width|start_spread"):

@@ -28,8 +28,9 @@ coord = st.floats(-10, 10, allow_nan=False, allow_infinity=False)
 
 
 def _simplex(draw, d):
-    pts = np.array(draw(st.lists(st.lists(coord, min_size=d, max_size=d), min_size=d + 1,
-                                 max_size=d + 1)))
+    pts = np.array(
+        draw(st.lists(st.lists(coord, min_size=d, max_size=d), min_size=d + 1, max_size=d + 1))
+    )
     edge = np.max(np.linalg.norm(pts[:, None] - pts[None], axis=-1))
     vol = np.linalg.det(np.c_[np.ones(d + 1), pts])
     return pts, edge, vol
@@ -44,10 +45,12 @@ def test_weights_reproduce_r_and_are_affine_invariant(data, d):
     r_i = np.array(data.draw(st.lists(coord, min_size=d, max_size=d)))
     a = barycentric_weights(r_i, pts)
     assert abs(a.sum() - 1) < 1e-9
-    np.testing.assert_allclose(a @ pts, r_i, atol=1e-8 * max(1.0, np.abs(r_i).max(),
-                                                            np.abs(a).max() * edge))
-    A = np.array(data.draw(st.lists(st.lists(coord, min_size=d, max_size=d), min_size=d,
-                                    max_size=d)))
+    np.testing.assert_allclose(
+        a @ pts, r_i, atol=1e-8 * max(1.0, np.abs(r_i).max(), np.abs(a).max() * edge)
+    )
+    A = np.array(
+        data.draw(st.lists(st.lists(coord, min_size=d, max_size=d), min_size=d, max_size=d))
+    )
     if abs(np.linalg.det(A)) < 1e-2:
         return
     b = np.array(data.draw(st.lists(coord, min_size=d, max_size=d)))
@@ -166,8 +169,7 @@ def test_3d_barycentric_and_batch():
     assert B.neighbors.shape == (5, 4)
     A = rng.normal(size=(3, 3))
     b = rng.normal(size=3)
-    np.testing.assert_allclose(B.follower_targets(q[:4] @ A.T + b), q[4:] @ A.T + b,
-                               atol=1e-9)
+    np.testing.assert_allclose(B.follower_targets(q[:4] @ A.T + b), q[4:] @ A.T + b, atol=1e-9)
     ctrl = AffineFollowerController(B, "feedforward", 1.0)
     batch = np.stack([q + 0.1, q - 0.2])
     out = ctrl.step(batch, batch[:, :4], 0.1)
@@ -178,8 +180,11 @@ def test_3d_barycentric_and_batch():
 def test_collinear_neighbours_rejected_with_names():
     r = np.vstack([PAPER[:4], [[-0.5, 2.0]], [[-3.5, 2.0]]])  # agent 4 on segment 0-1
     bad = {3: (0, 1, 2), 4: (0, 1, 3), 5: (0, 1, 4)}  # 0, 1, 4 collinear -> follower 5 fails
-    with pytest.raises(FormationError, match=r"follower 5: its neighbours \[0, 1, 4\] are "
-                                             r"collinear"):
+    with pytest.raises(
+        FormationError,
+        match=r"follower 5: its neighbours \[0, 1, 4\] are "
+        r"collinear",
+    ):
         BarycentricFormation(r, bad, 3)
 
 
@@ -191,22 +196,28 @@ def test_coplanar_neighbours_rejected_3d():
 
 def test_leaders_that_do_not_span_rejected():
     coll = np.array([[0, 0], [2, 0], [4, 0], [1, 1.5], [3, 1.5]], float)
-    with pytest.raises(FormationError, match=r"leaders 0..2 are collinear.*Followers \[3, 4\] "
-                                             r"lie off the leaders' line"):
+    with pytest.raises(
+        FormationError,
+        match=r"leaders 0..2 are collinear.*Followers \[3, 4\] "
+        r"lie off the leaders' line",
+    ):
         BarycentricFormation(coll, {3: (0, 1, 2), 4: (0, 1, 3)}, 3)
     q = np.c_[PAPER, PAPER_EPS]
     with pytest.raises(FormationError, match=r"3 leaders span at most a plane in R\^3"):
         barycentric_graph(q, 3)
 
 
-@pytest.mark.parametrize("nb, msg", [
-    ({3: (0, 1), 4: (0, 1, 3), 5: (3, 4, 1)}, r"follower 3 lists 2 neighbours"),
-    ({3: (0, 1, 3), 4: (0, 1, 3), 5: (3, 4, 1)}, r"follower 3 lists itself"),
-    ({3: (0, 1, 1), 4: (0, 1, 3), 5: (3, 4, 1)}, r"lists a neighbour twice"),
-    ({3: (0, 1, 9), 4: (0, 1, 3), 5: (3, 4, 1)}, r"neighbour 9 is not an agent"),
-    ({4: (0, 1, 2), 5: (3, 4, 1)}, r"follower 3 has no neighbours"),
-    ({1: (0, 2, 3), 3: (0, 1, 2), 4: (0, 1, 3), 5: (3, 4, 1)}, r"agent 1, which is a leader"),
-])
+@pytest.mark.parametrize(
+    "nb, msg",
+    [
+        ({3: (0, 1), 4: (0, 1, 3), 5: (3, 4, 1)}, r"follower 3 lists 2 neighbours"),
+        ({3: (0, 1, 3), 4: (0, 1, 3), 5: (3, 4, 1)}, r"follower 3 lists itself"),
+        ({3: (0, 1, 1), 4: (0, 1, 3), 5: (3, 4, 1)}, r"lists a neighbour twice"),
+        ({3: (0, 1, 9), 4: (0, 1, 3), 5: (3, 4, 1)}, r"neighbour 9 is not an agent"),
+        ({4: (0, 1, 2), 5: (3, 4, 1)}, r"follower 3 has no neighbours"),
+        ({1: (0, 2, 3), 3: (0, 1, 2), 4: (0, 1, 3), 5: (3, 4, 1)}, r"agent 1, which is a leader"),
+    ],
+)
 def test_bad_neighbour_maps(nb, msg):
     with pytest.raises(FormationError, match=msg):
         BarycentricFormation(PAPER, nb, 3)
@@ -216,8 +227,11 @@ def test_singular_I_minus_A_ff_rejected():
     # followers 3 and 4 on the diagonal through leader 0, reading each other: their targets
     # slide along that diagonal, I - A_ff is singular
     r = np.array([[0, 0], [4, 0], [0, 4], [1, 1], [2, 2]], float)
-    with pytest.raises(FormationError, match=r"I - A_ff is singular or ill-conditioned .* "
-                                             r"followers \[3, 4\] are not determined"):
+    with pytest.raises(
+        FormationError,
+        match=r"I - A_ff is singular or ill-conditioned .* "
+        r"followers \[3, 4\] are not determined",
+    ):
         BarycentricFormation(r, {3: (0, 1, 4), 4: (0, 2, 3)}, 3)
 
 

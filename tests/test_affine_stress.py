@@ -22,16 +22,35 @@ from cplx_marl.paper import PAPER_R
 
 # Zhao's 7-agent example (hexagon-like, 3 leaders); one-dimensional stress space
 HEX = np.array([[2, 0], [1, 1], [1, -1], [0, 1], [0, -1], [-1, 1], [-1, -1]], float)
-HEX_EDGES = [(0, 1), (0, 2), (1, 2), (1, 3), (2, 4), (3, 4), (3, 5), (4, 6), (5, 6), (3, 6),
-             (4, 5), (0, 3)]
+HEX_EDGES = [
+    (0, 1),
+    (0, 2),
+    (1, 2),
+    (1, 3),
+    (2, 4),
+    (3, 4),
+    (3, 5),
+    (4, 6),
+    (5, 6),
+    (3, 6),
+    (4, 5),
+    (0, 3),
+]
 PAPER = np.c_[PAPER_R.real, PAPER_R.imag]  # eq. (sj1) as real (6, 2)
 
 
 def _hex_edges():
-    D = np.array([[1, -1, 0, 0, 0, 0, 0, 0, 0, -1, 0, 1], [-1, 0, 0, 0, 0, 0, 1, -1, 0, 0, 0, 0],
-                  [0, 1, -1, 0, 0, 0, 0, 0, 1, 0, 0, 0], [0, 0, 0, 0, 0, 1, -1, 0, 0, 1, -1, 0],
-                  [0, 0, 1, -1, 0, 0, 0, 0, 0, 0, 1, -1], [0, 0, 0, 0, 1, -1, 0, 0, -1, 0, 0, 0],
-                  [0, 0, 0, 1, -1, 0, 0, 1, 0, 0, 0, 0]])
+    D = np.array(
+        [
+            [1, -1, 0, 0, 0, 0, 0, 0, 0, -1, 0, 1],
+            [-1, 0, 0, 0, 0, 0, 1, -1, 0, 0, 0, 0],
+            [0, 1, -1, 0, 0, 0, 0, 0, 1, 0, 0, 0],
+            [0, 0, 0, 0, 0, 1, -1, 0, 0, 1, -1, 0],
+            [0, 0, 1, -1, 0, 0, 0, 0, 0, 0, 1, -1],
+            [0, 0, 0, 0, 1, -1, 0, 0, -1, 0, 0, 0],
+            [0, 0, 0, 1, -1, 0, 0, 1, 0, 0, 0, 0],
+        ]
+    )
     return [tuple(int(x) for x in np.flatnonzero(D[:, e])) for e in range(D.shape[1])]
 
 
@@ -89,8 +108,9 @@ def test_affine_localizability_targets_are_affine_images():
     S = stress_formation(PAPER, 3)
     A = np.array([[0.5, 1.2], [-0.7, 0.4]])
     b = np.array([1.0, 2.0])
-    np.testing.assert_allclose(S.follower_targets(PAPER[:3] @ A.T + b), PAPER[3:] @ A.T + b,
-                               atol=1e-10)
+    np.testing.assert_allclose(
+        S.follower_targets(PAPER[:3] @ A.T + b), PAPER[3:] @ A.T + b, atol=1e-10
+    )
 
 
 def _run(ctrl, p0, targets, dt, steps):
@@ -183,8 +203,11 @@ def test_euler_matches_exact_for_small_dt():
 # ---------------------------------------------------------------- validation
 def test_leaders_not_spanning_rejected():
     coll = np.array([[0, 0], [2, 0], [4, 0], [1, 1.5], [3, 1.5], [2, 3]], float)
-    with pytest.raises(FormationError, match=r"leaders 0..2 are collinear.*Followers "
-                                             r"\[3, 4, 5\] lie off the leaders' line"):
+    with pytest.raises(
+        FormationError,
+        match=r"leaders 0..2 are collinear.*Followers "
+        r"\[3, 4, 5\] lie off the leaders' line",
+    ):
         StressFormation(coll, list(itertools.combinations(range(6), 2)), 3)
     with pytest.raises(FormationError, match=r"2 leaders span at most a line"):
         StressFormation(HEX, _hex_edges(), 2)
@@ -197,10 +220,14 @@ def test_all_collinear_configuration_rejected():
 
 
 def test_no_stress_rejected():
-    with pytest.raises(FormationError, match=r"no non-zero equilibrium stress.*Followers "
-                                             r"\[5\] have fewer than d \+ 1 = 3"):
-        StressFormation(PAPER, [(0, 1), (1, 2), (0, 2), (3, 1), (3, 2), (4, 0), (4, 1),
-                                (5, 3), (5, 4)], 3)
+    with pytest.raises(
+        FormationError,
+        match=r"no non-zero equilibrium stress.*Followers "
+        r"\[5\] have fewer than d \+ 1 = 3",
+    ):
+        StressFormation(
+            PAPER, [(0, 1), (1, 2), (0, 2), (3, 1), (3, 2), (4, 0), (4, 1), (5, 3), (5, 4)], 3
+        )
 
 
 def test_no_psd_stress_of_full_rank_rejected():
@@ -208,9 +235,12 @@ def test_no_psd_stress_of_full_rank_rejected():
     # so rank Omega = 1 < n - d - 1 = 2
     q = np.array([[0, 0], [2, 0], [0, 2], [2, 2], [3, 1]], float)
     edges = list(itertools.combinations(range(4), 2)) + [(3, 4), (1, 4)]
-    with pytest.raises(FormationError, match=r"no positive semidefinite equilibrium stress of "
-                                             r"rank n - d - 1 = 2 .*Followers \[4\] have "
-                                             r"fewer than d \+ 1"):
+    with pytest.raises(
+        FormationError,
+        match=r"no positive semidefinite equilibrium stress of "
+        r"rank n - d - 1 = 2 .*Followers \[4\] have "
+        r"fewer than d \+ 1",
+    ):
         StressFormation(q, edges, 3)
 
 
@@ -230,17 +260,23 @@ def test_omega_ff_not_positive_definite_rejected():
     # without the rank requirement the PSD stress may vanish on a follower's edges
     q = np.array([[0, 0], [3, 0], [0, 3], [1, 1], [4, 4]], float)
     edges = [(0, 1), (0, 2), (1, 2), (0, 3), (1, 3), (2, 3), (3, 4), (1, 4)]
-    with pytest.raises(FormationError, match=r"Omega_ff is not positive definite .* followers "
-                                             r"\[4\] are not affinely localizable"):
+    with pytest.raises(
+        FormationError,
+        match=r"Omega_ff is not positive definite .* followers "
+        r"\[4\] are not affinely localizable",
+    ):
         StressFormation(q, edges, 3, require_full_rank=False)
 
 
-@pytest.mark.parametrize("edges, msg", [
-    ([(0, 0)], r"self-loop on agent 0"),
-    ([(0, 1), (1, 0)], r"edge \(0, 1\) is listed twice"),
-    ([(0, 9)], r"9 is not an agent"),
-    ([], r"edge set is empty"),
-])
+@pytest.mark.parametrize(
+    "edges, msg",
+    [
+        ([(0, 0)], r"self-loop on agent 0"),
+        ([(0, 1), (1, 0)], r"edge \(0, 1\) is listed twice"),
+        ([(0, 9)], r"9 is not an agent"),
+        ([], r"edge set is empty"),
+    ],
+)
 def test_bad_edges(edges, msg):
     with pytest.raises(FormationError, match=msg):
         StressFormation(HEX, edges, 3)

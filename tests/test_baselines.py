@@ -26,8 +26,9 @@ def _world(sc, positions):
 def _max_gap(scenario, dt, **kw):
     """Max over time and agents of |env with baselines - simulate|, same scenario and dt."""
     sc = load_scenario(scenario)
-    env = fm.parallel_env(scenario=scenario, initial_noise=0.0, dt=dt,
-                          max_cycles=round(sc.duration / dt), **kw)
+    env = fm.parallel_env(
+        scenario=scenario, initial_noise=0.0, dt=dt, max_cycles=round(sc.duration / dt), **kw
+    )
     res = run_episode(env, make_baseline_policies(env), seed=0, record=True)
     law = kw.get("follower_law", sc.follower_law)
     ref = _world(sc, simulate(sc, dt=dt, follower_law=law).positions)
@@ -58,8 +59,7 @@ def test_leader_baseline_reproduces_simulator_within_discretisation_error():
 
 
 def test_ff1_follower_baselines_reproduce_simulator():
-    gap = _max_gap("paper_2d", 0.01, followers="agents", follower_law="ff1",
-                   max_follower_speed=1e3)
+    gap = _max_gap("paper_2d", 0.01, followers="agents", follower_law="ff1", max_follower_speed=1e3)
     assert gap < 0.15
 
 
@@ -68,9 +68,15 @@ def test_3d_baselines_reproduce_simulator():
 
 
 def test_ff3_follower_baseline_is_eq_ff3_and_chatters_as_explicit_euler():
-    env = fm.parallel_env(leaders="scripted", followers="agents", follower_law="ff3",
-                          initial_noise=0.0, dt=0.002, follower_gain=40.0,
-                          max_follower_speed=1e3)
+    env = fm.parallel_env(
+        leaders="scripted",
+        followers="agents",
+        follower_law="ff3",
+        initial_noise=0.0,
+        dt=0.002,
+        follower_gain=40.0,
+        max_follower_speed=1e3,
+    )
     pols = make_baseline_policies(env)
     assert isinstance(pols["follower_0"], FollowerFF3Policy)
     obs, _ = env.reset(seed=0)
@@ -79,7 +85,7 @@ def test_ff3_follower_baseline_is_eq_ff3_and_chatters_as_explicit_euler():
     while env.agents:
         obs, *_ = env.step({a: pols[a].predict(obs[a])[0] for a in env.agents})
         errs.append(np.abs(F.follower_error(env.x[:, 0] + 1j * env.x[:, 1])).max())
-    tail = np.array(errs[len(errs) // 2:])
+    tail = np.array(errs[len(errs) // 2 :])
     # the explicit sign law keeps e_F in a band of order alpha_2 dt = 0.08
     # (docs/paper-notes.md#explicit-schemes)
     assert tail.max() < 0.5 and tail.max() > 1e-4
@@ -96,7 +102,6 @@ def test_scripted_passage_baseline_succeeds_without_collisions():
 
 
 def test_commander_baseline_passes_the_gap_in_3d():
-    env = fm.parallel_env(scenario="paper_3d", task="passage", leader_action="maneuver",
-                          dt=0.05)
+    env = fm.parallel_env(scenario="paper_3d", task="passage", leader_action="maneuver", dt=0.05)
     res = run_episode(env, make_baseline_policies(env), seed=4)
     assert res.success and not res.collision

@@ -20,10 +20,14 @@ from cplx_marl.envs.batched import FormationBatch
 
 CASES = [
     (dict(followers="agents", follower_law="ff1"), {LeaderTrackingPolicy, FollowerFF1Policy}),
-    (dict(followers="agents", follower_law="ff3", scenario="paper_3d", observation_noise=0.1),
-     {LeaderTrackingPolicy, FollowerFF3Policy}),
-    (dict(followers="agents", follower_law="barycentric_ff"),
-     {LeaderTrackingPolicy, BarycentricFollowerPolicy}),
+    (
+        dict(followers="agents", follower_law="ff3", scenario="paper_3d", observation_noise=0.1),
+        {LeaderTrackingPolicy, FollowerFF3Policy},
+    ),
+    (
+        dict(followers="agents", follower_law="barycentric_ff"),
+        {LeaderTrackingPolicy, BarycentricFollowerPolicy},
+    ),
     (dict(followers="agents", follower_law="stress"), {LeaderTrackingPolicy, StressFollowerPolicy}),
     (dict(leader_action="maneuver"), {CommanderPolicy}),
     (dict(task="passage", followers="agents"), {PassageLeaderPolicy, FollowerFF3Policy}),
@@ -37,14 +41,17 @@ def _observations(kw, B=4, steps=3):
     eng.reset(None, list(range(B)))
     rng = np.random.default_rng(0)
     for _ in range(steps):
-        eng.step({k: rng.uniform(-1, 1, (B, eng.counts[k], eng.action_sizes[k]))
-                  for k in eng.kinds})
+        eng.step(
+            {k: rng.uniform(-1, 1, (B, eng.counts[k], eng.action_sizes[k])) for k in eng.kinds}
+        )
     return env, {k: v.reshape(-1, v.shape[-1]) for k, v in eng.observe().items()}
 
 
-@pytest.mark.parametrize("kw, kinds", CASES,
-                         ids=["ff1", "ff3-3d-noise", "barycentric_ff", "stress", "commander",
-                              "passage"])
+@pytest.mark.parametrize(
+    "kw, kinds",
+    CASES,
+    ids=["ff1", "ff3-3d-noise", "barycentric_ff", "stress", "commander", "passage"],
+)
 def test_batched_predict_equals_row_by_row(kw, kinds):
     env, obs = _observations(kw)
     pols = make_baseline_policies(env)

@@ -45,14 +45,21 @@ def test_batch_equals_pettingzoo_envs_formation_by_formation(case):
     eng = FormationBatch(FormationManeuverConfig.from_kwargs(**kw), B)
     env = fm.parallel_env(**kw)
     rng = np.random.default_rng(1)
-    actions = [[{a: rng.uniform(-1.2, 1.2, env.action_space(a).shape) for a in env.possible_agents}
-                for _ in range(10)] for _ in range(B)]
+    actions = [
+        [
+            {a: rng.uniform(-1.2, 1.2, env.action_space(a).shape) for a in env.possible_agents}
+            for _ in range(10)
+        ]
+        for _ in range(B)
+    ]
     groups = [(k, [a for a in env.possible_agents if a.startswith(k)]) for k in eng.kinds]
     batch_obs = [eng.reset(None, [seed + b for b in range(B)])]
     batch_rew, batch_state = [None], [eng.state()]
     for s in range(10):
-        acts = {k: np.stack([np.stack([actions[b][s][a] for a in names]) for b in range(B)])
-                for k, names in groups}
+        acts = {
+            k: np.stack([np.stack([actions[b][s][a] for a in names]) for b in range(B)])
+            for k, names in groups
+        }
         res = eng.step(acts)
         batch_obs.append(eng.observe())
         batch_rew.append(res.rewards)
@@ -63,8 +70,9 @@ def test_batch_equals_pettingzoo_envs_formation_by_formation(case):
             np.testing.assert_allclose(batch_state[s][b], state, rtol=1e-6, atol=1e-6)
             for kind, names in groups:
                 for i, a in enumerate(names):
-                    np.testing.assert_allclose(batch_obs[s][kind][b, i], obs[a], rtol=1e-6,
-                                               atol=1e-6)
+                    np.testing.assert_allclose(
+                        batch_obs[s][kind][b, i], obs[a], rtol=1e-6, atol=1e-6
+                    )
                     if rew is not None:
                         assert batch_rew[s][kind][b, i] == pytest.approx(rew[a], abs=1e-9)
 
@@ -106,8 +114,10 @@ def test_non_finite_state_names_formation_and_is_not_applied():
     acts = {k: np.zeros((2, eng.counts[k], 2)) for k in eng.kinds}
     acts["follower"][1, 0] = 1.0
     eng.x[1, 3] = 1.79e308  # one more step (+ 1e306) overflows
-    with np.errstate(over="ignore"), pytest.raises(
-            FloatingPointError, match="formation 1, agent 3 became non-finite"):
+    with (
+        np.errstate(over="ignore"),
+        pytest.raises(FloatingPointError, match="formation 1, agent 3 became non-finite"),
+    ):
         eng.step(acts)
     assert eng.steps.tolist() == [0, 0]
     np.testing.assert_array_equal(eng.x[0], before[0])

@@ -13,8 +13,10 @@ from cplx_marl.large import random_layered_formation
 @pytest.fixture(scope="module")
 def mid_pair():
     """The same 300-agent random formation stored dense and sparse."""
-    return (random_layered_formation(300, seed=4, sparse=False),
-            random_layered_formation(300, seed=4, sparse=True))
+    return (
+        random_layered_formation(300, seed=4, sparse=False),
+        random_layered_formation(300, seed=4, sparse=True),
+    )
 
 
 def test_sparse_matches_dense_on_a_mid_size_formation(mid_pair):
@@ -24,9 +26,11 @@ def test_sparse_matches_dense_on_a_mid_size_formation(mid_pair):
     rng = np.random.default_rng(0)
     p = dense.r + 0.2 * (rng.normal(size=(4, dense.n)) + 1j * rng.normal(size=(4, dense.n)))
     p_L_next = p[:, : dense.m] + 0.01 * (1 + 1j)
-    for fn in (lambda F: F.follower_error(p),
-               lambda F: dyn.ff1_exact_step(F, p, p_L_next, 2.0, 0.01),
-               lambda F: dyn.ff3_implicit_step(F, p, p_L_next, 5.0, 0.01)):
+    for fn in (
+        lambda F: F.follower_error(p),
+        lambda F: dyn.ff1_exact_step(F, p, p_L_next, 2.0, 0.01),
+        lambda F: dyn.ff3_implicit_step(F, p, p_L_next, 5.0, 0.01),
+    ):
         a, b = fn(dense), fn(sparse)
         assert np.abs(a).max() > 1e-3
         np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-9)
@@ -52,11 +56,14 @@ def test_exact_ff1_step_contracts_the_residual_at_10k_agents():
     np.testing.assert_allclose(after, np.exp(-0.02) * F.residual(p), atol=1e-9)
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(n=5, layer_size=8), "must exceed the number of leaders"),
-    (dict(n=50, layer_size=2), "at least 3"),
-    (dict(n=50, angular_jitter=0.6), "angular_jitter"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(n=5, layer_size=8), "must exceed the number of leaders"),
+        (dict(n=50, layer_size=2), "at least 3"),
+        (dict(n=50, angular_jitter=0.6), "angular_jitter"),
+    ],
+)
 def test_bad_generator_arguments(kwargs, match):
     with pytest.raises(FormationError, match=match):
         random_layered_formation(**kwargs)

@@ -22,8 +22,17 @@ def _fake_mpe2(tmp_path, monkeypatch, modules):
 
 
 def test_highest_simple_spread_version_is_discovered(tmp_path, monkeypatch):
-    _fake_mpe2(tmp_path, monkeypatch, ["simple_spread_v3", "simple_spread_v10",
-                                       "simple_spread_v4", "simple_spread_v4_old", "simple_v3"])
+    _fake_mpe2(
+        tmp_path,
+        monkeypatch,
+        [
+            "simple_spread_v3",
+            "simple_spread_v10",
+            "simple_spread_v4",
+            "simple_spread_v4_old",
+            "simple_v3",
+        ],
+    )
     assert bench.mpe2_simple_spread() == "simple_spread_v10"
 
 

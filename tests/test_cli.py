@@ -12,8 +12,10 @@ from cplx_marl.studies.cli import main
 
 
 def test_simulate_paper_2d_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["simulate", "paper_2d", "--follower-law", "ff3", "--out", str(tmp_path),
-                 "--json"]) == 0
+    assert (
+        main(["simulate", "paper_2d", "--follower-law", "ff3", "--out", str(tmp_path), "--json"])
+        == 0
+    )
     summary = json.loads(capsys.readouterr().out)
     # The paper's 2-D example: all agents converge through the whole maneuver.
     assert summary["final_follower_error"] < 1e-3

@@ -33,8 +33,13 @@ def files(tmp_path: Path) -> dict[str, Path]:
     not_model = tmp_path / "not_model.zip"
     with zipfile.ZipFile(not_model, "w") as zf:
         zf.writestr("hello.txt", "hi")
-    return {"file": a_file, "corrupt": corrupt, "truncated": truncated, "not_model": not_model,
-            "tmp": tmp_path}
+    return {
+        "file": a_file,
+        "corrupt": corrupt,
+        "truncated": truncated,
+        "not_model": not_model,
+        "tmp": tmp_path,
+    }
 
 
 def _cases(f: dict[str, Path]) -> list[tuple[list[str], str]]:
@@ -72,8 +77,7 @@ def test_every_bad_argument_is_one_line_with_exit_code_2(files, capsys):
             failures.append(f"{argv}: raised {type(exc).__name__}: {exc}")
             continue
         err = capsys.readouterr().err.strip()
-        if code != 2 or not err.startswith("cplx-marl: error:") or "\n" in err \
-                or expect not in err:
+        if code != 2 or not err.startswith("cplx-marl: error:") or "\n" in err or expect not in err:
             failures.append(f"{argv}: exit {code}, stderr {err!r}")
     assert not failures, "\n".join(failures)
 
@@ -87,10 +91,17 @@ def test_rllib_backend_without_ray_is_a_clear_error(capsys):
 
 def test_a_real_process_prints_no_traceback(files):
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
-    for argv in (["evaluate", str(files["corrupt"]), "--episodes", "1"],
-                 ["simulate", "paper_2d", "--out", str(files["file"])]):
-        proc = subprocess.run([sys.executable, "-m", "cplx_marl.studies", *argv], env=env,
-                              capture_output=True, text=True, timeout=120)
+    for argv in (
+        ["evaluate", str(files["corrupt"]), "--episodes", "1"],
+        ["simulate", "paper_2d", "--out", str(files["file"])],
+    ):
+        proc = subprocess.run(
+            [sys.executable, "-m", "cplx_marl.studies", *argv],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert proc.returncode == 2, proc.stderr
         assert "Traceback" not in proc.stderr
         assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("cplx-marl: error:")
@@ -101,6 +112,7 @@ def test_simulate_checks_out_before_it_simulates(files, monkeypatch, capsys):
     import cplx_marl  # noqa: F401  (the module, not the function the package re-exports)
 
     sim = sys.modules["cplx_marl.simulate"]
+
     def boom(*a, **k):
         raise AssertionError("simulated although --out is unusable")
 

@@ -27,8 +27,7 @@ from cplx_marl.simulate import FollowerController, step_channel
 # r_F - X e_L(t), and each real component of e_L follows sinh e(t) = sinh e(0) exp(-t), so
 # the condition is the complex equation (X_4 - X_5) e_L(t*) = r_4 - r_5. The offsets are
 # printed to 8 decimals, which leaves a closest approach of ~1e-8.
-OFFSETS = np.array([0.63519237 + 1.03773247j, 0.19859978 - 1.21955291j,
-                    -0.73194426 + 0.98226991j])
+OFFSETS = np.array([0.63519237 + 1.03773247j, 0.19859978 - 1.21955291j, -0.73194426 + 0.98226991j])
 T_STAR = 0.1985
 COLLISION_DISTANCE = 1e-3  # point agents closer than this count as colliding
 
@@ -173,8 +172,10 @@ def test_3d_radii_bound_the_errors():
     r, eps = F3.split(q)
 
     def split_targets(channel_r):
-        return lambda t: (np.broadcast_to(channel_r[:3], np.shape(t) + (3,)),
-                          np.zeros(np.shape(t) + (3,), channel_r.dtype))
+        return lambda t: (
+            np.broadcast_to(channel_r[:3], np.shape(t) + (3,)),
+            np.zeros(np.shape(t) + (3,), channel_r.dtype),
+        )
 
     cp = FollowerController(F3.xy, "ff1", 1.0, "exact")
     cz = FollowerController(F3.z, "ff1", 1.0, "exact")

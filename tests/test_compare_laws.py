@@ -23,14 +23,16 @@ def test_affine_maneuver_matches_core_maneuver():
 def test_quick_report(tmp_path):
     assert cli_main(["compare-laws", "--out", str(tmp_path), "--quick"]) == 0
     text = (tmp_path / "report.md").read_text()
-    for section in ("## Edges and messages per step",
-                    "## Which configurations each method rejects, and why",
-                    "## Tracking over the paper-like maneuver",
-                    "## Linear modes at equal bandwidth",
-                    "## Shapes reachable by moving the leaders only",
-                    "## Sensitivity to measurement noise",
-                    "## Where the complex Laplacian loses (measured above)",
-                    "## Where it wins (measured above)"):
+    for section in (
+        "## Edges and messages per step",
+        "## Which configurations each method rejects, and why",
+        "## Tracking over the paper-like maneuver",
+        "## Linear modes at equal bandwidth",
+        "## Shapes reachable by moving the leaders only",
+        "## Sensitivity to measurement noise",
+        "## Where the complex Laplacian loses (measured above)",
+        "## Where it wins (measured above)",
+    ):
         assert section in text, section
     for png in ("tracking_paper_2d.png", "shapes_collinear_leaders.png", "noise_paper_2d.png"):
         assert (tmp_path / png).stat().st_size > 1000

@@ -23,7 +23,7 @@ from cplx_marl.scenario import load_scenario
 PAPER_2D = load_scenario("paper_2d").to_toml()
 # the paper's maneuver without its shape segment (whose followers are checked against the
 # nominal graph, so it must go when the nominal positions change)
-NO_SHAPE = PAPER_2D[:PAPER_2D.index('[[maneuver.segment]]\nkind = "shape"')]
+NO_SHAPE = PAPER_2D[: PAPER_2D.index('[[maneuver.segment]]\nkind = "shape"')]
 
 
 def _scenario(tmp_path, text: str, name: str = "s.toml") -> str:
@@ -38,8 +38,14 @@ def test_evaluation_error_uses_the_follower_laws_own_targets(law):
     """training.evaluate's e_F is the env's own follower error (the law's targets X p_L)."""
     from cplx_marl.training.evaluate import make_env, policies_for, run_episodes
 
-    kw = dict(task="track", leaders="agents", leader_action="velocity",
-              followers="analytical", follower_law=law, max_cycles=40)
+    kw = dict(
+        task="track",
+        leaders="agents",
+        leader_action="velocity",
+        followers="analytical",
+        follower_law=law,
+        max_cycles=40,
+    )
     tap = make_env(kw)
     (ep,) = run_episodes(tap, policies_for("scripted", tap), [0])
     env = tap.unwrapped
@@ -83,11 +89,16 @@ def test_memory_blowup_tiny_dt_is_cheap():
     assert eng.safety_radius == pytest.approx(0.2707455769, rel=1e-9)
 
 
-@pytest.mark.parametrize("scenario, law, dt", [("paper_2d", None, None),
-                                               ("paper_3d", None, None),
-                                               ("paper_2d", "barycentric_ff", None),
-                                               ("paper_2d", None, 0.002),
-                                               ("paper_3d", None, 0.003)])
+@pytest.mark.parametrize(
+    "scenario, law, dt",
+    [
+        ("paper_2d", None, None),
+        ("paper_3d", None, None),
+        ("paper_2d", "barycentric_ff", None),
+        ("paper_2d", None, 0.002),
+        ("paper_3d", None, 0.003),
+    ],
+)
 def test_memory_blowup_bounded_search_equals_the_full_time_grid(scenario, law, dt):
     """The bounded search finds the exact minimum of the full grid the old code scanned."""
     rc = resolve(FormationManeuverConfig(scenario=scenario, follower_law=law, dt=dt))
@@ -101,8 +112,9 @@ def test_memory_blowup_bounded_search_equals_the_full_time_grid(scenario, law, d
         q, _ = sc.maneuver.targets(t)
         return rc.with_law_targets(ch.join([q]) if ch.dim == 2 else q)
 
-    windows = [(seg.start, seg.end) for seg in sc.maneuver.segments
-               if seg.kind in ("scale", "shape")]
+    windows = [
+        (seg.start, seg.end) for seg in sc.maneuver.segments if seg.kind in ("scale", "shape")
+    ]
     dmin, t, _ = closest_approach(positions, sc.duration, rc.dt, windows)
     assert dmin == full.min()
     assert t == pytest.approx(ts[np.argmin(full)])
@@ -120,47 +132,61 @@ def test_memory_blowup_absurd_dt_is_an_error_naming_dt():
 
 # ---------------------------------------------------------------- collisions silently off
 def test_collision_off_non_neighbours_sharing_a_nominal_position_is_an_error(tmp_path):
-    path = _scenario(tmp_path, NO_SHAPE.replace("[-5.0, 3.0], [-8.0, 1.0]]",
-                                                "[-5.0, 3.0], [1.0, 1.0]]"))
+    path = _scenario(
+        tmp_path, NO_SHAPE.replace("[-5.0, 3.0], [-8.0, 1.0]]", "[-5.0, 3.0], [1.0, 1.0]]")
+    )
     for task in ("track", "passage"):
-        with pytest.raises(ConfigError, match=r"argument 'safety_radius': no default: agents "
-                                              r"0 and 5 share the nominal position"):
+        with pytest.raises(
+            ConfigError,
+            match=r"argument 'safety_radius': no default: agents "
+            r"0 and 5 share the nominal position",
+        ):
             fm.parallel_env(scenario=path, task=task)
     assert fm.parallel_env(scenario=path, safety_radius=0.3).safety_radius == 0.3  # explicit
 
 
 def test_collision_off_collapsing_shape_segment_is_an_error_naming_agents_and_time(tmp_path):
-    path = _scenario(tmp_path, NO_SHAPE + """
+    path = _scenario(
+        tmp_path,
+        NO_SHAPE
+        + """
 [[maneuver.segment]]
 kind = "shape"
 start = 6.0
 end = 7.0
 to = [[1.0, 1.0], [1.0, 1.0], [-2.0, -1.0]]
-""")
-    with pytest.raises(ConfigError, match=r"argument 'safety_radius': no default: the targets "
-                                          r"of agents 0 and 1 coincide at t = 7 s"):
+""",
+    )
+    with pytest.raises(
+        ConfigError,
+        match=r"argument 'safety_radius': no default: the targets "
+        r"of agents 0 and 1 coincide at t = 7 s",
+    ):
         fm.parallel_env(scenario=path)
     assert fm.parallel_env(scenario=path, safety_radius=0.2).safety_radius == 0.2
 
 
 # ---------------------------------------------------------------- huge but finite arguments
-@pytest.mark.parametrize("kw, name", [
-    (dict(max_leader_speed=1e200), "max_leader_speed"),
-    (dict(max_follower_speed=1e300, followers="agents"), "max_follower_speed"),
-    (dict(initial_noise=1e200), "initial_noise"),
-    (dict(observation_noise=1e308), "observation_noise"),
-    (dict(task="passage", gap_width=1e250), "gap_width"),
-    (dict(task="passage", start_spread=1e308), "start_spread"),
-    (dict(leader_action="maneuver", max_shape_rate=1e300), "max_shape_rate"),
-    (dict(leader_action="maneuver", max_rotation_rate=1e300), "max_rotation_rate"),
-    (dict(leader_action="maneuver", max_scale_rate=1e300), "max_scale_rate"),
-    (dict(safety_radius=1e300), "safety_radius"),
-    (dict(follower_law="stress", follower_gain=1e200), "follower_gain"),  # was: inf state
-    (dict(scale_bounds=(0.5, 1e300)), "scale_bounds"),
-    (dict(reward_weights={"tracking": 1e308}), r"reward_weights\['tracking'\]"),
-    (dict(substeps=10**9), "substeps"),
-    (dict(max_cycles=10**12), "max_cycles"),
-])
+@pytest.mark.parametrize(
+    "kw, name",
+    [
+        (dict(max_leader_speed=1e200), "max_leader_speed"),
+        (dict(max_follower_speed=1e300, followers="agents"), "max_follower_speed"),
+        (dict(initial_noise=1e200), "initial_noise"),
+        (dict(observation_noise=1e308), "observation_noise"),
+        (dict(task="passage", gap_width=1e250), "gap_width"),
+        (dict(task="passage", start_spread=1e308), "start_spread"),
+        (dict(leader_action="maneuver", max_shape_rate=1e300), "max_shape_rate"),
+        (dict(leader_action="maneuver", max_rotation_rate=1e300), "max_rotation_rate"),
+        (dict(leader_action="maneuver", max_scale_rate=1e300), "max_scale_rate"),
+        (dict(safety_radius=1e300), "safety_radius"),
+        (dict(follower_law="stress", follower_gain=1e200), "follower_gain"),  # was: inf state
+        (dict(scale_bounds=(0.5, 1e300)), "scale_bounds"),
+        (dict(reward_weights={"tracking": 1e308}), r"reward_weights\['tracking'\]"),
+        (dict(substeps=10**9), "substeps"),
+        (dict(max_cycles=10**12), "max_cycles"),
+    ],
+)
 def test_huge_finite_arguments_are_errors_naming_them(kw, name):
     with pytest.raises(ConfigError, match=f"argument ['\"]?{name}"):
         fm.parallel_env(**kw)
@@ -170,11 +196,19 @@ def test_huge_finite_arguments_are_errors_naming_them(kw, name):
 def test_huge_finite_arguments_at_the_bounds_keep_observations_and_rewards_finite(task):
     R = float(np.max(np.linalg.norm(resolve(FormationManeuverConfig()).nominal, axis=1)))
     dt = 0.01
-    kw = dict(task=task, dt=dt, max_cycles=30, followers="agents",
-              max_leader_speed=MAGNITUDE * R / dt, max_follower_speed=MAGNITUDE * R / dt,
-              initial_noise=MAGNITUDE * R, observation_noise=MAGNITUDE * R,
-              reward_weights=dict.fromkeys(["tracking", "progress", "formation", "collision",
-                                            "effort", "success"], MAGNITUDE))
+    kw = dict(
+        task=task,
+        dt=dt,
+        max_cycles=30,
+        followers="agents",
+        max_leader_speed=MAGNITUDE * R / dt,
+        max_follower_speed=MAGNITUDE * R / dt,
+        initial_noise=MAGNITUDE * R,
+        observation_noise=MAGNITUDE * R,
+        reward_weights=dict.fromkeys(
+            ["tracking", "progress", "formation", "collision", "effort", "success"], MAGNITUDE
+        ),
+    )
     if task == "passage":
         kw.update(start_spread=MAGNITUDE * R)
     env = fm.parallel_env(**kw)
@@ -187,14 +221,17 @@ def test_huge_finite_arguments_at_the_bounds_keep_observations_and_rewards_finit
 
 
 # ---------------------------------------------------------------- silently ignored arguments
-@pytest.mark.parametrize("kw, name", [
-    (dict(task="track", gap_width=1.0), "gap_width"),
-    (dict(task="track", start_spread=1.0), "start_spread"),
-    (dict(max_shape_rate=0.5), "max_shape_rate"),  # velocity mode
-    (dict(leaders="scripted", followers="agents", max_shape_rate=0.5), "max_shape_rate"),
-    (dict(dt=100.0), "dt"),  # 10 s scenario: a one-step episode
-    (dict(task="passage", dt=100.0), "dt"),  # beyond the passage time limit
-])
+@pytest.mark.parametrize(
+    "kw, name",
+    [
+        (dict(task="track", gap_width=1.0), "gap_width"),
+        (dict(task="track", start_spread=1.0), "start_spread"),
+        (dict(max_shape_rate=0.5), "max_shape_rate"),  # velocity mode
+        (dict(leaders="scripted", followers="agents", max_shape_rate=0.5), "max_shape_rate"),
+        (dict(dt=100.0), "dt"),  # 10 s scenario: a one-step episode
+        (dict(task="passage", dt=100.0), "dt"),  # beyond the passage time limit
+    ],
+)
 def test_ignored_arguments_are_errors_naming_them(kw, name):
     with pytest.raises(ConfigError, match=f"argument '{name}'"):
         fm.parallel_env(**kw)
@@ -269,13 +306,16 @@ def test_resolved_settings_are_not_set_behind_the_config():
 def test_memory_blowup_bounded_search_catches_a_brief_pass_by(tmp_path):
     """Leaders 0 and 1 pass each other within 0.2 s of a 1000 s scenario (10^5 steps): the
     closest approach is mid-segment, between coarse samples, and is still found exactly."""
-    text = NO_SHAPE.replace("duration = 10.0", "duration = 1000.0") + """
+    text = (
+        NO_SHAPE.replace("duration = 10.0", "duration = 1000.0")
+        + """
 [[maneuver.segment]]
 kind = "shape"
 start = 500.0
 end = 500.2
 to = [[-2.0, 3.1], [1.0, 0.9], [-2.0, -1.0]]
 """
+    )
     path = _scenario(tmp_path, text)
     rc = resolve(FormationManeuverConfig(scenario=path, max_cycles=10))
     sc = rc.scenario

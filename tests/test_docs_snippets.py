@@ -23,8 +23,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
-BLOCK = re.compile(r"(?:<!--\s*snippet:\s*(?P<mark>[^>]*?)\s*-->\s*\n)?```python\n(?P<code>.*?)```",
-                   re.S)
+BLOCK = re.compile(
+    r"(?:<!--\s*snippet:\s*(?P<mark>[^>]*?)\s*-->\s*\n)?```python\n(?P<code>.*?)```", re.S
+)
 #: Steps a block may train for in the test.
 BUDGET = 2048
 
@@ -80,8 +81,19 @@ def test_snippet_runs(name, mark, code, tmp_path):
         for module in mark[5:].split():
             if importlib.util.find_spec(module) is None:
                 pytest.skip(f"needs {module}")
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
-           "MPLBACKEND": "Agg", "PYTHONPATH": ""}
-    proc = subprocess.run([sys.executable, "-c", PRELUDE + "\n" + code], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=600)
+    env = {
+        **os.environ,
+        "OPENBLAS_NUM_THREADS": "1",
+        "OMP_NUM_THREADS": "1",
+        "MPLBACKEND": "Agg",
+        "PYTHONPATH": "",
+    }
+    proc = subprocess.run(
+        [sys.executable, "-c", PRELUDE + "\n" + code],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, f"{name} failed:\n{proc.stderr[-3000:]}"

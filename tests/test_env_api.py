@@ -24,8 +24,12 @@ from cplx_marl.envs import formation_maneuver_v0 as fm  # noqa: E402
 
 #: Warnings PettingZoo's testers emit for deliberate choices: unbounded Box observations (as
 #: MPE), different observation sizes for leaders and followers, headless "human" rendering.
-EXPECTED = ("infinity", "different observation space sizes", "different shapes",
-            "no interactive display")
+EXPECTED = (
+    "infinity",
+    "different observation space sizes",
+    "different shapes",
+    "no interactive display",
+)
 
 COMBOS = [
     dict(leaders="agents", followers="analytical"),
@@ -34,8 +38,10 @@ COMBOS = [
     dict(leaders="agents", leader_action="maneuver", followers="analytical"),
 ]
 CASES = [dict(task=task, **c) for task in ("track", "passage") for c in COMBOS]
-CASES_3D = [dict(scenario="paper_3d", task="track", leaders="agents", followers="agents"),
-            dict(scenario="paper_3d", task="passage", leader_action="maneuver")]
+CASES_3D = [
+    dict(scenario="paper_3d", task="track", leaders="agents", followers="agents"),
+    dict(scenario="paper_3d", task="passage", leader_action="maneuver"),
+]
 
 
 def _ids(case):
@@ -58,14 +64,17 @@ def test_pettingzoo_api_suite(case):
     api_test(fm.env(**kw), num_cycles=10)
     env = fm.parallel_env(**kw)
     assert set(env.possible_agents) and all(
-        env.observation_space(a).dtype == np.float32 for a in env.possible_agents)
+        env.observation_space(a).dtype == np.float32 for a in env.possible_agents
+    )
 
 
 @pytest.mark.parametrize("case", CASES + CASES_3D[:1], ids=_ids)
 def test_render_and_max_cycles(case):
     render_test(functools.partial(fm.env, **case))
-    mod = types.SimpleNamespace(parallel_env=functools.partial(fm.parallel_env, **case),
-                                env=functools.partial(fm.env, **case))
+    mod = types.SimpleNamespace(
+        parallel_env=functools.partial(fm.parallel_env, **case),
+        env=functools.partial(fm.env, **case),
+    )
     max_cycles_test(mod)
 
 
@@ -74,8 +83,9 @@ def test_pickle_round_trip_continues_identically(case):
     env = fm.parallel_env(**case)
     env.reset(seed=3)
     rng = np.random.default_rng(0)
-    acts = [{a: rng.uniform(-1, 1, env.action_space(a).shape) for a in env.agents}
-            for _ in range(4)]
+    acts = [
+        {a: rng.uniform(-1, 1, env.action_space(a).shape) for a in env.agents} for _ in range(4)
+    ]
     env.step(acts[0])
     clone = pickle.loads(pickle.dumps(env))
     assert clone.config == env.config
@@ -107,8 +117,11 @@ def test_state_space_contains_state():
         assert s.shape == env.state_space.shape
 
 
-@pytest.mark.parametrize("kw", [dict(), dict(task="passage"), dict(leader_action="maneuver"),
-                                dict(scenario="paper_3d")], ids=_ids)
+@pytest.mark.parametrize(
+    "kw",
+    [dict(), dict(task="passage"), dict(leader_action="maneuver"), dict(scenario="paper_3d")],
+    ids=_ids,
+)
 def test_gymnasium_and_sb3_check_env_on_leader_group(kw):
     pytest.importorskip("stable_baselines3")
     import torch

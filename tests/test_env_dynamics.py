@@ -20,8 +20,14 @@ def _rollout(env, seed, steps=20):
     return np.array(out)
 
 
-@pytest.mark.parametrize("kw", [dict(), dict(task="passage", followers="agents"),
-                                dict(scenario="paper_3d", observation_noise=0.05)])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        dict(),
+        dict(task="passage", followers="agents"),
+        dict(scenario="paper_3d", observation_noise=0.05),
+    ],
+)
 def test_same_seed_same_trajectory_different_seed_different_start(kw):
     a = _rollout(fm.parallel_env(**kw), seed=7)
     b = _rollout(fm.parallel_env(**kw), seed=7)
@@ -37,10 +43,15 @@ def test_reward_is_sum_of_reported_terms_and_infos_complete():
     _, rew, _, _, infos = env.step(acts)
     for a in env.possible_agents:
         terms = {k: v for k, v in infos[a].items() if k.startswith("reward_")}
-        assert set(terms) == {"reward_progress", "reward_formation", "reward_success",
-                              "reward_collision", "reward_effort"}
+        assert set(terms) == {
+            "reward_progress",
+            "reward_formation",
+            "reward_success",
+            "reward_collision",
+            "reward_effort",
+        }
         assert rew[a] == pytest.approx(sum(terms.values()))
-        assert terms["reward_effort"] == pytest.approx(-0.01 * 2 * 0.3 ** 2)
+        assert terms["reward_effort"] == pytest.approx(-0.01 * 2 * 0.3**2)
         assert isinstance(infos[a]["collision"], bool)
         assert infos[a]["min_pairwise_distance"] > 0
 
@@ -67,21 +78,25 @@ def test_follower_messages_sum_to_minus_zeta_as_in_core():
         dj, dk = o[0] + 1j * o[1], o[2] + 1j * o[3]
         wj, wk = o[4] + 1j * o[5], o[6] + 1j * o[7]
         R = env.obs_model.max_readers
-        msg = o[12:12 + 2 * R].reshape(R, 2)
+        msg = o[12 : 12 + 2 * R].reshape(R, 2)
         u = np.conj(wj + wk) * (wj * dj + wk * dk) + np.sum(msg[:, 0] + 1j * msg[:, 1])
         assert u == pytest.approx(core[g], abs=1e-5)
-    np.testing.assert_allclose(np.sum(ff3_messages(F, p), axis=1)
-                               + np.conj(F.weights.sum(1)) * -F.residual(p),
-                               -F.zeta(p), atol=1e-12)
-    np.testing.assert_allclose(ff3_own_term(F, p) + ff3_messages(F, p).sum(axis=1), -F.zeta(p),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        np.sum(ff3_messages(F, p), axis=1) + np.conj(F.weights.sum(1)) * -F.residual(p),
+        -F.zeta(p),
+        atol=1e-12,
+    )
+    np.testing.assert_allclose(
+        ff3_own_term(F, p) + ff3_messages(F, p).sum(axis=1), -F.zeta(p), atol=1e-12
+    )
 
 
 @pytest.mark.parametrize("scenario", ["paper_2d", "paper_3d"])
 def test_follower_message_slots_are_the_cores(scenario):
     """The observation's message block is the core's ff3_messages, slot for slot (per channel)."""
-    env = fm.parallel_env(scenario=scenario, leaders="scripted", followers="agents",
-                          initial_noise=0.7)
+    env = fm.parallel_env(
+        scenario=scenario, leaders="scripted", followers="agents", initial_noise=0.7
+    )
     obs, _ = env.reset(seed=4)
     om = env.obs_model
     R, per = om.max_readers, 2 if env.dim == 2 else 3
@@ -110,7 +125,7 @@ def test_analytical_ff3_followers_do_not_chatter_at_env_dt():
     obs, _ = env.reset(seed=0)
     errs = []
     while env.agents:
-        obs, *_ , infos = env.step({a: pol[a].predict(obs[a])[0] for a in env.agents})
+        obs, *_, infos = env.step({a: pol[a].predict(obs[a])[0] for a in env.agents})
         p = env.x[:, 0] + 1j * env.x[:, 1]
         errs.append(np.abs(env.scenario.formation.follower_error(p)).max())
     errs = np.array(errs)

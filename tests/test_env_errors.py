@@ -20,13 +20,16 @@ def _zeros(env):
     return {a: np.zeros(env.action_space(a).shape) for a in env.agents}
 
 
-@pytest.mark.parametrize("bad, match", [
-    (np.array([np.nan, 0.0]), r"action of agent 'leader_1' is not finite: \[nan, 0.0\]"),
-    (np.array([np.inf, 0.0]), r"action of agent 'leader_1' is not finite"),
-    (np.zeros(3), r"action of agent 'leader_1' has shape \(3,\), expected \(2,\)"),
-    ("fast", r"action of agent 'leader_1' is not numeric"),
-    (None, r"missing action for live agent 'leader_1'"),
-])
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        (np.array([np.nan, 0.0]), r"action of agent 'leader_1' is not finite: \[nan, 0.0\]"),
+        (np.array([np.inf, 0.0]), r"action of agent 'leader_1' is not finite"),
+        (np.zeros(3), r"action of agent 'leader_1' has shape \(3,\), expected \(2,\)"),
+        ("fast", r"action of agent 'leader_1' is not numeric"),
+        (None, r"missing action for live agent 'leader_1'"),
+    ],
+)
 def test_bad_action_names_agent_and_leaves_state(env, bad, match):
     before = env.x.copy()
     acts = _zeros(env)
@@ -45,8 +48,10 @@ def test_missing_and_unknown_agents(env):
     with pytest.raises(ValueError, match="missing action for live agent 'follower_2'"):
         env.step(acts)
     acts = {**_zeros(env), "leader_7": np.zeros(2)}
-    with pytest.raises(ValueError, match="unknown agent 'leader_7'; this environment's agents "
-                                         "are leader_0, leader_1"):
+    with pytest.raises(
+        ValueError,
+        match="unknown agent 'leader_7'; this environment's agents are leader_0, leader_1",
+    ):
         env.step(acts)
     with pytest.raises(ValueError, match="unknown agent 'bob'"):
         env.action_space("bob")
@@ -70,26 +75,33 @@ def test_step_after_episode_end_raises():
         env.step({})
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(leaders="scripted", followers="analytical"),
-     "at least one group must be 'agents'.*core simulator's job.*cplx-marl simulate"),
-    (dict(task="orbit"), "argument 'task': must be one of 'track', 'passage', got 'orbit'"),
-    (dict(dt=-0.1), "argument 'dt': must be > 0, got -0.1"),
-    (dict(dt=float("nan")), "argument 'dt': must be finite"),
-    (dict(follower_law="ff1", follower_gain=0.0), "argument 'follower_gain'.*alpha_1"),
-    (dict(follower_gain=-2.0), "argument 'follower_gain': must be >= 0"),
-    (dict(max_cycles=0), "argument 'max_cycles': must be >= 1"),
-    (dict(max_cycles=2.5), "argument 'max_cycles': must be an integer"),
-    (dict(leaders="scripted", followers="agents", leader_action="maneuver"),
-     "argument 'leader_action'"),
-    (dict(reward_weights={"speed": 1.0}), "unknown term 'speed'"),
-    (dict(reward_weights={"collision": -1.0}), r"reward_weights\['collision'\].*>= 0"),
-    (dict(scale_bounds=(2.0, 3.0)), "h_min < 1 < h_max"),
-    (dict(render_mode="ansi"), "argument 'render_mode'"),
-    (dict(speed=3), "unknown argument 'speed'; arguments are scenario, task"),
-    (dict(scenario="no_such_scenario"), "no such scenario file"),
-    (dict(task="passage", gap_width=0.5), "gap_width=0.5 is too narrow"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (
+            dict(leaders="scripted", followers="analytical"),
+            "at least one group must be 'agents'.*core simulator's job.*cplx-marl simulate",
+        ),
+        (dict(task="orbit"), "argument 'task': must be one of 'track', 'passage', got 'orbit'"),
+        (dict(dt=-0.1), "argument 'dt': must be > 0, got -0.1"),
+        (dict(dt=float("nan")), "argument 'dt': must be finite"),
+        (dict(follower_law="ff1", follower_gain=0.0), "argument 'follower_gain'.*alpha_1"),
+        (dict(follower_gain=-2.0), "argument 'follower_gain': must be >= 0"),
+        (dict(max_cycles=0), "argument 'max_cycles': must be >= 1"),
+        (dict(max_cycles=2.5), "argument 'max_cycles': must be an integer"),
+        (
+            dict(leaders="scripted", followers="agents", leader_action="maneuver"),
+            "argument 'leader_action'",
+        ),
+        (dict(reward_weights={"speed": 1.0}), "unknown term 'speed'"),
+        (dict(reward_weights={"collision": -1.0}), r"reward_weights\['collision'\].*>= 0"),
+        (dict(scale_bounds=(2.0, 3.0)), "h_min < 1 < h_max"),
+        (dict(render_mode="ansi"), "argument 'render_mode'"),
+        (dict(speed=3), "unknown argument 'speed'; arguments are scenario, task"),
+        (dict(scenario="no_such_scenario"), "no such scenario file"),
+        (dict(task="passage", gap_width=0.5), "gap_width=0.5 is too narrow"),
+    ],
+)
 def test_invalid_config(kwargs, match):
     with pytest.raises(FormationError, match=match):
         fm.parallel_env(**kwargs)
@@ -98,8 +110,9 @@ def test_invalid_config(kwargs, match):
 def test_ff1_gain_from_scenario_checked_after_resolution(tmp_path):
     from cplx_marl.scenario import load_scenario
 
-    text = load_scenario("paper_2d").to_toml().replace("follower_law = \"ff3\"",
-                                                        "follower_law = \"ff1\"")
+    text = (
+        load_scenario("paper_2d").to_toml().replace('follower_law = "ff3"', 'follower_law = "ff1"')
+    )
     path = tmp_path / "ok.toml"
     path.write_text(text)
     env = fm.parallel_env(scenario=str(path))

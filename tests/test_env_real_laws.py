@@ -48,10 +48,14 @@ def four_leaders_3d(tmp_path_factory) -> str:
     for old, new in [
         ("n_leaders = 3", "n_leaders = 4"),
         ("neighbors = [[3, 1, 2], [4, 0, 1], [5, 3, 4]]", "neighbors = [[4, 0, 1], [5, 3, 4]]"),
-        ("to = [[2.0, 1.0, 3.0], [-2.0, 3.0, 2.0], [-2.0, -1.0, 0.5]]",
-         "to = [[2.0, 1.0, 3.0], [-2.0, 3.0, 2.0], [-2.0, -1.0, 0.5], [-5.0, -1.0, 1.3]]"),
-        ("shape = [[1.0, 1.0, 3.5], [-2.0, 3.0, 1.1], [-2.0, -1.0, 1.2]]",
-         "shape = [[1.0, 1.0, 3.5], [-2.0, 3.0, 1.1], [-2.0, -1.0, 1.2], [-5.0, -1.0, 1.3]]"),
+        (
+            "to = [[2.0, 1.0, 3.0], [-2.0, 3.0, 2.0], [-2.0, -1.0, 0.5]]",
+            "to = [[2.0, 1.0, 3.0], [-2.0, 3.0, 2.0], [-2.0, -1.0, 0.5], [-5.0, -1.0, 1.3]]",
+        ),
+        (
+            "shape = [[1.0, 1.0, 3.5], [-2.0, 3.0, 1.1], [-2.0, -1.0, 1.2]]",
+            "shape = [[1.0, 1.0, 3.5], [-2.0, 3.0, 1.1], [-2.0, -1.0, 1.2], [-5.0, -1.0, 1.3]]",
+        ),
     ]:
         assert old in text
         text = text.replace(old, new)
@@ -74,8 +78,9 @@ def test_pickle_round_trip_continues_identically(law):
     env = fm.parallel_env(**API_CASES[law])
     env.reset(seed=3)
     rng = np.random.default_rng(0)
-    acts = [{a: rng.uniform(-1, 1, env.action_space(a).shape) for a in env.agents}
-            for _ in range(4)]
+    acts = [
+        {a: rng.uniform(-1, 1, env.action_space(a).shape) for a in env.agents} for _ in range(4)
+    ]
     env.step(acts[0])
     clone = pickle.loads(pickle.dumps(env))
     for act in acts[1:]:
@@ -96,7 +101,7 @@ def _track(law: str, **kw) -> tuple[np.ndarray, fm.FormationManeuverEnv]:
     X, m = env.real_law.follower_map, env.m
     errs = []
     while env.agents:
-        obs, rew, *_ , infos = env.step({a: pol[a].predict(obs[a])[0] for a in env.agents})
+        obs, rew, *_, infos = env.step({a: pol[a].predict(obs[a])[0] for a in env.agents})
         e = np.linalg.norm(env.x[m:] - X @ env.x[:m], axis=1)
         np.testing.assert_allclose(env.engine.follower_errors(env.engine.x)[0], e, atol=1e-9)
         errs.append(e.max())
@@ -112,7 +117,7 @@ def test_feedforward_laws_track_the_maneuver_exactly_after_the_transient(law):
     # the paper's shape change (5-6 s) is not affine in the nominal shape: the method's targets
     # leave the complex Laplacian's, and e_F is measured against the method's own
     p, _ = env.task.targets_world(6.0)
-    assert np.abs(env.engine.with_law_targets(p)[env.m:] - p[env.m:]).max() > 0.5
+    assert np.abs(env.engine.with_law_targets(p)[env.m :] - p[env.m :]).max() > 0.5
 
 
 @pytest.mark.parametrize("law", ["barycentric", "stress"])
@@ -134,20 +139,32 @@ def test_3d_barycentric_with_four_leaders_tracks(four_leaders_3d):
 
 @pytest.mark.parametrize("law", LAWS)
 def test_paper_3d_is_rejected_with_the_cores_reason(law):
-    with pytest.raises(FormationError, match=(
+    with pytest.raises(
+        FormationError,
+        match=(
             rf"argument 'follower_law': '{law}' cannot be used with scenario 'paper_3d': .*"
-            r"3 leaders span at most a plane in R\^3.*affinely span")):
+            r"3 leaders span at most a plane in R\^3.*affinely span"
+        ),
+    ):
         fm.parallel_env(scenario="paper_3d", follower_law=law)
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(follower_law="stress_ff", follower_gain=0.0),
-     "argument 'follower_gain': k of the 'stress_ff' law must be > 0"),
-    (dict(follower_law="barycentric", follower_gain=-1.0), "argument 'follower_gain'"),
-    (dict(follower_law="laplacian"), "argument 'follower_law': must be one of 'ff1', 'ff3', "
-                                     "'barycentric_ff', 'barycentric', 'stress_ff', 'stress'"),
-    (dict(follower_law="stress", leaders="scripted"), "at least one group must be 'agents'"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (
+            dict(follower_law="stress_ff", follower_gain=0.0),
+            "argument 'follower_gain': k of the 'stress_ff' law must be > 0",
+        ),
+        (dict(follower_law="barycentric", follower_gain=-1.0), "argument 'follower_gain'"),
+        (
+            dict(follower_law="laplacian"),
+            "argument 'follower_law': must be one of 'ff1', 'ff3', "
+            "'barycentric_ff', 'barycentric', 'stress_ff', 'stress'",
+        ),
+        (dict(follower_law="stress", leaders="scripted"), "at least one group must be 'agents'"),
+    ],
+)
 def test_invalid_real_law_config(kwargs, match):
     with pytest.raises(FormationError, match=match):
         fm.parallel_env(**kwargs)
@@ -166,8 +183,9 @@ def test_complex_law_configurations_are_unchanged():
 
 @pytest.mark.parametrize("law", LAWS)
 def test_follower_observation_carries_what_the_law_uses(law):
-    env = fm.parallel_env(follower_law=law, leaders="scripted", followers="agents",
-                          initial_noise=0.5)
+    env = fm.parallel_env(
+        follower_law=law, leaders="scripted", followers="agents", initial_noise=0.5
+    )
     obs, _ = env.reset(seed=1)
     rng = np.random.default_rng(0)
     obs, *_ = env.step({a: rng.uniform(-1, 1, 2) for a in env.agents})
@@ -178,12 +196,12 @@ def test_follower_observation_carries_what_the_law_uses(law):
     eps = F.residual(env.x)  # L_f p, each follower's residual (world)
     for g in range(env.n_f):
         o = obs[f"follower_{g}"].astype(float)
-        rel = o[:2 * K].reshape(K, 2)
-        c = o[2 * K:3 * K] * o[-K:]
+        rel = o[: 2 * K].reshape(K, 2)
+        c = o[2 * K : 3 * K] * o[-K:]
         np.testing.assert_allclose(-(c[:, None] * rel).sum(axis=0), eps[g], atol=1e-4)
         if law.endswith("_ff"):
             nb = env.real_law.neighbors[g]
-            vel = o[3 * K:5 * K].reshape(K, 2)
+            vel = o[3 * K : 5 * K].reshape(K, 2)
             np.testing.assert_allclose(vel, env.v[nb] * o[-K:, None], atol=1e-5)
 
 
@@ -245,6 +263,9 @@ def test_render_draws_the_methods_graph():
     env.reset(seed=0)
     frame = env.render()
     assert frame.dtype == np.uint8 and frame.ndim == 3
-    assert env.engine.sensing_pairs == env.real_law.sensing_pairs != [
-        (3, 1), (3, 2), (4, 0), (4, 1), (5, 3), (5, 4)]
+    assert (
+        env.engine.sensing_pairs
+        == env.real_law.sensing_pairs
+        != [(3, 1), (3, 2), (4, 0), (4, 1), (5, 3), (5, 4)]
+    )
     env.close()

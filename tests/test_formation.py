@@ -375,8 +375,9 @@ def test_extreme_nominal_scales_rejected_with_a_hint(paper_r, paper_graph, scale
 @pytest.mark.parametrize("scale", [1e-90, 1e90])
 def test_large_but_sane_nominal_scales_work(paper_r, paper_graph, scale) -> None:
     F = Formation(paper_r * scale, paper_graph, 3)
-    np.testing.assert_allclose(F.follower_targets(paper_r[:3] * scale) / scale, paper_r[3:],
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        F.follower_targets(paper_r[:3] * scale) / scale, paper_r[3:], atol=1e-12
+    )
     assert np.all(np.isfinite(F.D_ff)) and F.D_ff_eigenvalues[0] > 0
 
 

@@ -58,9 +58,11 @@ def test_rotation_bounds_closed_form(paper_2d):
     t = np.linspace(0.0, 2.0, 401)
     # leaders on target: v_L = i w p_L*, and X p_L* = -p_F*, so the bound is w max |r_F|
     assert sharp_gain_bound_for(paper_2d, rotation_targets, t) == pytest.approx(
-        OMEGA * np.abs(R_PAPER[3:]).max(), rel=1e-12)
+        OMEGA * np.abs(R_PAPER[3:]).max(), rel=1e-12
+    )
     assert leader_speed_bound(rotation_targets, t) == pytest.approx(
-        OMEGA * np.abs(R_PAPER[:3]).max())
+        OMEGA * np.abs(R_PAPER[:3]).max()
+    )
     rep = gain_report(paper_2d, rotation_targets, t)
     assert rep.lambda_min_D_ff == pytest.approx(0.01549, abs=1e-5)
     assert rep.paper_bound > 3 * rep.sharp_bound and rep.ratio > 3
@@ -96,8 +98,9 @@ def test_bad_targets(paper_2d):
     with pytest.raises(FormationError, match="t_grid"):
         leader_speed_bound(rotation_targets, np.array([0.0]))
     with pytest.raises(FormationError, match="leader"):
-        sharp_gain_bound_for(paper_2d, lambda t: (np.zeros((np.size(t), 2)),) * 2,
-                             np.linspace(0, 1, 5))
+        sharp_gain_bound_for(
+            paper_2d, lambda t: (np.zeros((np.size(t), 2)),) * 2, np.linspace(0, 1, 5)
+        )
     with pytest.raises(FormationError, match="not finite"):
         sharp_gain_bound(paper_2d, np.full((2, 3), np.nan))
     # the 3-D pair form on a 2-D formation is not a batch of two histories

@@ -110,8 +110,9 @@ def test_core_imports_only_stdlib_numpy_scipy():
                     bad.append(f"{path.relative_to(ROOT)}:{line}: imports {name}")
             elif top not in stdlib and top not in CORE_THIRD_PARTY:
                 bad.append(f"{path.relative_to(ROOT)}:{line}: imports {name}")
-    assert not bad, "the core may import only the standard library, numpy and scipy:\n" + \
-        "\n".join(bad)
+    assert not bad, "the core may import only the standard library, numpy and scipy:\n" + "\n".join(
+        bad
+    )
 
 
 def test_every_import_of_ours_resolves():
@@ -130,8 +131,10 @@ def test_every_import_of_ours_resolves():
 def _defines(path: Path, name: str) -> bool:
     tree = ast.parse(path.read_text(encoding="utf-8"))
     for node in ast.walk(tree):
-        if isinstance(node, ast.FunctionDef | ast.ClassDef | ast.AsyncFunctionDef) \
-                and node.name == name:
+        if (
+            isinstance(node, ast.FunctionDef | ast.ClassDef | ast.AsyncFunctionDef)
+            and node.name == name
+        ):
             return True
         if isinstance(node, ast.Name) and node.id == name and isinstance(node.ctx, ast.Store):
             return True
@@ -146,8 +149,10 @@ def test_no_upward_imports():
         for name, line in _imports(module, path):
             if name.split(".")[0] == "cplx_marl" and _layer(name) > _layer(module):
                 bad.append(f"{path.relative_to(ROOT)}:{line}: {module} imports {name}")
-    assert not bad, "imports must point down the layers core <- envs <- baselines <- " \
+    assert not bad, (
+        "imports must point down the layers core <- envs <- baselines <- "
         "training <- studies:\n" + "\n".join(bad)
+    )
 
 
 def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -198,13 +203,17 @@ def test_no_import_cycles():
                 graph[m].discard(pkg)
     cycles = _cycles(graph)
     assert not cycles, "import cycles (imports inside functions count):\n" + "\n".join(
-        " <-> ".join(c) for c in cycles)
+        " <-> ".join(c) for c in cycles
+    )
 
 
-@pytest.mark.parametrize("source, expect", [
-    ("import matplotlib\n", "core"),
-    ("def f():\n    from cplx_marl.training import train\n", "up"),
-])
+@pytest.mark.parametrize(
+    "source, expect",
+    [
+        ("import matplotlib\n", "core"),
+        ("def f():\n    from cplx_marl.training import train\n", "up"),
+    ],
+)
 def test_the_checks_can_fail(tmp_path, monkeypatch, source, expect):
     """The parser sees imports at module level and inside functions."""
     path = tmp_path / "fake.py"

@@ -36,16 +36,34 @@ from cplx_marl.training.train import main  # noqa: E402
 
 torch.set_num_threads(1)
 
-LEADERS = {"task": "passage", "leaders": "agents", "leader_action": "velocity", "dt": 0.1,
-           "max_leader_speed": 4.0}
+LEADERS = {
+    "task": "passage",
+    "leaders": "agents",
+    "leader_action": "velocity",
+    "dt": 0.1,
+    "max_leader_speed": 4.0,
+}
 
 
 def tiny(tmp_path, **kw) -> TrainConfig:
-    base = dict(task="passage", group="leader", algo="mappo", env_version=1,
-                total_timesteps=384, num_envs=2, n_steps=64, batch_size=64, n_epochs=2,
-                eval_freq=192, eval_episodes=1, checkpoint_freq=0, progress_bar=False,
-                output_dir=str(tmp_path), net_arch=[16],
-                env={"dt": 0.1, "max_cycles": 20, "reward_sharing": "team"})
+    base = dict(
+        task="passage",
+        group="leader",
+        algo="mappo",
+        env_version=1,
+        total_timesteps=384,
+        num_envs=2,
+        n_steps=64,
+        batch_size=64,
+        n_epochs=2,
+        eval_freq=192,
+        eval_episodes=1,
+        checkpoint_freq=0,
+        progress_bar=False,
+        output_dir=str(tmp_path),
+        net_arch=[16],
+        env={"dt": 0.1, "max_cycles": 20, "reward_sharing": "team"},
+    )
     base.update(kw)
     return TrainConfig(**base)
 
@@ -74,8 +92,14 @@ def model():
     from cplx_marl.training.mappo import mappo_policy_kwargs
 
     venv = make_mappo_vec_env("leader", 2, seed=0, **LEADERS, reward_sharing="team")
-    m = PPO(MAPPOPolicy, venv, n_steps=8, batch_size=16, seed=0,
-            policy_kwargs=mappo_policy_kwargs(venv, [16, 16]))
+    m = PPO(
+        MAPPOPolicy,
+        venv,
+        n_steps=8,
+        batch_size=16,
+        seed=0,
+        policy_kwargs=mappo_policy_kwargs(venv, [16, 16]),
+    )
     return m, venv
 
 
@@ -85,12 +109,13 @@ def test_actor_action_does_not_depend_on_the_global_part(model):
     L, k = venv.local_dim, venv.k
     act, _ = m.predict(obs, deterministic=True)
     changed = obs.copy()
-    changed[:, L + k:] = np.random.default_rng(0).normal(size=changed[:, L + k:].shape) * 50
+    changed[:, L + k :] = np.random.default_rng(0).normal(size=changed[:, L + k :].shape) * 50
     act2, _ = m.predict(changed, deterministic=True)
     np.testing.assert_array_equal(act, act2)
     actor = MAPPOActor(m)  # the deployed path: local obs + index, zeros for the state
-    np.testing.assert_allclose(actor.predict(obs[:, :L], np.tile(np.arange(k), 2))[0], act,
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        actor.predict(obs[:, :L], np.tile(np.arange(k), 2))[0], act, atol=1e-6
+    )
 
 
 def test_critic_reads_the_global_state(model):
@@ -99,7 +124,7 @@ def test_critic_reads_the_global_state(model):
     L, k = venv.local_dim, venv.k
     v = m.policy.predict_values(obs).detach().numpy()
     changed = obs.clone()
-    changed[:, L + k:] += 3.0
+    changed[:, L + k :] += 3.0
     v2 = m.policy.predict_values(changed).detach().numpy()
     assert np.abs(v - v2).max() > 1e-4  # a critic that saw only [local | index] would not move
     changed = obs.clone()
@@ -108,13 +133,12 @@ def test_critic_reads_the_global_state(model):
 
 
 def test_vec_env_state_columns_are_the_engines_global_state():
-    venv = make_mappo_vec_env("leader", 3, seed=1, **LEADERS, reward_sharing="team",
-                              max_cycles=5)
+    venv = make_mappo_vec_env("leader", 3, seed=1, **LEADERS, reward_sharing="team", max_cycles=5)
     obs = venv.reset()
     eng = venv.venv.engine
     L, k = venv.local_dim, venv.k
-    np.testing.assert_array_equal(obs[:, L + k:], np.repeat(eng.critic_state(), k, axis=0))
-    np.testing.assert_array_equal(obs[:, L:L + k], np.tile(np.eye(k), (3, 1)))
+    np.testing.assert_array_equal(obs[:, L + k :], np.repeat(eng.critic_state(), k, axis=0))
+    np.testing.assert_array_equal(obs[:, L : L + k], np.tile(np.eye(k), (3, 1)))
     for _ in range(5):  # time-out after 5 steps: terminal obs carry the pre-reset state
         before = eng.critic_state().copy()
         obs, _, dones, infos = venv.step(np.zeros((venv.num_envs, 2)))
@@ -122,7 +146,7 @@ def test_vec_env_state_columns_are_the_engines_global_state():
     last = infos[0]["terminal_observation"]
     assert last.shape == obs[0].shape
     assert last[L + k + 2 * eng.n * eng.dim] == pytest.approx(0.5)  # t = 5 dt, not 0
-    assert not np.allclose(last[L + k:], before[0])  # one step later than `before`
+    assert not np.allclose(last[L + k :], before[0])  # one step later than `before`
     assert obs[0, L + k + 2 * eng.n * eng.dim] == 0.0  # the fresh episode
 
 
@@ -143,22 +167,25 @@ def test_v1_arguments_need_env_version_1(tmp_path):
         tiny(tmp_path, env_version=2)
 
 
-@pytest.mark.parametrize(("kw", "name"), [
-    ({"reward_sharing": "selfish"}, "reward_sharing"),
-    ({"reward_sharing": 1.5}, "reward_sharing"),
-    ({"reward_sharing": -0.1}, "reward_sharing"),
-    ({"reward_sharing": True}, "reward_sharing"),
-    ({"sensing_radius": 0.0}, "sensing_radius"),
-    ({"sensing_radius": -1}, "sensing_radius"),
-    ({"sensing_radius": float("nan")}, "sensing_radius"),
-    ({"sensing_radius": "far"}, "sensing_radius"),
-    ({"k_nearest": -1}, "k_nearest"),
-    ({"k_nearest": 2.5}, "k_nearest"),
-    ({"comm_graph": "star"}, "comm_graph"),
-    ({"comm_graph": [[0, 0]]}, "comm_graph"),
-    ({"comm_graph": [[0, 7]]}, "comm_graph"),
-    ({"comm_graph": 3}, "comm_graph"),
-])
+@pytest.mark.parametrize(
+    ("kw", "name"),
+    [
+        ({"reward_sharing": "selfish"}, "reward_sharing"),
+        ({"reward_sharing": 1.5}, "reward_sharing"),
+        ({"reward_sharing": -0.1}, "reward_sharing"),
+        ({"reward_sharing": True}, "reward_sharing"),
+        ({"sensing_radius": 0.0}, "sensing_radius"),
+        ({"sensing_radius": -1}, "sensing_radius"),
+        ({"sensing_radius": float("nan")}, "sensing_radius"),
+        ({"sensing_radius": "far"}, "sensing_radius"),
+        ({"k_nearest": -1}, "k_nearest"),
+        ({"k_nearest": 2.5}, "k_nearest"),
+        ({"comm_graph": "star"}, "comm_graph"),
+        ({"comm_graph": [[0, 0]]}, "comm_graph"),
+        ({"comm_graph": [[0, 7]]}, "comm_graph"),
+        ({"comm_graph": 3}, "comm_graph"),
+    ],
+)
 def test_every_v1_argument_is_range_checked_by_name(kw, name):
     with pytest.raises(ConfigError, match=f"argument '{name}'"):
         formation_maneuver_v1.parallel_env(**LEADERS, **kw)
@@ -239,8 +266,9 @@ def test_reward_sharing_mixes_the_collision_terms_and_infos_stay_decomposed():
 
 
 def test_team_reward_penalises_every_leader_when_one_agent_collides():
-    env = formation_maneuver_v1.parallel_env(**LEADERS, reward_sharing="team",
-                                             terminate_on_collision=True)
+    env = formation_maneuver_v1.parallel_env(
+        **LEADERS, reward_sharing="team", terminate_on_collision=True
+    )
     env.reset(seed=0)
     while env.agents:
         _, rew, _, _, infos = env.step({a: np.array([1.0, 0.4]) for a in env.agents})
@@ -255,7 +283,12 @@ def test_fused_leader_blocks_equal_the_pure_blocks(k):
     x, v = rng.normal(size=(4, 6, 2)) * 3, rng.normal(size=(4, 6, 2))
     rects = np.sort(rng.normal(size=(4, 2, 4)), axis=-1)
     A = comm_adjacency([[0, 2]], 3)
-    want = np.concatenate([other_leaders_block(x, v, 3, A),
-                           nearest_agents_block(x, v, 3, k, 4.0),
-                           wall_block(x[:, :3], rects)], axis=-1)
+    want = np.concatenate(
+        [
+            other_leaders_block(x, v, 3, A),
+            nearest_agents_block(x, v, 3, k, 4.0),
+            wall_block(x[:, :3], rects),
+        ],
+        axis=-1,
+    )
     np.testing.assert_array_equal(leader_blocks(x, v, 3, A, k, 4.0, rects), want)

@@ -25,9 +25,11 @@ MODELS = Path(__file__).resolve().parents[1] / "models"
 def other_graph(tmp_path) -> str:
     """paper_2d with another follower graph (follower 3 read by two followers)."""
     text = load_scenario("paper_2d").to_toml()
-    text = text[:text.index('[[maneuver.segment]]\nkind = "shape"')]  # its followers fit r
-    text = text.replace("neighbors = [[3, 1, 2], [4, 0, 1], [5, 3, 4]]",
-                        "neighbors = [[3, 1, 2], [4, 0, 3], [5, 3, 1]]")
+    text = text[: text.index('[[maneuver.segment]]\nkind = "shape"')]  # its followers fit r
+    text = text.replace(
+        "neighbors = [[3, 1, 2], [4, 0, 1], [5, 3, 4]]",
+        "neighbors = [[3, 1, 2], [4, 0, 3], [5, 3, 1]]",
+    )
     path = tmp_path / "other_graph.toml"
     path.write_text(text)
     return str(path)
@@ -86,6 +88,9 @@ def test_load_run_rejects_statistics_of_another_run(tmp_path):
     shutil.copytree(MODELS / "track_follower", run)
     for name in ("vecnormalize.pkl", "best_vecnormalize.pkl"):
         shutil.copy(MODELS / "passage_commander" / name, run / name)
-    with pytest.raises(ModelEnvMismatchError, match=r"statistics .* have shape \(21,\) but the "
-                                                    r"model takes observations of shape \(15,\)"):
+    with pytest.raises(
+        ModelEnvMismatchError,
+        match=r"statistics .* have shape \(21,\) but the "
+        r"model takes observations of shape \(15,\)",
+    ):
         load_run(run)

@@ -85,8 +85,9 @@ def test_nominal_weights_drift_rebuilt_weights_keep_the_shape(random_q):
     # after the yaw, the pitch stage's nominal weights put the followers elsewhere
     assert nominal[1]["switch_deviation"] > 1.0
     assert nominal[1]["final_deviation"] > 1.0
-    assert nominal[1]["equilibrium_deviation"] == pytest.approx(nominal[1]["final_deviation"],
-                                                                rel=1e-6)
+    assert nominal[1]["equilibrium_deviation"] == pytest.approx(
+        nominal[1]["final_deviation"], rel=1e-6
+    )
     for r in rebuild:
         assert r["usable"]
         assert r["switch_deviation"] < 1e-8
@@ -100,15 +101,15 @@ def test_nominal_weights_drift_rebuilt_weights_keep_the_shape(random_q):
 def test_rebuild_converges_from_off_target_start(random_q):
     rng = np.random.default_rng(1)
     x0 = random_q + rng.uniform(-0.3, 0.3, random_q.shape)
-    run = run_orientation(random_q, PAPER_GRAPH, 3, default_stages(), mode="rebuild",
-                          hold=6.0, x0=x0)
+    run = run_orientation(
+        random_q, PAPER_GRAPH, 3, default_stages(), mode="rebuild", hold=6.0, x0=x0
+    )
     assert run.results[-1].final_deviation < 1e-3
 
 
 def test_yaw_only_reproduces_the_rotated_shape(random_q):
     stages = [OrientationStage("a", 0.0, 1.0, 0.4), OrientationStage("a", 1.5, 2.5, -1.1)]
-    run = run_orientation(random_q, PAPER_GRAPH, 3, stages, mode="nominal", hold=0.5,
-                          record=True)
+    run = run_orientation(random_q, PAPER_GRAPH, 3, stages, mode="nominal", hold=0.5, record=True)
     c = random_q.mean(axis=0)
     expected = c + (random_q - c) @ rot_z(0.4 - 1.1).T
     last = run.results[-1]

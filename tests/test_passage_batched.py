@@ -24,8 +24,9 @@ SCENARIOS = ["paper_2d", "paper_3d"]
 
 def _engine(scenario: str, B: int, **kw) -> FormationBatch:
     kw.setdefault("leaders", "scripted")
-    cfg = FormationManeuverConfig.from_kwargs(task="passage", scenario=scenario,
-                                              followers="agents", **kw)
+    cfg = FormationManeuverConfig.from_kwargs(
+        task="passage", scenario=scenario, followers="agents", **kw
+    )
     eng = FormationBatch(cfg, B)
     eng.reset(None, list(range(B)))
     return eng
@@ -56,25 +57,39 @@ def test_plan_stack_equals_each_formations_maneuver(scenario):
                 np.testing.assert_allclose(chans[c][0][b], rp, rtol=0, atol=1e-12)
                 np.testing.assert_allclose(chans[c][1][b], rv, rtol=0, atol=1e-12)
                 np.testing.assert_allclose(positions[c][b], rp, rtol=0, atol=1e-12)
-            np.testing.assert_allclose(targets[b], eng.tasks[b].targets_world(t[b])[0],
-                                       rtol=0, atol=1e-12)
+            np.testing.assert_allclose(
+                targets[b], eng.tasks[b].targets_world(t[b])[0], rtol=0, atol=1e-12
+            )
 
 
 def test_plan_stack_with_rotation_and_shape_segments_and_row_subsets(paper_2d):
     def maneuver(k: int) -> Maneuver:
-        segs = [Segment("translation", 0.5, 2.0 + k, 3 + 1j * k),
-                Segment("rotation", 1.0, 3.0, 0.4 * k), Segment("scale", 0.0, 1.5, 1.0 + k),
-                Segment("shape", 2.0, 4.0, paper_2d.r[:3] * (1 + 0.1 * k))]
+        segs = [
+            Segment("translation", 0.5, 2.0 + k, 3 + 1j * k),
+            Segment("rotation", 1.0, 3.0, 0.4 * k),
+            Segment("scale", 0.0, 1.5, 1.0 + k),
+            Segment("shape", 2.0, 4.0, paper_2d.r[:3] * (1 + 0.1 * k)),
+        ]
         return Maneuver(paper_2d, segs, beta0=1j * k, h0=1.0 + 0.5 * k, theta0=0.1 * k)
 
     mans = [maneuver(k) for k in range(4)]
-    stack = PlanStack(type("Ch", (), {"dim": 2, "m": 3, "formation": paper_2d,
-                                      "join": staticmethod(lambda c: np.stack(
-                                          [c[0].real, c[0].imag], axis=-1))})(), mans)
+    stack = PlanStack(
+        type(
+            "Ch",
+            (),
+            {
+                "dim": 2,
+                "m": 3,
+                "formation": paper_2d,
+                "join": staticmethod(lambda c: np.stack([c[0].real, c[0].imag], axis=-1)),
+            },
+        )(),
+        mans,
+    )
     t = np.array([0.7, 1.9, 2.5, 5.0])
-    (p, dp), = stack.leader_split(t)
+    ((p, dp),) = stack.leader_split(t)
     rows = np.array([3, 1])
-    (p_sub, dp_sub), = stack.leader_split(t[rows], rows)
+    ((p_sub, dp_sub),) = stack.leader_split(t[rows], rows)
     for b, man in enumerate(mans):
         rp, rdp = man.leader_targets(t[b])
         np.testing.assert_allclose(p[b], rp, rtol=0, atol=1e-12)
@@ -82,8 +97,9 @@ def test_plan_stack_with_rotation_and_shape_segments_and_row_subsets(paper_2d):
     np.testing.assert_array_equal(p_sub, p[rows])
     np.testing.assert_array_equal(dp_sub, dp[rows])
     stack.set(0, mans[2])
-    np.testing.assert_allclose(stack.leader_split(t)[0][0][0], mans[2].leader_targets(t[0])[0],
-                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        stack.leader_split(t)[0][0][0], mans[2].leader_targets(t[0])[0], rtol=0, atol=1e-12
+    )
     with pytest.raises(ValueError, match="segments"):
         stack.set(1, Maneuver(paper_2d, [Segment("scale", 0.0, 1.0, 2.0)]))
 
@@ -100,16 +116,19 @@ def test_state_of_any_rows_equals_the_full_state_and_the_tasks_targets(scenario)
     np.testing.assert_array_equal(eng.state(slice(1, 3)), full[1:3])
     targets = eng.reference.targets_world(eng.steps * eng.substeps)
     for b, task in enumerate(eng.tasks):
-        np.testing.assert_allclose(targets[b], task.targets_world(float(eng.t[b]))[0],
-                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(
+            targets[b], task.targets_world(float(eng.t[b]))[0], rtol=0, atol=1e-12
+        )
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
 def test_batched_scripted_passage_equals_pettingzoo_envs_one_by_one(scenario):
     B, T = 3, 30
     eng = _engine(scenario, B, leaders="scripted")
-    envs = [fm.parallel_env(task="passage", scenario=scenario, followers="agents",
-                            leaders="scripted") for _ in range(B)]
+    envs = [
+        fm.parallel_env(task="passage", scenario=scenario, followers="agents", leaders="scripted")
+        for _ in range(B)
+    ]
     for b, env in enumerate(envs):
         env.reset(seed=b)
     rng = np.random.default_rng(2)
@@ -119,8 +138,9 @@ def test_batched_scripted_passage_equals_pettingzoo_envs_one_by_one(scenario):
         for b, env in enumerate(envs):
             _, rew, *_ = env.step({f: a[b, g] for g, f in enumerate(env.agents)})
             np.testing.assert_allclose(eng.x[b], env.x, rtol=0, atol=1e-12)
-            np.testing.assert_allclose(res.rewards["follower"][b], list(rew.values()),
-                                       rtol=0, atol=1e-12)
+            np.testing.assert_allclose(
+                res.rewards["follower"][b], list(rew.values()), rtol=0, atol=1e-12
+            )
             np.testing.assert_allclose(eng.state()[b], env.state(), rtol=0, atol=1e-6)
         if step == 10:  # a mid-episode reset of one formation takes its new plan
             eng.reset(np.array([1]), [7])
@@ -132,11 +152,13 @@ def test_vector_env_with_baseline_leaders_equals_pettingzoo_envs(scenario):
     """The leader baseline on a batch (one plan per formation, evaluated together) drives
     each formation as it drives that formation's own PettingZoo env."""
     B, T = 3, 25
-    venv = make_sb3_vec_env("follower", B, seed=0, task="passage", scenario=scenario,
-                            leaders="agents")
+    venv = make_sb3_vec_env(
+        "follower", B, seed=0, task="passage", scenario=scenario, leaders="agents"
+    )
     venv.reset()
-    envs = [fm.parallel_env(task="passage", scenario=scenario, followers="agents")
-            for _ in range(B)]
+    envs = [
+        fm.parallel_env(task="passage", scenario=scenario, followers="agents") for _ in range(B)
+    ]
     obs = [env.reset(seed=b)[0] for b, env in enumerate(envs)]
     pols = [make_baseline_policies(env) for env in envs]
     rng = np.random.default_rng(3)

@@ -42,22 +42,27 @@ FENCE = re.compile(r"^ {0,3}(```|~~~)")
 # --------------------------------------------------------------------------- file walk
 def _skipped(rel: str) -> bool:
     parts = Path(rel).parts
-    return any(p.startswith(".venv") or p in SKIP_DIRS or p.endswith(".egg-info")
-               for p in parts[:-1]) or (ROOT / rel).resolve() == THIS
+    return (
+        any(p.startswith(".venv") or p in SKIP_DIRS or p.endswith(".egg-info") for p in parts[:-1])
+        or (ROOT / rel).resolve() == THIS
+    )
 
 
 def tracked_files() -> list[str]:
     """Repository-relative paths: ``git ls-files``, else a walk of the tree."""
     try:
-        out = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True,
-                             check=True, timeout=60).stdout
+        out = subprocess.run(
+            ["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True, timeout=60
+        ).stdout
         files = [f for f in out.decode("utf-8", "surrogateescape").split("\0") if f]
     except (OSError, subprocess.SubprocessError):
         files = []
         for dirpath, dirnames, filenames in os.walk(ROOT):
-            dirnames[:] = [d for d in dirnames
-                           if not (d.startswith(".venv") or d in SKIP_DIRS
-                                   or d.endswith(".egg-info"))]
+            dirnames[:] = [
+                d
+                for d in dirnames
+                if not (d.startswith(".venv") or d in SKIP_DIRS or d.endswith(".egg-info"))
+            ]
             rel_dir = Path(dirpath).relative_to(ROOT)
             files += [(rel_dir / f).as_posix() for f in filenames]
     return sorted(f for f in files if not _skipped(f) and (ROOT / f).is_file())
@@ -85,12 +90,22 @@ def reference_problems(text: str) -> list[tuple[int, str]]:
     out = []
     for no, line in enumerate(text.splitlines(), 1):
         if PRIVATE_NOTES.search(line):
-            out.append((no, f"cites {PRIVATE_NOTES_NAME}, which is not in this repository; "
-                            "link a section of docs/paper-notes.md instead"))
+            out.append(
+                (
+                    no,
+                    f"cites {PRIVATE_NOTES_NAME}, which is not in this repository; "
+                    "link a section of docs/paper-notes.md instead",
+                )
+            )
         m = INTERNAL_ISSUE.search(line)
         if m and not EXTERNAL_ISSUE_URL.search(line):
-            out.append((no, f"{m.group(0)!r} is an internal tracker number; name the feature "
-                            "or give the external tracker's URL"))
+            out.append(
+                (
+                    no,
+                    f"{m.group(0)!r} is an internal tracker number; name the feature "
+                    "or give the external tracker's URL",
+                )
+            )
     return out
 
 
@@ -176,14 +191,16 @@ def test_the_walk_sees_the_repository() -> None:
 
 
 def test_no_private_notes_or_internal_issue_numbers() -> None:
-    problems = [f"{rel}:{no}: {msg}" for rel, text in text_files()
-                for no, msg in reference_problems(text)]
+    problems = [
+        f"{rel}:{no}: {msg}" for rel, text in text_files() for no, msg in reference_problems(text)
+    ]
     assert not problems, _report(problems)
 
 
 def test_every_docs_anchor_link_resolves() -> None:
-    problems = [f"{rel}:{no}: {msg}" for rel, text in text_files()
-                for no, msg in dead_links(rel, text)]
+    problems = [
+        f"{rel}:{no}: {msg}" for rel, text in text_files() for no, msg in dead_links(rel, text)
+    ]
     assert not problems, _report(problems)
 
 
@@ -217,9 +234,11 @@ def test_reference_scanner_flags_what_it_should(line: str, bad: bool) -> None:
 
 
 def test_dead_links_are_found() -> None:
-    text = ("see docs/paper-notes.md#no-such-anchor\n"
-            "see docs/no-such-file.md#x\n"
-            "see docs/paper-notes.md#typos\n")
+    text = (
+        "see docs/paper-notes.md#no-such-anchor\n"
+        "see docs/no-such-file.md#x\n"
+        "see docs/paper-notes.md#typos\n"
+    )
     assert [no for no, _ in dead_links("cplx_marl/x.py", text)] == [1, 2]
     md = "[a](paper-notes.md#typos) [b](paper-notes.md#nope) [c](#here)\n\n## Here\n"
     assert len(dead_links("docs/x.md", md)) == 1
@@ -230,7 +249,7 @@ def test_dead_links_are_found() -> None:
 def test_github_slugs() -> None:
     assert github_slug("The 3-D real weights M_f") == "the-3-d-real-weights-m_f"
     assert github_slug("Gain bounds: eq. (fgh3) and the sharp bound") == (
-        "gain-bounds-eq-fgh3-and-the-sharp-bound")
+        "gain-bounds-eq-fgh3-and-the-sharp-bound"
+    )
     assert github_slug("Using `TorchRL` / BenchMARL") == "using-torchrl--benchmarl"
-    assert anchors("## A\n## A\n```\n## not a heading\n```\n<a id=\"x\"></a>\n") == {
-        "a", "a-1", "x"}
+    assert anchors('## A\n## A\n```\n## not a heading\n```\n<a id="x"></a>\n') == {"a", "a-1", "x"}

@@ -42,8 +42,18 @@ def test_render_every_keeps_the_last_step(tmp_path):
 def test_render_shipped_model_from_the_command_line(tmp_path, capsys):
     pytest.importorskip("stable_baselines3")
     out = tmp_path / "passage_commander.gif"
-    code = main(["render", str(ROOT / "models" / "passage_commander"), "--max-steps", "4",
-                 "--seed", "3", "--out", str(out)])
+    code = main(
+        [
+            "render",
+            str(ROOT / "models" / "passage_commander"),
+            "--max-steps",
+            "4",
+            "--seed",
+            "3",
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 0
     assert _frames(out) == 5
     assert "5 frames" in capsys.readouterr().out
@@ -60,18 +70,21 @@ def test_render_3d(tmp_path):
 def test_render_baseline_on_a_run_env(tmp_path):
     pytest.importorskip("stable_baselines3")
     out = tmp_path / "scripted_commander.gif"
-    video = render_episode("scripted", out, env_from=ROOT / "models" / "passage_commander",
-                           max_steps=2)
+    video = render_episode(
+        "scripted", out, env_from=ROOT / "models" / "passage_commander", max_steps=2
+    )
     assert video.frames == 3 and _frames(out) == 3
 
 
 def _bad_out_cases(tmp_path: Path) -> list[tuple[str, str]]:
     a_file = tmp_path / "a_file"
     a_file.write_text("x")
-    return [(str(tmp_path / "episode.txt"), ".txt"),
-            (str(tmp_path / "episode"), "without an extension"),
-            (str(a_file / "episode.gif"), "is a file"),
-            (str(tmp_path / "episode.mp4"), "ffmpeg")]
+    return [
+        (str(tmp_path / "episode.txt"), ".txt"),
+        (str(tmp_path / "episode"), "without an extension"),
+        (str(a_file / "episode.gif"), "is a file"),
+        (str(tmp_path / "episode.mp4"), "ffmpeg"),
+    ]
 
 
 @pytest.mark.parametrize("case", range(4))
@@ -81,8 +94,9 @@ def test_bad_out_is_one_line_before_the_episode(case, tmp_path, capsys, monkeypa
     import cplx_marl.training.evaluate as evaluate
 
     out, words = _bad_out_cases(tmp_path)[case]
-    monkeypatch.setattr(matplotlib.animation.FFMpegWriter, "isAvailable",
-                        classmethod(lambda cls: False))
+    monkeypatch.setattr(
+        matplotlib.animation.FFMpegWriter, "isAvailable", classmethod(lambda cls: False)
+    )
 
     def no_env(*args, **kwargs):
         raise AssertionError("the env was built before --out was checked")
@@ -95,13 +109,16 @@ def test_bad_out_is_one_line_before_the_episode(case, tmp_path, capsys, monkeypa
     assert not Path(out).exists()
 
 
-@pytest.mark.parametrize("argv, words", [
-    (["scripted", "--group", "follower"], "drives leaders"),
-    (["scripted", "--every", "0"], "--every"),
-    (["scripted", "--max-steps", "0"], "--max-steps"),
-    (["no_such_run"], "no such run folder"),
-    (["scripted", "--set", "dt"], "--set"),
-])
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["scripted", "--group", "follower"], "drives leaders"),
+        (["scripted", "--every", "0"], "--every"),
+        (["scripted", "--max-steps", "0"], "--max-steps"),
+        (["no_such_run"], "no such run folder"),
+        (["scripted", "--set", "dt"], "--set"),
+    ],
+)
 def test_bad_arguments_are_one_line(argv, words, tmp_path, capsys):
     out = tmp_path / "x.gif"
     assert main(["render", *argv, "--out", str(out)]) == 2
@@ -138,8 +155,9 @@ def test_a_failed_episode_leaves_no_partial_video(tmp_path, monkeypatch):
                 raise RuntimeError("policy failed")
             return self.policy.predict(obs, deterministic=deterministic)
 
-    monkeypatch.setattr(evaluate, "policies_for",
-                        lambda src, tap: {a: Breaks(p) for a, p in real(src, tap).items()})
+    monkeypatch.setattr(
+        evaluate, "policies_for", lambda src, tap: {a: Breaks(p) for a, p in real(src, tap).items()}
+    )
     with pytest.raises(RuntimeError, match="policy failed"):
         render_episode("scripted", out, max_steps=10)
     assert out.read_bytes() == b"an older video"

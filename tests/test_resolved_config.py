@@ -41,17 +41,22 @@ def test_env_and_engine_attributes_read_the_resolved_config():
     assert rc.follower_family == "real" and rc.real_law is not None
     assert env.possible_agents == rc.possible_agents
     assert {a: env.observation_space(a).shape[0] for a in env.possible_agents} == {
-        a: rc.observation_size(a.split("_")[0]) for a in rc.possible_agents}
+        a: rc.observation_size(a.split("_")[0]) for a in rc.possible_agents
+    }
     with pytest.raises(AttributeError):
         env.safety_radius = 1.0  # read-only: the resolved config is the one source
 
 
-@pytest.mark.parametrize("kw", [dict(task="track"), dict(task="passage"),
-                                dict(task="track", leader_action="maneuver"),
-                                dict(task="track", leaders="scripted", followers="agents",
-                                     follower_law="ff1"),
-                                dict(task="track", leaders="scripted", followers="agents",
-                                     follower_law="stress_ff")])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        dict(task="track"),
+        dict(task="passage"),
+        dict(task="track", leader_action="maneuver"),
+        dict(task="track", leaders="scripted", followers="agents", follower_law="ff1"),
+        dict(task="track", leaders="scripted", followers="agents", follower_law="stress_ff"),
+    ],
+)
 def test_baselines_from_the_resolved_config_act_as_from_the_env(kw):
     env = fm.parallel_env(**kw)
     from_env = make_baseline_policies(env)

@@ -36,9 +36,21 @@ FOLLOWERS = ["follower_0", "follower_1", "follower_2"]
 
 def tiny(tmp_path, **changes) -> RLlibConfig:
     """A config whose one PPO iteration takes about a second (2 formations x 25 steps)."""
-    base = dict(task="track", group="leader", total_timesteps=50, n_steps=25, num_envs=2,
-                batch_size=25, n_epochs=1, net_arch=[16], eval_freq=0, checkpoint_freq=0,
-                output_dir=str(tmp_path), run_name="run", env={"max_cycles": 30})
+    base = dict(
+        task="track",
+        group="leader",
+        total_timesteps=50,
+        n_steps=25,
+        num_envs=2,
+        batch_size=25,
+        n_epochs=1,
+        net_arch=[16],
+        eval_freq=0,
+        checkpoint_freq=0,
+        output_dir=str(tmp_path),
+        run_name="run",
+        env={"max_cycles": 30},
+    )
     return RLlibConfig(**{**base, **changes})
 
 
@@ -71,7 +83,8 @@ def test_adapter_passes_rllib_env_check():
     from ray.rllib.utils.pre_checks.env import check_multiagent_environments
 
     check_multiagent_environments(
-        FormationManeuverRLlibEnv({"task": "passage", "leader_action": "maneuver"}))
+        FormationManeuverRLlibEnv({"task": "passage", "leader_action": "maneuver"})
+    )
 
 
 def test_policy_mappings():
@@ -87,12 +100,15 @@ def test_policy_mappings():
 
 
 def test_importing_the_adapter_starts_and_registers_nothing():
-    code = ("import sys, json; import cplx_marl.training.rllib; "
-            "light = [m for m in ('ray', 'torch', 'pettingzoo') if m in sys.modules]; "
-            "import ray, gymnasium; n = len(gymnasium.registry); import cplx_marl.envs.rllib; "
-            "print(json.dumps([light, ray.is_initialized(), len(gymnasium.registry) - n]))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout
+    code = (
+        "import sys, json; import cplx_marl.training.rllib; "
+        "light = [m for m in ('ray', 'torch', 'pettingzoo') if m in sys.modules]; "
+        "import ray, gymnasium; n = len(gymnasium.registry); import cplx_marl.envs.rllib; "
+        "print(json.dumps([light, ray.is_initialized(), len(gymnasium.registry) - n]))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout
     assert json.loads(out.strip().splitlines()[-1]) == [[], False, 0]
 
 
@@ -136,9 +152,16 @@ def test_one_iteration_group_policies_and_resume(local_ray, tmp_path):
     assert (run / "checkpoints" / "step_50" / "rllib_checkpoint.json").is_file()
     loaded = load_rllib_run(run / "checkpoint")
     assert loaded.policy["follower"].predict(np.zeros(15, np.float32))[0].shape == (2,)
-    again = train_rllib(tiny(tmp_path, with_followers=True, policy_mapping="group",
-                             total_timesteps=100, run_name="resumed",
-                             resume=first.checkpoint))
+    again = train_rllib(
+        tiny(
+            tmp_path,
+            with_followers=True,
+            policy_mapping="group",
+            total_timesteps=100,
+            run_name="resumed",
+            resume=first.checkpoint,
+        )
+    )
     assert (first.num_timesteps, again.num_timesteps, again.trained_timesteps) == (50, 100, 50)
 
 
@@ -155,12 +178,16 @@ def test_cluster_address(tmp_path):
         import sys
         from pathlib import Path
 
-        return [p for p in sys.path if "py_modules_files" in p
-                and (Path(p) / "cplx_marl" / "envs" / "rllib.py").is_file()]
+        return [
+            p
+            for p in sys.path
+            if "py_modules_files" in p and (Path(p) / "cplx_marl" / "envs" / "rllib.py").is_file()
+        ]
 
     assert not ray.is_initialized()
-    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1,
-                                                            "include_dashboard": False})
+    cluster = Cluster(
+        initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False}
+    )
     cluster.add_node(num_cpus=1)
     address = cluster.address
     cfg = tiny(tmp_path, address=address, num_env_runners=1, num_envs=1, n_steps=50)

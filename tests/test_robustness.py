@@ -168,13 +168,16 @@ def test_gym_vector_env_seed_is_state_pickles_before_reset_and_copies_independen
 
 
 # ---------------------------------------------------------------------- reset_mask
-@pytest.mark.parametrize("mask, match", [
-    (np.array([True, False]), r"reset_mask: must have shape \(3,\) \(num_envs\), got \(2,\)"),
-    (np.array([True, False, True, False]), r"reset_mask: must have shape \(3,\)"),
-    (np.array([1, 0, 1]), r"reset_mask: must be a bool array, got dtype int"),
-    (np.array([[True, False, True]]), r"reset_mask: must have shape \(3,\)"),
-    (np.zeros(3, dtype=bool), r"reset_mask: must contain at least one True"),
-])
+@pytest.mark.parametrize(
+    "mask, match",
+    [
+        (np.array([True, False]), r"reset_mask: must have shape \(3,\) \(num_envs\), got \(2,\)"),
+        (np.array([True, False, True, False]), r"reset_mask: must have shape \(3,\)"),
+        (np.array([1, 0, 1]), r"reset_mask: must be a bool array, got dtype int"),
+        (np.array([[True, False, True]]), r"reset_mask: must have shape \(3,\)"),
+        (np.zeros(3, dtype=bool), r"reset_mask: must contain at least one True"),
+    ],
+)
 def test_gym_vector_env_reset_mask_is_checked(mask, match):
     venv = make_gym_vector_env(3, seed=0)
     venv.reset()

@@ -34,8 +34,10 @@ def sc3():
 
 
 # ----------------------------------------------------------------------------- closed loop
-@pytest.mark.parametrize(("name", "law"), [("paper_2d", "ff1"), ("paper_2d", "ff3"),
-                                           ("paper_3d", "ff1"), ("paper_3d", "ff3")])
+@pytest.mark.parametrize(
+    ("name", "law"),
+    [("paper_2d", "ff1"), ("paper_2d", "ff3"), ("paper_3d", "ff1"), ("paper_3d", "ff3")],
+)
 def test_paper_scenarios_reach_the_formation(name, law) -> None:
     sc = load_scenario(name)
     tr = simulate(sc, follower_law=law)
@@ -100,8 +102,7 @@ def test_shortened_last_step_is_the_flow(sc2) -> None:
     """The shortened last step is exact: ff1's e_F decays as exp(-alpha_1 T) at T = 10."""
     tr = simulate(sc2, follower_law="ff1", dt=3.0, duration=10.0)
     e0 = tr.follower_error[0]
-    np.testing.assert_allclose(tr.follower_error[-1], np.exp(-sc2.alpha_1 * 10.0) * e0,
-                               atol=1e-12)
+    np.testing.assert_allclose(tr.follower_error[-1], np.exp(-sc2.alpha_1 * 10.0) * e0, atol=1e-12)
 
 
 @pytest.mark.parametrize("duration", [0.0, -1.0, float("nan"), float("inf"), float("-inf")])

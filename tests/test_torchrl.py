@@ -32,8 +32,13 @@ def test_default_group_map_passes_check_env_specs():
 
 
 def test_leader_follower_group_map_passes_check_env_specs():
-    env = make_torchrl_env(group_map="leader_follower", task="passage",
-                           leader_action="maneuver", followers="agents", seed=0)
+    env = make_torchrl_env(
+        group_map="leader_follower",
+        task="passage",
+        leader_action="maneuver",
+        followers="agents",
+        seed=0,
+    )
     assert env.group_map == {"leaders": ["commander_0"], "followers": FOLLOWERS}
     check_env_specs(env, seed=0)
     assert env.full_action_spec["leaders", "action"].shape == (1, 4)
@@ -66,8 +71,11 @@ def test_plain_wrapper_works_on_the_env():
     """TorchRL's own PettingZooWrapper over the bare env (no adapter) passes its spec check."""
     from torchrl.envs import PettingZooWrapper
 
-    wrapped = PettingZooWrapper(env=formation_maneuver_v0.parallel_env(task="track"),
-                                categorical_actions=False, return_state=True)
+    wrapped = PettingZooWrapper(
+        env=formation_maneuver_v0.parallel_env(task="track"),
+        categorical_actions=False,
+        return_state=True,
+    )
     check_env_specs(wrapped)
     env = formation_maneuver_v0.parallel_env(task="track")
     _, infos = env.reset(seed=0)

@@ -22,14 +22,17 @@ VARIANTS = {
     "track": dict(task="track", followers="agents"),
     "passage": dict(task="passage", followers="agents"),
     "commander": dict(task="passage", leader_action="maneuver"),
-    "leader_follower": dict(group_map="leader_follower", task="passage",
-                            leader_action="maneuver", followers="agents"),
+    "leader_follower": dict(
+        group_map="leader_follower", task="passage", leader_action="maneuver", followers="agents"
+    ),
 }
 
 
 def _leaves(spec):
-    return {k: (tuple(spec[k].shape), spec[k].dtype, type(spec[k]).__name__)
-            for k in spec.keys(True, True)}
+    return {
+        k: (tuple(spec[k].shape), spec[k].dtype, type(spec[k]).__name__)
+        for k in spec.keys(True, True)
+    }
 
 
 @pytest.mark.parametrize("name", list(VARIANTS))
@@ -66,23 +69,34 @@ def _replay(kw, seed, B, steps, max_cycles=None):
             row = td[b, t]
             for g, names in env.group_map.items():
                 for i, a in enumerate(names):
-                    np.testing.assert_allclose(row[g, "observation"][i].numpy(), obs[a],
-                                               rtol=1e-5, atol=1e-5, err_msg=f"{b} {t} {a}")
+                    np.testing.assert_allclose(
+                        row[g, "observation"][i].numpy(),
+                        obs[a],
+                        rtol=1e-5,
+                        atol=1e-5,
+                        err_msg=f"{b} {t} {a}",
+                    )
             np.testing.assert_allclose(row["state"].numpy(), pz.state(), rtol=1e-5, atol=1e-5)
-            actions = {a: row[g, "action"][i].numpy() for g, names in env.group_map.items()
-                       for i, a in enumerate(names)}
+            actions = {
+                a: row[g, "action"][i].numpy()
+                for g, names in env.group_map.items()
+                for i, a in enumerate(names)
+            }
             obs, rew, term, trunc, infos = pz.step(actions)
             nxt = row["next"]
             for g, names in env.group_map.items():
                 for i, a in enumerate(names):
-                    np.testing.assert_allclose(nxt[g, "reward"][i, 0].item(), rew[a],
-                                               rtol=1e-5, atol=1e-5)
+                    np.testing.assert_allclose(
+                        nxt[g, "reward"][i, 0].item(), rew[a], rtol=1e-5, atol=1e-5
+                    )
                     assert bool(nxt[g, "terminated"][i, 0]) == term[a]
                     assert bool(nxt[g, "truncated"][i, 0]) == trunc[a]
-                    np.testing.assert_allclose(nxt[g, "info", "t"][i].item(), infos[a]["t"],
-                                               rtol=1e-6)
-                    np.testing.assert_allclose(nxt[g, "observation"][i].numpy(), obs[a],
-                                               rtol=1e-5, atol=1e-5)
+                    np.testing.assert_allclose(
+                        nxt[g, "info", "t"][i].item(), infos[a]["t"], rtol=1e-6
+                    )
+                    np.testing.assert_allclose(
+                        nxt[g, "observation"][i].numpy(), obs[a], rtol=1e-5, atol=1e-5
+                    )
             assert bool(nxt["done"][0]) == (any(term.values()) or any(trunc.values()))
             if not pz.agents:
                 obs, _ = pz.reset()  # continues formation b's generator, as the env does
@@ -114,15 +128,15 @@ def test_partial_reset_resets_only_masked_formations():
     assert env.engine.steps.tolist() == [0, 5, 0, 5]
     np.testing.assert_array_equal(env.engine.x[[1, 3]], state[[1, 3]])
     for b in (1, 3):
-        torch.testing.assert_close(out["leader", "observation"][b],
-                                   before["leader", "observation"][b])
+        torch.testing.assert_close(
+            out["leader", "observation"][b], before["leader", "observation"][b]
+        )
         torch.testing.assert_close(out["state"][b], before["state"][b])
     t = out["leader", "info", "t"][:, 0].tolist()
     assert t[0] == 0 and t[2] == 0 and t[1] > 0 and t[3] > 0
     fresh = make_torchrl_env(task="track", followers="agents", num_envs=4, seed=0).reset()
     # formations 0 and 2 continue their generators: a new episode, not the seeded one
-    assert not torch.equal(out["follower", "observation"][0],
-                           fresh["follower", "observation"][0])
+    assert not torch.equal(out["follower", "observation"][0], fresh["follower", "observation"][0])
     out["_reset"] = torch.zeros(4, 1, dtype=torch.bool)
     env.reset(out)  # an empty mask resets nothing
     assert env.engine.steps.tolist() == [0, 5, 0, 5]
@@ -138,8 +152,7 @@ def test_group_reset_mask_resets_its_formation():
 
 
 def test_rollout_of_300_steps_resets_done_formations():
-    env = make_torchrl_env(task="passage", followers="agents", num_envs=16, max_cycles=40,
-                           seed=0)
+    env = make_torchrl_env(task="passage", followers="agents", num_envs=16, max_cycles=40, seed=0)
     td = env.rollout(300, break_when_any_done=False)
     assert td.batch_size == (16, 300)
     assert td["next", "follower", "reward"].shape == (16, 300, 3, 1)
@@ -171,9 +184,21 @@ def test_device_and_explicit_group_map():
     assert "state" not in no_state.observation_spec.keys()
     check_env_specs(no_state, seed=0)
     with pytest.raises(ConfigError, match="mixes agent kinds"):
-        make_torchrl_env(group_map={"all": ["leader_0", "leader_1", "leader_2", "follower_0",
-                                            "follower_1", "follower_2"]},
-                         task="track", followers="agents", num_envs=2)
+        make_torchrl_env(
+            group_map={
+                "all": [
+                    "leader_0",
+                    "leader_1",
+                    "leader_2",
+                    "follower_0",
+                    "follower_1",
+                    "follower_2",
+                ]
+            },
+            task="track",
+            followers="agents",
+            num_envs=2,
+        )
     with pytest.raises(ConfigError, match="leaves out"):
         make_torchrl_env(group_map={"west": ["leader_0"]}, task="track", num_envs=2)
     with pytest.raises(ValueError, match="group_map must be one of"):
@@ -202,10 +227,11 @@ def test_collector_with_reward_sum_resets_done_formations():
         from torchrl.collectors import SyncDataCollector as Collector
     from torchrl.envs import RewardSum, TransformedEnv
 
-    base = make_torchrl_env(task="passage", followers="agents", num_envs=4, max_cycles=15,
-                            seed=0)
-    env = TransformedEnv(base, RewardSum(in_keys=base.reward_keys,
-                                         reset_keys=[(g, "_reset") for g in base.group_map]))
+    base = make_torchrl_env(task="passage", followers="agents", num_envs=4, max_cycles=15, seed=0)
+    env = TransformedEnv(
+        base,
+        RewardSum(in_keys=base.reward_keys, reset_keys=[(g, "_reset") for g in base.group_map]),
+    )
     col = Collector(env, None, frames_per_batch=4 * 20, total_frames=4 * 40)
     try:
         batches = [b.clone() for b in col]

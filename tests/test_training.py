@@ -25,10 +25,24 @@ SHORT = {"dt": 0.1, "max_cycles": 20}
 
 def tiny(tmp_path, **kw) -> TrainConfig:
     """A config that trains in about a second."""
-    base = dict(task="passage", group="commander", total_timesteps=256, num_envs=2,
-                n_steps=64, batch_size=64, n_epochs=2, learning_starts=64, buffer_size=1000,
-                eval_freq=128, eval_episodes=1, checkpoint_freq=128, progress_bar=False,
-                output_dir=str(tmp_path), net_arch=[16], env=dict(SHORT))
+    base = dict(
+        task="passage",
+        group="commander",
+        total_timesteps=256,
+        num_envs=2,
+        n_steps=64,
+        batch_size=64,
+        n_epochs=2,
+        learning_starts=64,
+        buffer_size=1000,
+        eval_freq=128,
+        eval_episodes=1,
+        checkpoint_freq=128,
+        progress_bar=False,
+        output_dir=str(tmp_path),
+        net_arch=[16],
+        env=dict(SHORT),
+    )
     base.update(kw)
     return TrainConfig(**base)
 
@@ -39,8 +53,16 @@ def test_tiny_run_saves_a_model_that_loads_and_predicts(tmp_path, algo):
     result = main(tiny(tmp_path, algo=algo))
     run_dir = tmp_path / result.run_dir.split("/")[-1]
     assert run_dir.name.startswith(f"passage_commander__{algo}__0__")
-    for name in ("model.zip", "best_model.zip", "vecnormalize.pkl", "config.toml",
-                 "config.json", "monitor.csv", "eval.csv", "result.json"):
+    for name in (
+        "model.zip",
+        "best_model.zip",
+        "vecnormalize.pkl",
+        "config.toml",
+        "config.json",
+        "monitor.csv",
+        "eval.csv",
+        "result.json",
+    ):
         assert (run_dir / name).is_file(), name
     assert list((run_dir / "checkpoints").glob("model_*_steps.zip"))
     assert result.num_timesteps >= 256
@@ -57,8 +79,9 @@ def test_resume_continues_the_step_count(tmp_path):
     first = main(tiny(tmp_path, total_timesteps=128, eval_freq=0))
     ckpt = sorted((tmp_path / first.run_dir.split("/")[-1] / "checkpoints").glob("*.zip"))[-1]
     steps = int(ckpt.stem.split("_")[1])
-    second = main(tiny(tmp_path, total_timesteps=384, eval_freq=0, resume=str(ckpt),
-                       run_name="resumed"))
+    second = main(
+        tiny(tmp_path, total_timesteps=384, eval_freq=0, resume=str(ckpt), run_name="resumed")
+    )
     assert second.resumed_from == str(ckpt)
     assert second.num_timesteps >= 384
     assert second.trained_timesteps == second.num_timesteps - steps
@@ -66,32 +89,48 @@ def test_resume_continues_the_step_count(tmp_path):
 
 
 def test_baseline_evaluation_repeats_on_the_same_seeds():
-    env = {"task": "passage", "leaders": "agents", "leader_action": "maneuver",
-           "followers": "analytical", **SHORT}
+    env = {
+        "task": "passage",
+        "leaders": "agents",
+        "leader_action": "maneuver",
+        "followers": "analytical",
+        **SHORT,
+    }
     a, eps_a = evaluate_source("scripted", env, episodes=2, seed=5)
     b, eps_b = evaluate_source("scripted", env, episodes=2, seed=5)
     assert a == b
     np.testing.assert_array_equal(eps_a[1].positions, eps_b[1].positions)
     c, _ = evaluate_source("scripted", env, episodes=2, seed=6)
     assert c != a
-    rows = evaluate_many(["ff1", "ff3"], {"task": "track", "leaders": "scripted",
-                                          "followers": "agents", "dt": 0.05,
-                                          "max_cycles": 10}, episodes=1)
+    rows = evaluate_many(
+        ["ff1", "ff3"],
+        {
+            "task": "track",
+            "leaders": "scripted",
+            "followers": "agents",
+            "dt": 0.05,
+            "max_cycles": 10,
+        },
+        episodes=1,
+    )
     table = to_markdown(rows)
     assert table.count("\n") == 3 and "| ff1 |" in table
 
 
-@pytest.mark.parametrize("field, value, words", [
-    ("algo", "a2c", "TrainConfig.algo: must be one of"),
-    ("total_timesteps", 0, "TrainConfig.total_timesteps: must be >= 1"),
-    ("gamma", 1.5, "TrainConfig.gamma: must be in"),
-    ("learning_rate", float("nan"), "TrainConfig.learning_rate: must be a finite"),
-    ("num_envs", 2.5, "TrainConfig.num_envs: must be an integer"),
-    ("net_arch", [64, -1], "TrainConfig.net_arch"),
-    ("resume", "/no/such/checkpoint.zip", "TrainConfig.resume: checkpoint"),
-    ("env", {"dt": -1}, "TrainConfig.env: formation_maneuver_v0: argument 'dt'"),
-    ("env", {"leaders": "scripted"}, "TrainConfig.env: 'leaders' is set by TrainConfig.group"),
-])
+@pytest.mark.parametrize(
+    "field, value, words",
+    [
+        ("algo", "a2c", "TrainConfig.algo: must be one of"),
+        ("total_timesteps", 0, "TrainConfig.total_timesteps: must be >= 1"),
+        ("gamma", 1.5, "TrainConfig.gamma: must be in"),
+        ("learning_rate", float("nan"), "TrainConfig.learning_rate: must be a finite"),
+        ("num_envs", 2.5, "TrainConfig.num_envs: must be an integer"),
+        ("net_arch", [64, -1], "TrainConfig.net_arch"),
+        ("resume", "/no/such/checkpoint.zip", "TrainConfig.resume: checkpoint"),
+        ("env", {"dt": -1}, "TrainConfig.env: formation_maneuver_v0: argument 'dt'"),
+        ("env", {"leaders": "scripted"}, "TrainConfig.env: 'leaders' is set by TrainConfig.group"),
+    ],
+)
 def test_bad_config_values_name_the_field(field, value, words):
     with pytest.raises(TrainConfigError, match="^" + words.replace("(", r"\(")):
         TrainConfig(**{field: value})
@@ -106,9 +145,14 @@ def test_joint_followers_and_bad_batch_size_are_rejected(tmp_path):
 
 
 def test_toml_round_trip(tmp_path):
-    cfg = TrainConfig(task="track", group="follower", algo="sac", seed=3, net_arch=[32, 32],
-                      env={"dt": 0.05, "observation_noise": 0.01,
-                           "reward_weights": {"collision": 5.0}})
+    cfg = TrainConfig(
+        task="track",
+        group="follower",
+        algo="sac",
+        seed=3,
+        net_arch=[32, 32],
+        env={"dt": 0.05, "observation_noise": 0.01, "reward_weights": {"collision": 5.0}},
+    )
     path = tmp_path / "cfg.toml"
     path.write_text(cfg.to_toml())
     assert TrainConfig.from_toml(path) == cfg
@@ -127,9 +171,23 @@ def test_cli_builds_the_config_from_flags_and_sets(tmp_path):
     parser = argparse.ArgumentParser()
     add_train_parser(parser.add_subparsers(dest="command"))
     (tmp_path / "c.toml").write_text('task = "track"\ngroup = "follower"\n[env]\ndt = 0.05\n')
-    args = parser.parse_args(["train", "--config", str(tmp_path / "c.toml"), "--seed", "7",
-                              "--no-progress-bar", "--net-arch", "32", "32", "--set",
-                              "observation_noise=0.1", "--set", "reward_weights.effort=0"])
+    args = parser.parse_args(
+        [
+            "train",
+            "--config",
+            str(tmp_path / "c.toml"),
+            "--seed",
+            "7",
+            "--no-progress-bar",
+            "--net-arch",
+            "32",
+            "32",
+            "--set",
+            "observation_noise=0.1",
+            "--set",
+            "reward_weights.effort=0",
+        ]
+    )
     cfg = config_from_args(args)
     assert (cfg.task, cfg.group, cfg.seed, cfg.progress_bar) == ("track", "follower", 7, False)
     assert cfg.net_arch == [32, 32]
@@ -146,9 +204,24 @@ def test_the_three_subcommands_wire_into_one_parser(tmp_path, capsys):
     for add in (add_train_parser, add_evaluate_parser, add_compare_parser):
         add(sub)
     out = tmp_path / "table.json"
-    args = parser.parse_args(["evaluate", "scripted", "--task", "passage", "--group",
-                              "commander", "--episodes", "1", "--set", "dt=0.1", "--set",
-                              "max_cycles=5", "--json", str(out)])
+    args = parser.parse_args(
+        [
+            "evaluate",
+            "scripted",
+            "--task",
+            "passage",
+            "--group",
+            "commander",
+            "--episodes",
+            "1",
+            "--set",
+            "dt=0.1",
+            "--set",
+            "max_cycles=5",
+            "--json",
+            str(out),
+        ]
+    )
     assert args.func(args) == 0
     assert "| scripted |" in capsys.readouterr().out
     assert json.loads(out.read_text())["rows"]["scripted"]["episodes"] == 1

@@ -38,11 +38,15 @@ def _zoo_episode(kw, seed, actions, agents):
     return out_obs, out_rew, np.stack([second[a] for a in agents]), any(trunc.values())
 
 
-@pytest.mark.parametrize("group, kw", [
-    ("leader", dict()),
-    ("follower", dict(follower_law="ff1")),
-    ("leader", dict(followers="agents", follower_law="ff1", task="passage")),
-], ids=["leader", "follower", "leader+baseline-followers"])
+@pytest.mark.parametrize(
+    "group, kw",
+    [
+        ("leader", dict()),
+        ("follower", dict(follower_law="ff1")),
+        ("leader", dict(followers="agents", follower_law="ff1", task="passage")),
+    ],
+    ids=["leader", "follower", "leader+baseline-followers"],
+)
 def test_sb3_vec_env_matches_pettingzoo_and_autoresets_with_truncation(group, kw):
     B, seed, T = 2, 11, 6
     kw = dict(kw, max_cycles=T)
@@ -59,8 +63,18 @@ def test_sb3_vec_env_matches_pettingzoo_and_autoresets_with_truncation(group, kw
         rews.append(r)
         assert d.all() == (s == T - 1) and d.any() == (s == T - 1)
     cfg = venv.engine.config
-    zkw = {f: getattr(cfg, f) for f in ("scenario", "task", "leaders", "followers",
-                                        "follower_law", "max_cycles", "leader_action")}
+    zkw = {
+        f: getattr(cfg, f)
+        for f in (
+            "scenario",
+            "task",
+            "leaders",
+            "followers",
+            "follower_law",
+            "max_cycles",
+            "leader_action",
+        )
+    }
     for b in range(B):
         rows = slice(b * k, (b + 1) * k)
         z_obs, z_rew, z_next, z_trunc = _zoo_episode(zkw, seed + b, actions[:, rows], agents)
@@ -82,8 +96,9 @@ def test_sb3_vec_env_matches_pettingzoo_and_autoresets_with_truncation(group, kw
 
 def test_success_is_a_termination_not_a_truncation():
     venv = make_sb3_vec_env("commander", 2, seed=3, task="passage", dt=0.05)
-    pol = make_baseline_policies(fm.parallel_env(task="passage", dt=0.05,
-                                                 leader_action="maneuver"))["commander_0"]
+    pol = make_baseline_policies(
+        fm.parallel_env(task="passage", dt=0.05, leader_action="maneuver")
+    )["commander_0"]
     obs = venv.reset()
     done_info = {}
     for _ in range(venv.engine.max_cycles):
@@ -126,8 +141,9 @@ def test_other_policies_are_required_and_must_cover_agents():
     given; cplx_marl.baselines.vector defaults them to the baselines."""
     kw = dict(followers="agents", follower_law="ff1", max_cycles=5)
     env = fm.parallel_env(**kw)
-    explicit = env_vector.make_sb3_vec_env("leader", 2, seed=0,
-                                           other_policies=make_baseline_policies(env), **kw)
+    explicit = env_vector.make_sb3_vec_env(
+        "leader", 2, seed=0, other_policies=make_baseline_policies(env), **kw
+    )
     default = make_sb3_vec_env("leader", 2, seed=0, **kw)
     a, b = explicit.reset(), default.reset()
     for _ in range(3):
@@ -141,12 +157,15 @@ def test_other_policies_are_required_and_must_cover_agents():
         make_sb3_vec_env("leader", 2, other_policies={}, **kw)
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(group="bob"), "group must be one of"),
-    (dict(group="follower", followers="analytical"), "needs followers='agents'"),
-    (dict(group="commander", leader_action="velocity"), "needs leader_action='maneuver'"),
-    (dict(group="leader", speed=2), "unknown argument 'speed'"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(group="bob"), "group must be one of"),
+        (dict(group="follower", followers="analytical"), "needs followers='agents'"),
+        (dict(group="commander", leader_action="velocity"), "needs leader_action='maneuver'"),
+        (dict(group="leader", speed=2), "unknown argument 'speed'"),
+    ],
+)
 def test_bad_group_or_config(kwargs, match):
     with pytest.raises(ValueError, match=match):
         make_sb3_vec_env(num_formations=2, **kwargs)

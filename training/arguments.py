@@ -28,8 +28,9 @@ def output_dir(path: str | os.PathLike, option: str) -> Path:
     try:
         p.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise ArgumentError(f"{option} {str(p)!r}: cannot create the folder "
-                            f"({exc.strerror or exc})") from None
+        raise ArgumentError(
+            f"{option} {str(p)!r}: cannot create the folder ({exc.strerror or exc})"
+        ) from None
     if not os.access(p, os.W_OK | os.X_OK):
         raise ArgumentError(f"{option} {str(p)!r}: the folder is not writable")
     return p
@@ -67,11 +68,13 @@ def model_zip(path: str | os.PathLike, option: str) -> Path:
             bad = zf.testzip()
             names = set(zf.namelist())
     except (zipfile.BadZipFile, OSError, EOFError) as exc:
-        raise ArgumentError(f"{option} {str(p)!r}: not a readable model archive (corrupt or "
-                            f"truncated zip: {exc})") from None
+        raise ArgumentError(
+            f"{option} {str(p)!r}: not a readable model archive (corrupt or truncated zip: {exc})"
+        ) from None
     if bad is not None:
         raise ArgumentError(f"{option} {str(p)!r}: corrupt model archive (bad CRC in {bad})")
     if "data" not in names:
-        raise ArgumentError(f"{option} {str(p)!r}: a zip file, but not a stable-baselines3 "
-                            "model (no 'data' entry)")
+        raise ArgumentError(
+            f"{option} {str(p)!r}: a zip file, but not a stable-baselines3 model (no 'data' entry)"
+        )
     return p

@@ -77,8 +77,10 @@ def _import_anchor(name: str):
     try:
         return importlib.import_module(name)
     except Exception as exc:  # ImportError, or a broken install failing at import
-        raise AnchorError(f"anchor {name!r} cannot be imported ({type(exc).__name__}: {exc}); "
-                          "install the [bench] extra: pip install -e '.[bench]'") from exc
+        raise AnchorError(
+            f"anchor {name!r} cannot be imported ({type(exc).__name__}: {exc}); "
+            "install the [bench] extra: pip install -e '.[bench]'"
+        ) from exc
 
 
 def mpe2_simple_spread() -> str:
@@ -90,8 +92,10 @@ def mpe2_simple_spread() -> str:
         if hit:
             found[int(hit.group(1))] = mod.name
     if not found:
-        raise AnchorError(f"anchor 'mpe2' {_version('mpe2')} has no simple_spread_vN module "
-                          f"(looked in {list(getattr(mpe2, '__path__', []))})")
+        raise AnchorError(
+            f"anchor 'mpe2' {_version('mpe2')} has no simple_spread_vN module "
+            f"(looked in {list(getattr(mpe2, '__path__', []))})"
+        )
     return found[max(found)]
 
 
@@ -123,12 +127,12 @@ def _measure(anchor: str, fn: Callable[[], Any]) -> Any:
     except AnchorError:
         raise
     except Exception as exc:
-        raise AnchorError(f"anchor {anchor} cannot be measured ({type(exc).__name__}: "
-                          f"{exc})") from exc
+        raise AnchorError(
+            f"anchor {anchor} cannot be measured ({type(exc).__name__}: {exc})"
+        ) from exc
 
 
-def _rate(fn: Callable[[], object], seconds: float, min_calls: int = 3,
-          windows: int = 4) -> float:
+def _rate(fn: Callable[[], object], seconds: float, min_calls: int = 3, windows: int = 4) -> float:
     """Calls per second of ``fn``: the best of ``windows`` windows of ``seconds / windows``.
 
     Time is this process's CPU time (``time.process_time``; every library runs on one
@@ -160,8 +164,13 @@ def _parallel_env_rate(env, low: float, seconds: float) -> float:
 
     env.reset(seed=0)
     rng = np.random.default_rng(0)
-    pool = [{a: rng.uniform(low, 1, env.action_space(a).shape).astype(np.float32)
-             for a in env.possible_agents} for _ in range(64)]
+    pool = [
+        {
+            a: rng.uniform(low, 1, env.action_space(a).shape).astype(np.float32)
+            for a in env.possible_agents
+        }
+        for _ in range(64)
+    ]
     k = [0]
 
     def step():
@@ -182,8 +191,10 @@ def _engine(B: int, seconds: float) -> float:
     eng = FormationBatch(FormationManeuverConfig.from_kwargs(followers="agents"), B)
     eng.reset(None, list(range(B)))
     rng = np.random.default_rng(0)
-    pool = [{k: rng.uniform(-1, 1, (B, eng.counts[k], eng.action_sizes[k])) for k in eng.kinds}
-            for _ in range(8)]
+    pool = [
+        {k: rng.uniform(-1, 1, (B, eng.counts[k], eng.action_sizes[k])) for k in eng.kinds}
+        for _ in range(8)
+    ]
     k = [0]
 
     def step():
@@ -215,8 +226,14 @@ def _ours_vec_env(B: int, seconds: float, infos: str) -> float:
     from cplx_marl.envs.vector import make_sb3_vec_env
 
     pol = _RandomPolicy(2)
-    venv = make_sb3_vec_env("leader", B, seed=0, followers="agents", infos=infos,
-                            other_policies={f"follower_{g}": pol for g in range(3)})
+    venv = make_sb3_vec_env(
+        "leader",
+        B,
+        seed=0,
+        followers="agents",
+        infos=infos,
+        other_policies={f"follower_{g}": pol for g in range(3)},
+    )
     venv.reset()
     acts = np.random.default_rng(0).uniform(-1, 1, (venv.num_envs, 2))
     return _rate(lambda: venv.step(acts), seconds)
@@ -234,8 +251,9 @@ def _vmas(num_envs: int, seconds: float, scenario: str = "navigation") -> float:
 
     vmas = _import_anchor("vmas")
     torch.set_num_threads(1)
-    env = vmas.make_env(scenario, num_envs=num_envs, device="cpu", continuous_actions=True,
-                        n_agents=6, seed=0)
+    env = vmas.make_env(
+        scenario, num_envs=num_envs, device="cpu", continuous_actions=True, n_agents=6, seed=0
+    )
     env.reset()
     gen = torch.Generator().manual_seed(0)
     acts = [torch.rand((num_envs, 2), generator=gen) * 2 - 1 for _ in env.agents]
@@ -258,7 +276,7 @@ def _bare_numpy(B: int, seconds: float) -> float:
     inc, pi, pj = eng.proximity.incidence, eng.proximity.i, eng.proximity.j
     table_p, table_v = eng.reference._world[:, 0], eng.reference._world[:, 1]
     speed = np.array([eng.max_leader_speed] * m + [eng.max_follower_speed] * (n - m))[:, None]
-    r2 = eng.safety_radius ** 2
+    r2 = eng.safety_radius**2
     w = eng.config.reward_weights
     rng = np.random.default_rng(0)
     x = np.repeat(eng.x[:1], B, axis=0) + rng.normal(size=(B, n, d))
@@ -292,12 +310,12 @@ def _bare_numpy(B: int, seconds: float) -> float:
         -w.tracking * errL + np.where(collide[:, :m], -w.collision, 0.0) - w.effort * eff[:, :m]
         -w.tracking * eF + np.where(collide[:, m:], -w.collision, 0.0) - w.effort * eff[:, m:]
         obs_l[..., :d] = x[:, :m]
-        obs_l[..., d:2 * d] = nominal
+        obs_l[..., d : 2 * d] = nominal
         obs_l[..., 2 * d] = (steps * dt)[:, None]
-        obs_l[..., 2 * d + 1:3 * d + 1] = tgt - x[:, :m]
-        obs_l[..., 3 * d + 1:] = dtgt
-        xv[:, :n * d] = x.reshape(B, -1)
-        xv[:, n * d:] = v.reshape(B, -1)
+        obs_l[..., 2 * d + 1 : 3 * d + 1] = tgt - x[:, :m]
+        obs_l[..., 3 * d + 1 :] = dtgt
+        xv[:, : n * d] = x.reshape(B, -1)
+        xv[:, n * d :] = v.reshape(B, -1)
         (xv @ L + c).astype(np.float32)
         steps >= eng.max_cycles  # noqa: B015 - the truncation test of a real step
 
@@ -326,21 +344,29 @@ def _scaling(n: int, seconds: float) -> dict[str, float]:
 
         def step(ctrl=ctrl, state=state):
             q, k = state["p"], state["k"]
-            p_L = dyn.leader_exact_step(q[: F.m], tgt * (1 + 1e-3 * k),
-                                        tgt * (1 + 1e-3 * (k + 1)), 0.01)
+            p_L = dyn.leader_exact_step(
+                q[: F.m], tgt * (1 + 1e-3 * k), tgt * (1 + 1e-3 * (k + 1)), 0.01
+            )
             state["p"] = np.concatenate([p_L, ctrl.step(q, p_L, 0.01)])
             state["k"] = k + 1
 
-        out[f"core_{law}_ms"] = 1e3 / _rate(step, seconds if law == "ff1" else 0.2 * seconds,
-                                           min_calls=3 if law == "ff1" else 1,
-                                           windows=4 if law == "ff1" else 2)
+        out[f"core_{law}_ms"] = 1e3 / _rate(
+            step,
+            seconds if law == "ff1" else 0.2 * seconds,
+            min_calls=3 if law == "ff1" else 1,
+            windows=4 if law == "ff1" else 2,
+        )
         if law == "ff3":
             out["ff3_newton_iterations"] = dyn.last_prox_stats.newton_iterations
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"large_{n}.toml"
         path.write_text(large_scenario(F).to_toml())
-        eng = FormationBatch(FormationManeuverConfig.from_kwargs(
-            scenario=str(path), follower_law="ff1", safety_radius=0.05), 1)
+        eng = FormationBatch(
+            FormationManeuverConfig.from_kwargs(
+                scenario=str(path), follower_law="ff1", safety_radius=0.05
+            ),
+            1,
+        )
     eng.reset(None, [0])
     acts = {"leader": np.full((1, eng.m, 2), 0.1)}
 
@@ -379,8 +405,13 @@ print(json.dumps({"rss_delta_mb": rss() - before, "rss_mb": rss(), "tracemalloc_
 
 
 def _memory(B: int) -> dict[str, float]:
-    res = subprocess.run([sys.executable, "-c", MEMORY_PROBE, str(B)], capture_output=True,
-                         text=True, check=True, env=os.environ.copy())
+    res = subprocess.run(
+        [sys.executable, "-c", MEMORY_PROBE, str(B)],
+        capture_output=True,
+        text=True,
+        check=True,
+        env=os.environ.copy(),
+    )
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
@@ -395,13 +426,22 @@ def _ppo(formations: int, n_steps: int, iterations: int) -> dict[str, float | No
     kw = dict(follower_law="ff1")
     out: dict[str, float | None] = {}
     _import_anchor("supersuit")
-    venvs = {"ours": lambda: make_sb3_vec_env("leader", formations, infos="episode", **kw),
-             "supersuit": lambda: supersuit_vec_env(formations, **kw)}
+    venvs = {
+        "ours": lambda: make_sb3_vec_env("leader", formations, infos="episode", **kw),
+        "supersuit": lambda: supersuit_vec_env(formations, **kw),
+    }
 
     def learn(make) -> tuple[float, int]:
         venv = make()
-        model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=n_steps * venv.num_envs // 4,
-                    n_epochs=2, seed=0, verbose=0)
+        model = PPO(
+            "MlpPolicy",
+            venv,
+            n_steps=n_steps,
+            batch_size=n_steps * venv.num_envs // 4,
+            n_epochs=2,
+            seed=0,
+            verbose=0,
+        )
         total = iterations * n_steps * venv.num_envs
         t0 = time.process_time()
         model.learn(total)
@@ -409,7 +449,8 @@ def _ppo(formations: int, n_steps: int, iterations: int) -> dict[str, float | No
 
     out["ours"], out["ours_num_envs"] = learn(venvs["ours"])
     out["supersuit"], out["supersuit_num_envs"] = _measure(
-        "'supersuit' (PPO through supersuit_vec_env)", lambda: learn(venvs["supersuit"]))
+        "'supersuit' (PPO through supersuit_vec_env)", lambda: learn(venvs["supersuit"])
+    )
     return out
 
 
@@ -430,22 +471,37 @@ def run(quick: bool = False, seconds: float | None = None) -> dict:
     spread = mpe2_simple_spread()
     print("Anchors: " + "; ".join(f"{k} {v}" for k, v in anchors.items()))
     rows: list[tuple[str, int, int, float | None]] = []  # name, agents per env, envs, env-steps/s
-    rows.append(("ours PettingZoo parallel_env (3 leaders + 3 followers)", 6, 1,
-                 _ours_pettingzoo(sec, followers="agents")))
-    rows.append(("ours PettingZoo parallel_env (3 leaders, ff3 followers)", 3, 1,
-                 _ours_pettingzoo(sec)))
+    rows.append(
+        (
+            "ours PettingZoo parallel_env (3 leaders + 3 followers)",
+            6,
+            1,
+            _ours_pettingzoo(sec, followers="agents"),
+        )
+    )
+    rows.append(
+        ("ours PettingZoo parallel_env (3 leaders, ff3 followers)", 3, 1, _ours_pettingzoo(sec))
+    )
     for B in batches:
         rows.append((f"ours batched engine B={B} (6 agents)", 6, B, B * _engine(B, sec)))
     for infos in ("full", "episode"):
-        rows.append((f"ours SB3 VecEnv B=1024 leader group, infos={infos}", 6, 1024,
-                     1024 * _ours_vec_env(1024, sec, infos)))
+        rows.append(
+            (
+                f"ours SB3 VecEnv B=1024 leader group, infos={infos}",
+                6,
+                1024,
+                1024 * _ours_vec_env(1024, sec, infos),
+            )
+        )
     mpe = _measure(f"'mpe2' ({spread})", lambda: _mpe(sec, spread))
     rows.append((f"MPE2 {spread} (N=6)", 6, 1, mpe))
     vmas_rows = {}
     for scenario in VMAS_SCENARIOS:
         for ne in (1, 1024):
-            r = ne * _measure(f"'vmas' ({scenario}, num_envs={ne})",
-                              lambda ne=ne, scenario=scenario: _vmas(ne, sec, scenario))
+            r = ne * _measure(
+                f"'vmas' ({scenario}, num_envs={ne})",
+                lambda ne=ne, scenario=scenario: _vmas(ne, sec, scenario),
+            )
             vmas_rows[scenario, ne] = r
             rows.append((f"VMAS {scenario} CPU num_envs={ne} (6 agents)", 6, ne, r))
     bare = 1024 * _bare_numpy(1024, sec)
@@ -453,44 +509,62 @@ def run(quick: bool = False, seconds: float | None = None) -> dict:
 
     vmas_agent = 6 * vmas_rows["navigation", 1024]
     print("\n## Env throughput (random actions, one BLAS/torch thread)\n")
-    print("| env | agents | envs | env-steps/s | agent-steps/s | vs MPE2 (env-steps) | "
-          "vs VMAS 1024 (agent-steps) | vs bare numpy (agent-steps) |")
+    print(
+        "| env | agents | envs | env-steps/s | agent-steps/s | vs MPE2 (env-steps) | "
+        "vs VMAS 1024 (agent-steps) | vs bare numpy (agent-steps) |"
+    )
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
     table = []
     for name, agents, envs, eps in rows:
         aps = None if eps is None else eps * agents
-        table.append({"env": name, "agents": agents, "envs": envs, "env_steps_per_s": eps,
-                      "agent_steps_per_s": aps})
+        table.append(
+            {
+                "env": name,
+                "agents": agents,
+                "envs": envs,
+                "env_steps_per_s": eps,
+                "agent_steps_per_s": aps,
+            }
+        )
         batched = envs > 1 or name.startswith("VMAS")
-        print(f"| {name} | {agents} | {envs} | {_fmt(eps)} | {_fmt(aps)} | {_ratio(eps, mpe)} | "
-              f"{_ratio(aps, vmas_agent) if batched else '-'} | "
-              f"{_ratio(aps, 6 * bare) if envs == 1024 else '-'} |")
+        print(
+            f"| {name} | {agents} | {envs} | {_fmt(eps)} | {_fmt(aps)} | {_ratio(eps, mpe)} | "
+            f"{_ratio(aps, vmas_agent) if batched else '-'} | "
+            f"{_ratio(aps, 6 * bare) if envs == 1024 else '-'} |"
+        )
 
     print("\n## One step at n agents (random layered formations, m = sqrt(n) leaders)\n")
-    print("| n | sparse | core vi2 + ff1 (ms) | core vi2 + ff3 (ms) | ff3 Newton its | "
-          "env step, ff1 followers (ms) |")
+    print(
+        "| n | sparse | core vi2 + ff1 (ms) | core vi2 + ff3 (ms) | ff3 Newton its | "
+        "env step, ff1 followers (ms) |"
+    )
     print("|---:|---|---:|---:|---:|---:|")
     scaling = []
-    for n in ((100, 1000) if quick else (100, 1000, 10_000)):
+    for n in (100, 1000) if quick else (100, 1000, 10_000):
         s = _scaling(n, sec)
         scaling.append(s)
-        print(f"| {n:,} | {s['sparse']} | {s['core_ff1_ms']:.3f} | {s['core_ff3_ms']:.2f} | "
-              f"{s['ff3_newton_iterations']} | {s['env_ff1_ms']:.2f} |")
+        print(
+            f"| {n:,} | {s['sparse']} | {s['core_ff1_ms']:.3f} | {s['core_ff3_ms']:.2f} | "
+            f"{s['ff3_newton_iterations']} | {s['env_ff1_ms']:.2f} |"
+        )
 
     B_mem = 1024 if quick else 4096
     mem = _memory(B_mem)
     print(f"\n## Memory of the batched engine at B = {B_mem} (6 agents, subprocess)\n")
-    print(f"VmRSS increase {mem['rss_delta_mb']:.1f} MB (total {mem['rss_mb']:.0f} MB), "
-          f"tracemalloc peak {mem['tracemalloc_peak_mb']:.1f} MB")
+    print(
+        f"VmRSS increase {mem['rss_delta_mb']:.1f} MB (total {mem['rss_mb']:.0f} MB), "
+        f"tracemalloc peak {mem['tracemalloc_peak_mb']:.1f} MB"
+    )
 
     ppo = _ppo(4 if quick else 16, 32 if quick else 128, 1 if quick else 3)
     print("\n## PPO training throughput (MlpPolicy, one torch thread, track, 3 leader agents)\n")
-    print(f"ours VecEnv: {_fmt(ppo['ours'])} timesteps/s ({ppo['ours_num_envs']} sub-envs); "
-          f"SuperSuit path: {_fmt(ppo.get('supersuit'))} timesteps/s "
-          f"({ppo.get('supersuit_num_envs', 'n/a')} sub-envs); ratio "
-          f"{_ratio(ppo['ours'], ppo.get('supersuit'))}")
-    return {"anchors": anchors, "throughput": table, "scaling": scaling, "memory": mem,
-            "ppo": ppo}
+    print(
+        f"ours VecEnv: {_fmt(ppo['ours'])} timesteps/s ({ppo['ours_num_envs']} sub-envs); "
+        f"SuperSuit path: {_fmt(ppo.get('supersuit'))} timesteps/s "
+        f"({ppo.get('supersuit_num_envs', 'n/a')} sub-envs); ratio "
+        f"{_ratio(ppo['ours'], ppo.get('supersuit'))}"
+    )
+    return {"anchors": anchors, "throughput": table, "scaling": scaling, "memory": mem, "ppo": ppo}
 
 
 def run_benchmarl(quick: bool = False, num_envs: int | None = None) -> dict:
@@ -501,10 +575,12 @@ def run_benchmarl(quick: bool = False, num_envs: int | None = None) -> dict:
         try:
             importlib.import_module(name)
         except Exception as exc:  # ImportError, or a broken install failing at import
-            raise AnchorError(f"anchor {name!r} cannot be imported ({type(exc).__name__}: "
-                              f"{exc}); the --benchmarl section needs the [bench] and "
-                              "[benchmarl] extras: pip install -c constraints/torch-cpu.txt "
-                              "-e '.[bench,benchmarl]'") from exc
+            raise AnchorError(
+                f"anchor {name!r} cannot be imported ({type(exc).__name__}: "
+                f"{exc}); the --benchmarl section needs the [bench] and "
+                "[benchmarl] extras: pip install -c constraints/torch-cpu.txt "
+                "-e '.[bench,benchmarl]'"
+            ) from exc
     from . import bench_benchmarl
 
     for name in bench_benchmarl.PACKAGES:
@@ -514,25 +590,37 @@ def run_benchmarl(quick: bool = False, num_envs: int | None = None) -> dict:
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     """The ``cplx-marl bench`` arguments (on ``parser`` if given, for a sub-command)."""
-    ap = parser or argparse.ArgumentParser(prog="cplx-marl bench",
-                                           description=__doc__.splitlines()[0])
+    ap = parser or argparse.ArgumentParser(
+        prog="cplx-marl bench", description=__doc__.splitlines()[0]
+    )
     ap.add_argument("--quick", action="store_true", help="smoke run: short cells, small sizes")
-    ap.add_argument("--seconds", type=float, default=None,
-                    help="time budget per cell (default 2, --quick 0.3)")
+    ap.add_argument(
+        "--seconds", type=float, default=None, help="time budget per cell (default 2, --quick 0.3)"
+    )
     ap.add_argument("--json", type=Path, default=None, help="also write the results here")
-    ap.add_argument("--benchmarl", action="store_true",
-                    help="only the BenchMARL section: MAPPO collection frames/s of our batched "
-                    "env beside VMAS navigation / simple_spread and our serial wrapper "
-                    "(needs the [benchmarl] extra)")
-    ap.add_argument("--num-envs", type=int, default=None,
-                    help="--benchmarl: envs per collector (default 1024, --quick 64)")
+    ap.add_argument(
+        "--benchmarl",
+        action="store_true",
+        help="only the BenchMARL section: MAPPO collection frames/s of our batched "
+        "env beside VMAS navigation / simple_spread and our serial wrapper "
+        "(needs the [benchmarl] extra)",
+    )
+    ap.add_argument(
+        "--num-envs",
+        type=int,
+        default=None,
+        help="--benchmarl: envs per collector (default 1024, --quick 64)",
+    )
     return ap
 
 
 def register(sub) -> argparse.ArgumentParser:
     """Add the ``bench`` sub-command to ``sub`` (an argparse sub-parser action)."""
-    p = sub.add_parser("bench", help="env throughput beside MPE2 and VMAS, large formations, "
-                       "PPO throughput", description=__doc__.splitlines()[0])
+    p = sub.add_parser(
+        "bench",
+        help="env throughput beside MPE2 and VMAS, large formations, PPO throughput",
+        description=__doc__.splitlines()[0],
+    )
     build_parser(p)
     p.set_defaults(func=command)
     return p

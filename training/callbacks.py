@@ -21,8 +21,16 @@ from .evaluate import evaluate_source
 from .policies import LoadedRun, TrainedPolicy
 
 #: Columns of ``eval.csv`` (the learning curve on fixed seeds).
-EVAL_FIELDS = ("timesteps", "wall_time", "success_rate", "return_mean", "collisions",
-               "collision_episodes", "tracking_error_mean", "time_to_goal")
+EVAL_FIELDS = (
+    "timesteps",
+    "wall_time",
+    "success_rate",
+    "return_mean",
+    "collisions",
+    "collision_episodes",
+    "tracking_error_mean",
+    "time_to_goal",
+)
 
 
 class SeededEvalCallback(BaseCallback):
@@ -32,8 +40,9 @@ class SeededEvalCallback(BaseCallback):
     ``best_vecnormalize.pkl`` in ``run_dir``.
     """
 
-    def __init__(self, cfg: TrainConfig, run_dir: Path, start_time: float | None = None,
-                 verbose: int = 0) -> None:
+    def __init__(
+        self, cfg: TrainConfig, run_dir: Path, start_time: float | None = None, verbose: int = 0
+    ) -> None:
         super().__init__(verbose)
         self.cfg, self.run_dir = cfg, Path(run_dir)
         self.start = time.time() if start_time is None else start_time
@@ -54,11 +63,13 @@ class SeededEvalCallback(BaseCallback):
         venv = self.model.get_env()
         norm = venv if isinstance(venv, VecNormalize) else None
         rms = copy.deepcopy(norm.obs_rms) if norm is not None and norm.norm_obs else None
-        policy = TrainedPolicy(self.model, rms, norm.clip_obs if norm else 10.0,
-                               norm.epsilon if norm else 1e-8)
+        policy = TrainedPolicy(
+            self.model, rms, norm.clip_obs if norm else 10.0, norm.epsilon if norm else 1e-8
+        )
         run = LoadedRun(policy, self.cfg, self.run_dir)
-        row, _ = evaluate_source(run, self.cfg.env_kwargs(), self.cfg.eval_episodes,
-                                 self.cfg.eval_seed)
+        row, _ = evaluate_source(
+            run, self.cfg.env_kwargs(), self.cfg.eval_episodes, self.cfg.eval_seed
+        )
         row = {"timesteps": self.num_timesteps, "wall_time": time.time() - self.start, **row}
         self.history.append(row)
         path = self.run_dir / "eval.csv"
@@ -76,8 +87,10 @@ class SeededEvalCallback(BaseCallback):
             if norm is not None:
                 norm.save(str(self.run_dir / "best_vecnormalize.pkl"))
         if self.verbose:
-            print(f"eval @ {self.num_timesteps}: success {row['success_rate']:.2f}, return "
-                  f"{row['return_mean']:.2f}, collisions {row['collisions']:.2f}")
+            print(
+                f"eval @ {self.num_timesteps}: success {row['success_rate']:.2f}, return "
+                f"{row['return_mean']:.2f}, collisions {row['collisions']:.2f}"
+            )
         return row
 
     def _on_step(self) -> bool:

@@ -62,8 +62,11 @@ def _field_help(cls) -> dict[str, str]:
     body = tree.body[0].body
     out = {}
     for node, nxt in zip(body, body[1:], strict=False):
-        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) \
-                and isinstance(getattr(nxt, "value", None), ast.Constant):
+        if (
+            isinstance(node, ast.AnnAssign)
+            and isinstance(nxt, ast.Expr)
+            and isinstance(getattr(nxt, "value", None), ast.Constant)
+        ):
             out[node.target.id] = " ".join(str(nxt.value.value).split())
     return out
 
@@ -74,20 +77,34 @@ def add_train_parser(sub) -> argparse.ArgumentParser:
     from .config import TrainConfig
     from .rllib_config import RLlibConfig
 
-    p = sub.add_parser("train", help="train a leader, commander or follower policy (SB3 or "
-                       "RLlib)", description="Train with stable-baselines3 (default) or Ray "
-                       "RLlib (--backend rllib). Every TrainConfig field is an option; "
-                       "--config loads a TOML file first; options override it.")
-    p.add_argument("--backend", choices=("sb3", "rllib"), default="sb3",
-                   help="sb3 (default) or rllib: multi-agent PPO on Ray RLlib; the options "
-                   "marked [rllib] are its extra fields")
+    p = sub.add_parser(
+        "train",
+        help="train a leader, commander or follower policy (SB3 or RLlib)",
+        description="Train with stable-baselines3 (default) or Ray "
+        "RLlib (--backend rllib). Every TrainConfig field is an option; "
+        "--config loads a TOML file first; options override it.",
+    )
+    p.add_argument(
+        "--backend",
+        choices=("sb3", "rllib"),
+        default="sb3",
+        help="sb3 (default) or rllib: multi-agent PPO on Ray RLlib; the options "
+        "marked [rllib] are its extra fields",
+    )
     p.add_argument("--config", help="TOML file of TrainConfig fields ([env] table: env args)")
-    p.add_argument("--set", action="append", metavar="ENV_ARG=VALUE", dest="env_set",
-                   help="formation_maneuver_v0 argument, e.g. --set dt=0.1 --set "
-                   "reward_weights.collision=5 (repeatable)")
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="ENV_ARG=VALUE",
+        dest="env_set",
+        help="formation_maneuver_v0 argument, e.g. --set dt=0.1 --set "
+        "reward_weights.collision=5 (repeatable)",
+    )
     base = {f.name for f in dataclasses.fields(TrainConfig)}
-    helps = {**{k: f"[rllib] {v}" for k, v in _field_help(RLlibConfig).items()
-                if k not in base}, **_field_help(TrainConfig)}
+    helps = {
+        **{k: f"[rllib] {v}" for k, v in _field_help(RLlibConfig).items() if k not in base},
+        **_field_help(TrainConfig),
+    }
     hints = typing.get_type_hints(RLlibConfig)
     for f in dataclasses.fields(RLlibConfig):
         if f.name in _TRAIN_FIELDS_SKIPPED:
@@ -96,8 +113,9 @@ def add_train_parser(sub) -> argparse.ArgumentParser:
         kind = hints[f.name]
         h = helps.get(f.name, "")
         if kind is bool:
-            p.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction,
-                           default=None, help=h)
+            p.add_argument(
+                flag, dest=f.name, action=argparse.BooleanOptionalAction, default=None, help=h
+            )
         elif f.name == "net_arch":
             p.add_argument(flag, dest=f.name, type=int, nargs="+", default=None, help=h)
         else:
@@ -137,8 +155,10 @@ def _check_train_args(args: argparse.Namespace, cfg) -> None:
     import warnings
 
     if args.backend == "rllib" and importlib.util.find_spec("ray") is None:
-        raise ArgumentError("--backend rllib needs Ray RLlib, which is not installed here: "
-                            "pip install 'cplx-marl[rllib]' (in its own venv, see the README)")
+        raise ArgumentError(
+            "--backend rllib needs Ray RLlib, which is not installed here: "
+            "pip install 'cplx-marl[rllib]' (in its own venv, see the README)"
+        )
     if args.backend == "sb3" and cfg.resume is not None:
         model_zip(cfg.resume, "--resume")
     output_dir(cfg.output_dir, "--output-dir")
@@ -147,11 +167,16 @@ def _check_train_args(args: argparse.Namespace, cfg) -> None:
         import torch
 
         if not torch.cuda.is_available():
-            warnings.warn(f"--device {device}: no CUDA device on this machine; torch will "
-                          "fail or fall back: use --device cpu", UserWarning, stacklevel=2)
+            warnings.warn(
+                f"--device {device}: no CUDA device on this machine; torch will "
+                "fail or fall back: use --device cpu",
+                UserWarning,
+                stacklevel=2,
+            )
         elif ":" in device and int(device.split(":")[1]) >= torch.cuda.device_count():
-            raise ArgumentError(f"--device {device}: this machine has "
-                                f"{torch.cuda.device_count()} CUDA device(s)")
+            raise ArgumentError(
+                f"--device {device}: this machine has {torch.cuda.device_count()} CUDA device(s)"
+            )
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -170,22 +195,45 @@ def _train(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------------ evaluate
 def add_evaluate_parser(sub) -> argparse.ArgumentParser:
     """``cplx-marl evaluate RUN_OR_MODEL|BASELINE [...] --episodes 100 [--seed 0]``."""
-    p = sub.add_parser("evaluate", help="evaluate runs, models or baselines on fixed seeds",
-                       description="Evaluate trained runs (folders or .zip files) and "
-                       "baselines (scripted, ff1, ff3, ff3-bl) on the same env and seeds; "
-                       "prints a Markdown table and writes JSON with --json.")
-    p.add_argument("policies", nargs="+", metavar="RUN_OR_MODEL",
-                   help="run folder, model .zip, or baseline name")
+    p = sub.add_parser(
+        "evaluate",
+        help="evaluate runs, models or baselines on fixed seeds",
+        description="Evaluate trained runs (folders or .zip files) and "
+        "baselines (scripted, ff1, ff3, ff3-bl) on the same env and seeds; "
+        "prints a Markdown table and writes JSON with --json.",
+    )
+    p.add_argument(
+        "policies",
+        nargs="+",
+        metavar="RUN_OR_MODEL",
+        help="run folder, model .zip, or baseline name",
+    )
     p.add_argument("--episodes", type=int, default=100, help="episodes (default 100)")
     p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
-    p.add_argument("--task", choices=("passage", "track"), default=None,
-                   help="env task when only baselines are given")
-    p.add_argument("--group", choices=("leader", "commander", "follower"), default=None,
-                   help="learning group when only baselines are given")
-    p.add_argument("--set", action="append", metavar="ENV_ARG=VALUE", dest="env_set",
-                   help="env argument overriding the run's (e.g. --set observation_noise=0.05)")
-    p.add_argument("--final", action="store_true",
-                   help="use model.zip of a run folder instead of best_model.zip")
+    p.add_argument(
+        "--task",
+        choices=("passage", "track"),
+        default=None,
+        help="env task when only baselines are given",
+    )
+    p.add_argument(
+        "--group",
+        choices=("leader", "commander", "follower"),
+        default=None,
+        help="learning group when only baselines are given",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="ENV_ARG=VALUE",
+        dest="env_set",
+        help="env argument overriding the run's (e.g. --set observation_noise=0.05)",
+    )
+    p.add_argument(
+        "--final",
+        action="store_true",
+        help="use model.zip of a run folder instead of best_model.zip",
+    )
     p.add_argument("--json", metavar="FILE", help="also write the table as JSON to FILE")
     p.set_defaults(func=_evaluate)
     return p
@@ -206,12 +254,22 @@ def _evaluate(args: argparse.Namespace) -> int:
         output_file(args.json, "--json")  # before the evaluation, not after it
     for name in args.policies:
         _check_policy_argument(name, best=not args.final)
-    rows = evaluate_many(args.policies, env_kwargs, args.episodes, args.seed,
-                         _parse_sets(args.env_set), best=not args.final)
+    rows = evaluate_many(
+        args.policies,
+        env_kwargs,
+        args.episodes,
+        args.seed,
+        _parse_sets(args.env_set),
+        best=not args.final,
+    )
     print(to_markdown(rows))
     if args.json:
-        Path(args.json).write_text(to_json(rows, episodes=args.episodes, seed=args.seed,
-                                           overrides=_parse_sets(args.env_set)) + "\n")
+        Path(args.json).write_text(
+            to_json(
+                rows, episodes=args.episodes, seed=args.seed, overrides=_parse_sets(args.env_set)
+            )
+            + "\n"
+        )
     return 0
 
 
@@ -223,8 +281,10 @@ def _check_policy_argument(name: str, best: bool) -> None:
         return
     p = Path(name)
     if not p.exists() and not p.with_suffix(".zip").exists():
-        raise ArgumentError(f"policy {name!r}: no such run folder or model file, and not a "
-                            f"baseline name ({', '.join(BASELINES)})")
+        raise ArgumentError(
+            f"policy {name!r}: no such run folder or model file, and not a "
+            f"baseline name ({', '.join(BASELINES)})"
+        )
     if (p / "config.json").is_file() or (p / "rllib_checkpoint.json").is_file():
         from .rllib_runs import is_rllib_run
 
@@ -240,14 +300,21 @@ def _check_policy_argument(name: str, best: bool) -> None:
 # ------------------------------------------------------------------------ compare
 def add_compare_parser(sub) -> argparse.ArgumentParser:
     """``cplx-marl compare [--models models] [--out out/compare] [--episodes N]``."""
-    p = sub.add_parser("compare", help="run the two studies on trained models; write a report",
-                       description="Study 1 (learned vs scripted leaders on passage) and "
-                       "study 2 (learned vs ff1/ff3 followers on track): Markdown report "
-                       "with tables and PNG plots.")
+    p = sub.add_parser(
+        "compare",
+        help="run the two studies on trained models; write a report",
+        description="Study 1 (learned vs scripted leaders on passage) and "
+        "study 2 (learned vs ff1/ff3 followers on track): Markdown report "
+        "with tables and PNG plots.",
+    )
     p.add_argument("--models", default="models", help="folder of the shipped models")
     p.add_argument("--out", default="out/compare", help="report folder")
-    p.add_argument("--episodes", type=int, default=30,
-                   help="episodes per table row (default 30; the README tables use 100)")
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=30,
+        help="episodes per table row (default 30; the README tables use 100)",
+    )
     p.add_argument("--seed", type=int, default=0, help="first seed")
     p.set_defaults(func=_compare)
     return p

@@ -36,6 +36,7 @@ from cplx_marl.errors import FormationError
 ALGOS = ("ppo", "sac", "td3", "mappo")
 SHARINGS = ("shared", "joint")
 
+
 # TASKS, GROUPS and GROUP_ENV (the env arguments that ``group`` sets; giving them in ``env``
 # would contradict it) are the env's own lists (cplx_marl.envs.config), read when needed:
 # importing cplx_marl.envs loads PettingZoo, and this module must stay light for the command
@@ -148,50 +149,84 @@ class TrainConfig:
     def validate(self) -> None:
         """Check every field; raise :class:`TrainConfigError` naming the first bad one."""
         tasks, groups, _ = _env_lists()
-        for name, allowed in (("task", tasks), ("group", groups), ("algo", ALGOS),
-                              ("sharing", SHARINGS)):
+        for name, allowed in (
+            ("task", tasks),
+            ("group", groups),
+            ("algo", ALGOS),
+            ("sharing", SHARINGS),
+        ):
             value = getattr(self, name)
             if isinstance(value, str):
                 value = value.lower()
                 setattr(self, name, value)
             if value not in allowed:
-                raise _err(name, f"must be one of {', '.join(map(repr, allowed))}, "
-                           f"got {value!r}")
+                raise _err(name, f"must be one of {', '.join(map(repr, allowed))}, got {value!r}")
         if self.algo == "mappo" and self.sharing == "joint":
-            raise _err("algo", "'mappo' trains one actor shared by the group's agents with a "
-                       "centralised critic; it needs sharing='shared', got sharing='joint'")
+            raise _err(
+                "algo",
+                "'mappo' trains one actor shared by the group's agents with a "
+                "centralised critic; it needs sharing='shared', got sharing='joint'",
+            )
         if self.algo == "mappo" and self.group == "commander":
-            raise _err("algo", "'mappo' needs a group of several agents; group 'commander' is "
-                       "one agent per formation (use algo 'ppo')")
+            raise _err(
+                "algo",
+                "'mappo' needs a group of several agents; group 'commander' is "
+                "one agent per formation (use algo 'ppo')",
+            )
         if isinstance(self.env_version, bool) or self.env_version not in (0, 1):
             raise _err("env_version", f"must be 0 or 1, got {self.env_version!r}")
         if self.sharing == "joint" and self.group == "follower":
-            raise _err("sharing", "'joint' is the leader group's joint policy "
-                       "(LeaderGroupEnv); followers learn with sharing='shared'")
-        for name, low in (("total_timesteps", 1), ("num_envs", 1), ("n_steps", 2),
-                          ("batch_size", 2), ("n_epochs", 1), ("buffer_size", 1),
-                          ("learning_starts", 0), ("eval_freq", 0), ("eval_episodes", 1),
-                          ("checkpoint_freq", 0), ("torch_threads", 1), ("seed", 0),
-                          ("eval_seed", 0), ("verbose", 0)):
+            raise _err(
+                "sharing",
+                "'joint' is the leader group's joint policy "
+                "(LeaderGroupEnv); followers learn with sharing='shared'",
+            )
+        for name, low in (
+            ("total_timesteps", 1),
+            ("num_envs", 1),
+            ("n_steps", 2),
+            ("batch_size", 2),
+            ("n_epochs", 1),
+            ("buffer_size", 1),
+            ("learning_starts", 0),
+            ("eval_freq", 0),
+            ("eval_episodes", 1),
+            ("checkpoint_freq", 0),
+            ("torch_threads", 1),
+            ("seed", 0),
+            ("eval_seed", 0),
+            ("verbose", 0),
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
                 raise _err(name, f"must be an integer, got {value!r}")
             if value < low:
                 raise _err(name, f"must be >= {low}, got {value}")
-        for name, low, high in (("learning_rate", 0.0, math.inf), ("gamma", 0.0, 1.0),
-                                ("ent_coef", -math.inf, math.inf)):
+        for name, low, high in (
+            ("learning_rate", 0.0, math.inf),
+            ("gamma", 0.0, 1.0),
+            ("ent_coef", -math.inf, math.inf),
+        ):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float) \
-                    or not math.isfinite(value):
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int | float)
+                or not math.isfinite(value)
+            ):
                 raise _err(name, f"must be a finite number, got {value!r}")
             if name != "ent_coef" and not (low < value <= high):
                 raise _err(name, f"must be in ({low:g}, {high:g}], got {value!r}")
         if self.ent_coef < 0:
             raise _err("ent_coef", f"must be >= 0, got {self.ent_coef!r}")
-        if not isinstance(self.net_arch, list | tuple) or not self.net_arch or any(
-                isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.net_arch):
-            raise _err("net_arch", f"must be a non-empty list of positive layer sizes, got "
-                       f"{self.net_arch!r}")
+        if (
+            not isinstance(self.net_arch, list | tuple)
+            or not self.net_arch
+            or any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.net_arch)
+        ):
+            raise _err(
+                "net_arch",
+                f"must be a non-empty list of positive layer sizes, got {self.net_arch!r}",
+            )
         self.net_arch = list(self.net_arch)
         for name in ("normalize_obs", "normalize_reward", "progress_bar"):
             if not isinstance(getattr(self, name), bool):
@@ -199,8 +234,9 @@ class TrainConfig:
         for name in ("output_dir", "device"):
             if not isinstance(getattr(self, name), str) or not getattr(self, name):
                 raise _err(name, f"must be a non-empty string, got {getattr(self, name)!r}")
-        if self.run_name is not None and (not isinstance(self.run_name, str) or not
-                                          self.run_name or "/" in self.run_name):
+        if self.run_name is not None and (
+            not isinstance(self.run_name, str) or not self.run_name or "/" in self.run_name
+        ):
             raise _err("run_name", f"must be a folder name without '/', got {self.run_name!r}")
         if self.resume is not None and not Path(self.resume).is_file():
             raise _err("resume", f"checkpoint {self.resume!r} does not exist")
@@ -208,14 +244,20 @@ class TrainConfig:
 
     def _validate_env(self) -> None:
         if not isinstance(self.env, dict):
-            raise _err("env", f"must be a table of formation_maneuver_v0 arguments, got "
-                       f"{type(self.env).__name__}")
+            raise _err(
+                "env",
+                f"must be a table of formation_maneuver_v0 arguments, got "
+                f"{type(self.env).__name__}",
+            )
         group_env = _env_lists()[2][self.group]
         clash = sorted(k for k in group_env if k in self.env and self.env[k] != group_env[k])
         if clash or "task" in self.env:
             key = clash[0] if clash else "task"
-            raise _err("env", f"{key!r} is set by TrainConfig.{'group' if clash else 'task'}"
-                       f" (group={self.group!r}); remove it from env")
+            raise _err(
+                "env",
+                f"{key!r} is set by TrainConfig.{'group' if clash else 'task'}"
+                f" (group={self.group!r}); remove it from env",
+            )
         if "render_mode" in self.env:
             raise _err("env", "'render_mode' is not a training argument")
         from cplx_marl.envs.config import FormationManeuverConfig
@@ -223,8 +265,9 @@ class TrainConfig:
 
         v0, v1 = split_v1_kwargs(self.env_kwargs())
         if v1 and self.env_version != 1:
-            raise _err("env", f"{sorted(v1)[0]!r} is a formation_maneuver_v1 argument; set "
-                       f"env_version = 1")
+            raise _err(
+                "env", f"{sorted(v1)[0]!r} is a formation_maneuver_v1 argument; set env_version = 1"
+            )
         try:
             FormationManeuverConfig.from_kwargs(**v0)
             CooperationConfig.from_kwargs(**v1)
@@ -256,8 +299,9 @@ class TrainConfig:
         names = [f.name for f in dataclasses.fields(cls)]
         unknown = sorted(set(data) - set(names))
         if unknown:
-            raise TrainConfigError(f"TrainConfig: unknown key {unknown[0]!r}; keys are "
-                                   f"{', '.join(names)}")
+            raise TrainConfigError(
+                f"TrainConfig: unknown key {unknown[0]!r}; keys are {', '.join(names)}"
+            )
         return cls(**data)
 
     @classmethod

@@ -44,8 +44,9 @@ def uses_leader_group_env(cfg: TrainConfig) -> bool:
     return cfg.sharing == "joint" or (cfg.group == "commander" and not vector_env_available())
 
 
-def make_vec_env(cfg: TrainConfig, num_envs: int, seed: int,
-                 env_overrides: dict[str, Any] | None = None) -> VecEnv:
+def make_vec_env(
+    cfg: TrainConfig, num_envs: int, seed: int, env_overrides: dict[str, Any] | None = None
+) -> VecEnv:
     """The raw SB3 ``VecEnv`` of ``num_envs`` formations for ``cfg`` (no monitor/normalise)."""
     kw = {**cfg.env_kwargs(), **(env_overrides or {})}
     if uses_leader_group_env(cfg):
@@ -55,8 +56,9 @@ def make_vec_env(cfg: TrainConfig, num_envs: int, seed: int,
     if cfg.algo == "mappo":
         from .mappo import make_mappo_vec_env
 
-        return make_mappo_vec_env(cfg.group, num_envs, seed=seed, infos="episode",
-                                  env_version=cfg.env_version, **kw)
+        return make_mappo_vec_env(
+            cfg.group, num_envs, seed=seed, infos="episode", env_version=cfg.env_version, **kw
+        )
     if cfg.env_version == 1:
         from .mappo import make_v1_vec_env
 
@@ -68,18 +70,21 @@ def make_vec_env(cfg: TrainConfig, num_envs: int, seed: int,
     return make_sb3_vec_env(cfg.group, num_envs, seed=seed, infos="episode", **kw)
 
 
-def make_train_env(cfg: TrainConfig, run_dir: Path, vecnormalize: str | Path | None = None
-                   ) -> VecEnv:
+def make_train_env(
+    cfg: TrainConfig, run_dir: Path, vecnormalize: str | Path | None = None
+) -> VecEnv:
     """Training env: ``VecMonitor`` (writing ``run_dir/monitor.csv``) and ``VecNormalize``.
 
     ``vecnormalize`` loads saved normalisation statistics (``--resume``).
     """
-    venv = VecMonitor(make_vec_env(cfg, cfg.num_envs, cfg.seed),
-                      filename=str(run_dir / "monitor.csv"))
+    venv = VecMonitor(
+        make_vec_env(cfg, cfg.num_envs, cfg.seed), filename=str(run_dir / "monitor.csv")
+    )
     if vecnormalize is not None:
         venv = VecNormalize.load(str(vecnormalize), venv)
         venv.training = True
     elif cfg.normalize_obs or cfg.normalize_reward:
-        venv = VecNormalize(venv, norm_obs=cfg.normalize_obs, norm_reward=cfg.normalize_reward,
-                            gamma=cfg.gamma)
+        venv = VecNormalize(
+            venv, norm_obs=cfg.normalize_obs, norm_reward=cfg.normalize_reward, gamma=cfg.gamma
+        )
     return venv

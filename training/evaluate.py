@@ -97,8 +97,12 @@ def settle_tolerance(env) -> float:
     return 0.05 * float(pairwise_distances(env.unwrapped.resolved.nominal).min())
 
 
-def run_episodes(tap: ObservationTap, policies: dict[str, object], seeds: Sequence[int],
-                 settle_tol: float | None = None) -> list[EpisodeMetrics]:
+def run_episodes(
+    tap: ObservationTap,
+    policies: dict[str, object],
+    seeds: Sequence[int],
+    settle_tol: float | None = None,
+) -> list[EpisodeMetrics]:
     """Run one episode per seed with ``policies`` and measure it."""
     from cplx_marl.baselines import run_episode
 
@@ -121,11 +125,26 @@ def run_episodes(tap: ObservationTap, policies: dict[str, object], seeds: Sequen
         else:
             above = np.flatnonzero(err > tol)
             success = bool(err[-1] <= tol)
-            ttg = float(t[above[-1] + 1]) if len(above) and success else (
-                0.0 if success else math.nan)
+            ttg = (
+                float(t[above[-1] + 1])
+                if len(above) and success
+                else (0.0 if success else math.nan)
+            )
         ret = float(np.mean([res.returns[a] for a in learners]))
-        out.append(EpisodeMetrics(int(seed), ret, res.steps, success, collisions,
-                                  res.min_pairwise_distance, ttg, err, t, x))
+        out.append(
+            EpisodeMetrics(
+                int(seed),
+                ret,
+                res.steps,
+                success,
+                collisions,
+                res.min_pairwise_distance,
+                ttg,
+                err,
+                t,
+                x,
+            )
+        )
     return out
 
 
@@ -133,7 +152,7 @@ def summarize(episodes: Sequence[EpisodeMetrics]) -> dict[str, float]:
     """The table row of a list of episodes (keys of :data:`COLUMNS`, plus ``episodes``)."""
     rets = np.array([e.ret for e in episodes])
     ttg = np.array([e.time_to_goal for e in episodes])
-    tail = [e.error[int(0.7 * len(e.error)):] for e in episodes]
+    tail = [e.error[int(0.7 * len(e.error)) :] for e in episodes]
     return {
         "episodes": len(episodes),
         "success_rate": float(np.mean([e.success for e in episodes])),
@@ -149,9 +168,13 @@ def summarize(episodes: Sequence[EpisodeMetrics]) -> dict[str, float]:
     }
 
 
-def evaluate_source(source: str | LoadedRun, env_kwargs: dict[str, Any], episodes: int,
-                    seed: int = 0, settle_tol: float | None = None
-                    ) -> tuple[dict[str, float], list[EpisodeMetrics]]:
+def evaluate_source(
+    source: str | LoadedRun,
+    env_kwargs: dict[str, Any],
+    episodes: int,
+    seed: int = 0,
+    settle_tol: float | None = None,
+) -> tuple[dict[str, float], list[EpisodeMetrics]]:
     """Summary row and episodes of one policy source on seeds ``seed .. seed + episodes - 1``."""
     tap = make_env(env_kwargs)
     eps = run_episodes(tap, policies_for(source, tap), range(seed, seed + episodes), settle_tol)
@@ -172,9 +195,14 @@ def resolve_sources(names: Sequence[str], best: bool = True) -> dict[str, str | 
     return {n: load(n) for n in names}
 
 
-def evaluate_many(names: Sequence[str], env_kwargs: dict[str, Any] | None = None,
-                  episodes: int = 100, seed: int = 0, env_overrides: dict[str, Any] | None = None,
-                  best: bool = True) -> dict[str, dict[str, float]]:
+def evaluate_many(
+    names: Sequence[str],
+    env_kwargs: dict[str, Any] | None = None,
+    episodes: int = 100,
+    seed: int = 0,
+    env_overrides: dict[str, Any] | None = None,
+    best: bool = True,
+) -> dict[str, dict[str, float]]:
     """Evaluate several runs / baselines on the same env and seeds; ``{label: row}``.
 
     The env comes from ``env_kwargs``, else from the first trained run's config; then
@@ -184,8 +212,9 @@ def evaluate_many(names: Sequence[str], env_kwargs: dict[str, Any] | None = None
     if env_kwargs is None:
         run = next((s for s in sources.values() if isinstance(s, LoadedRun)), None)
         if run is None:
-            raise ValueError("evaluating only baselines: give the env (task, group, env "
-                             "arguments) as well")
+            raise ValueError(
+                "evaluating only baselines: give the env (task, group, env arguments) as well"
+            )
         env_kwargs = run.config.env_kwargs()
     kw = {**env_kwargs, **(env_overrides or {})}
     return {label: evaluate_source(src, kw, episodes, seed)[0] for label, src in sources.items()}
@@ -204,21 +233,27 @@ def to_markdown(rows: dict[str, dict[str, float]], columns: Sequence[str] | None
     cols = list(columns or COLUMNS)
     head = "| policy | " + " | ".join(COLUMNS[c] for c in cols) + " |"
     sep = "|---|" + "---:|" * len(cols)
-    body = [f"| {name} | " + " | ".join(_fmt(c, r[c]) for c in cols) + " |"
-            for name, r in rows.items()]
+    body = [
+        f"| {name} | " + " | ".join(_fmt(c, r[c]) for c in cols) + " |" for name, r in rows.items()
+    ]
     return "\n".join([head, sep, *body])
 
 
 def to_json(rows: dict[str, dict[str, float]], **meta: Any) -> str:
     """JSON text of the rows (NaN written as null) with optional metadata."""
+
     def clean(v):
         return None if isinstance(v, float) and math.isnan(v) else v
 
-    return json.dumps({**meta, "rows": {k: {kk: clean(vv) for kk, vv in r.items()}
-                                        for k, r in rows.items()}}, indent=2)
+    return json.dumps(
+        {**meta, "rows": {k: {kk: clean(vv) for kk, vv in r.items()} for k, r in rows.items()}},
+        indent=2,
+    )
 
 
 def episode_table(episodes: Sequence[EpisodeMetrics]) -> list[dict[str, Any]]:
     """Per-episode records (JSON-friendly), for reports."""
-    return [{k: v for k, v in asdict(e).items() if k not in ("error", "t", "positions")}
-            for e in episodes]
+    return [
+        {k: v for k, v in asdict(e).items() if k not in ("error", "t", "positions")}
+        for e in episodes
+    ]

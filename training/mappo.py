@@ -64,13 +64,11 @@ class CriticStateVecEnv(VecEnvWrapper):
         self.state_dim = eng.critic_size()
         size = self.local_dim + self.k + self.state_dim
         eng.record_terminal_states = True
-        super().__init__(venv, observation_space=spaces.Box(-np.inf, np.inf, (size,),
-                                                            np.float32))
+        super().__init__(venv, observation_space=spaces.Box(-np.inf, np.inf, (size,), np.float32))
         self._onehot = np.tile(np.eye(self.k, dtype=np.float32), (eng.B, 1))
 
     def _full(self, local: np.ndarray, states: np.ndarray) -> np.ndarray:
-        return np.concatenate([local, self._onehot, np.repeat(states, self.k, axis=0)],
-                              axis=1)
+        return np.concatenate([local, self._onehot, np.repeat(states, self.k, axis=0)], axis=1)
 
     def reset(self) -> np.ndarray:
         local = self.venv.reset()
@@ -86,20 +84,28 @@ class CriticStateVecEnv(VecEnvWrapper):
             if "terminal_observation" in info:
                 b, i = divmod(int(e), self.k)
                 info["terminal_observation"] = np.concatenate(
-                    [info["terminal_observation"], self._onehot[i], eng.terminal_states[b]])
+                    [info["terminal_observation"], self._onehot[i], eng.terminal_states[b]]
+                )
         return obs, rewards, dones, infos
 
 
-def _cooperative_vec_env(group: str, num_formations: int, seed: int | None,
-                         other_policies: dict | None, infos: str, env_version: int,
-                         env_kwargs: dict[str, Any]):
+def _cooperative_vec_env(
+    group: str,
+    num_formations: int,
+    seed: int | None,
+    other_policies: dict | None,
+    infos: str,
+    env_version: int,
+    env_kwargs: dict[str, Any],
+):
     from cplx_marl.envs.cooperation import CooperationConfig, CooperativeBatch, split_v1_kwargs
     from cplx_marl.envs.vector import FormationVecEnv, group_config
 
     v0, v1 = split_v1_kwargs(env_kwargs)
     if env_version == 0 and v1:
-        raise ValueError(f"{sorted(v1)[0]!r} is a formation_maneuver_v1 argument; use "
-                         "env_version=1")
+        raise ValueError(
+            f"{sorted(v1)[0]!r} is a formation_maneuver_v1 argument; use env_version=1"
+        )
     coop = CooperationConfig.from_kwargs(**v1) if env_version == 1 else None
     config = group_config(group, **v0)
     venv = FormationVecEnv(config, num_formations, group, other_policies, infos)
@@ -111,28 +117,43 @@ def _cooperative_vec_env(group: str, num_formations: int, seed: int | None,
     return venv
 
 
-def make_v1_vec_env(group: str, num_formations: int, seed: int | None = None,
-                    other_policies: dict | None = None, *, infos: str = "episode",
-                    **env_kwargs: Any):
+def make_v1_vec_env(
+    group: str,
+    num_formations: int,
+    seed: int | None = None,
+    other_policies: dict | None = None,
+    *,
+    infos: str = "episode",
+    **env_kwargs: Any,
+):
     """:func:`~cplx_marl.envs.vector.make_sb3_vec_env` on ``formation_maneuver_v1`` (v1
     arguments in ``env_kwargs``): the IPPO / shared-PPO path with the v1 observations."""
-    return _cooperative_vec_env(group, num_formations, seed, other_policies, infos, 1,
-                                env_kwargs)
+    return _cooperative_vec_env(group, num_formations, seed, other_policies, infos, 1, env_kwargs)
 
 
-def make_mappo_vec_env(group: str, num_formations: int, seed: int | None = None,
-                       other_policies: dict | None = None, *, infos: str = "episode",
-                       env_version: int = 1, **env_kwargs: Any) -> CriticStateVecEnv:
+def make_mappo_vec_env(
+    group: str,
+    num_formations: int,
+    seed: int | None = None,
+    other_policies: dict | None = None,
+    *,
+    infos: str = "episode",
+    env_version: int = 1,
+    **env_kwargs: Any,
+) -> CriticStateVecEnv:
     """The MAPPO training VecEnv: ``group``'s (formation, agent) sub-envs over a
     :class:`~cplx_marl.envs.cooperation.CooperativeBatch` (``env_version=1``: the v1
     observations and rewards of ``env_kwargs``' v1 arguments; 0: v0's), wrapped in
     :class:`CriticStateVecEnv`. A group of one agent per formation is an error naming
     ``algo``."""
-    venv = _cooperative_vec_env(group, num_formations, seed, other_policies, infos,
-                                env_version, env_kwargs)
+    venv = _cooperative_vec_env(
+        group, num_formations, seed, other_policies, infos, env_version, env_kwargs
+    )
     if venv.k < 2:
-        raise ValueError(f"algo 'mappo' needs a group of several agents; group {group!r} has "
-                         f"{venv.k} agent per formation (use algo 'ppo')")
+        raise ValueError(
+            f"algo 'mappo' needs a group of several agents; group {group!r} has "
+            f"{venv.k} agent per formation (use algo 'ppo')"
+        )
     return CriticStateVecEnv(venv)
 
 
@@ -149,8 +170,14 @@ class SplitExtractor(nn.Module):
     """``mlp_extractor`` of :class:`MAPPOPolicy`: actor on ``[local | one-hot]``, critic on
     ``[one-hot | state]`` (the columns of :class:`CriticStateVecEnv`)."""
 
-    def __init__(self, feature_dim: int, net_arch, activation_fn: type[nn.Module],
-                 local_dim: int, n_agents: int) -> None:
+    def __init__(
+        self,
+        feature_dim: int,
+        net_arch,
+        activation_fn: type[nn.Module],
+        local_dim: int,
+        n_agents: int,
+    ) -> None:
         super().__init__()
         if isinstance(net_arch, dict):
             pi_sizes, vf_sizes = list(net_arch.get("pi", [])), list(net_arch.get("vf", []))
@@ -159,20 +186,21 @@ class SplitExtractor(nn.Module):
         self.actor_end = local_dim + n_agents
         self.critic_start = local_dim
         if not 0 < self.actor_end <= feature_dim:
-            raise ValueError(f"SplitExtractor: local_dim + n_agents = {self.actor_end} does not "
-                             f"fit the {feature_dim} observation columns")
+            raise ValueError(
+                f"SplitExtractor: local_dim + n_agents = {self.actor_end} does not "
+                f"fit the {feature_dim} observation columns"
+            )
         self.policy_net, self.latent_dim_pi = _mlp(self.actor_end, pi_sizes, activation_fn)
-        self.value_net, self.latent_dim_vf = _mlp(feature_dim - local_dim, vf_sizes,
-                                                  activation_fn)
+        self.value_net, self.latent_dim_vf = _mlp(feature_dim - local_dim, vf_sizes, activation_fn)
 
     def forward(self, features: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         return self.forward_actor(features), self.forward_critic(features)
 
     def forward_actor(self, features: th.Tensor) -> th.Tensor:
-        return self.policy_net(features[:, :self.actor_end])
+        return self.policy_net(features[:, : self.actor_end])
 
     def forward_critic(self, features: th.Tensor) -> th.Tensor:
-        return self.value_net(features[:, self.critic_start:])
+        return self.value_net(features[:, self.critic_start :])
 
 
 class MAPPOPolicy(ActorCriticPolicy):
@@ -187,8 +215,9 @@ class MAPPOPolicy(ActorCriticPolicy):
         super().__init__(*args, **kwargs)
 
     def _build_mlp_extractor(self) -> None:
-        self.mlp_extractor = SplitExtractor(self.features_dim, self.net_arch, self.activation_fn,
-                                            self.local_dim, self.n_agents)
+        self.mlp_extractor = SplitExtractor(
+            self.features_dim, self.net_arch, self.activation_fn, self.local_dim, self.n_agents
+        )
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -215,8 +244,7 @@ class MAPPOActor:
     def __init__(self, model, normalize=None) -> None:
         pol = model.policy
         if not isinstance(pol, MAPPOPolicy):
-            raise TypeError(f"MAPPOActor needs a model with MAPPOPolicy, got "
-                            f"{type(pol).__name__}")
+            raise TypeError(f"MAPPOActor needs a model with MAPPOPolicy, got {type(pol).__name__}")
         self.model, self.normalize = model, normalize
         self.local_dim, self.n_agents = pol.local_dim, pol.n_agents
         self.size = int(model.observation_space.shape[0])
@@ -225,19 +253,23 @@ class MAPPOActor:
         """``[local | one-hot | 0]`` rows ``(N, size)`` for local observations ``(N, L)``."""
         local = np.atleast_2d(np.asarray(local_obs, dtype=np.float32))
         if local.shape[1] != self.local_dim:
-            raise ValueError(f"MAPPOActor: local observation has {local.shape[1]} entries, the "
-                             f"model was trained on {self.local_dim}")
+            raise ValueError(
+                f"MAPPOActor: local observation has {local.shape[1]} entries, the "
+                f"model was trained on {self.local_dim}"
+            )
         idx = np.broadcast_to(np.asarray(agent_index, dtype=np.intp), (local.shape[0],))
         if (idx < 0).any() or (idx >= self.n_agents).any():
-            raise ValueError(f"MAPPOActor: agent_index must be in 0..{self.n_agents - 1}, got "
-                             f"{agent_index!r}")
+            raise ValueError(
+                f"MAPPOActor: agent_index must be in 0..{self.n_agents - 1}, got {agent_index!r}"
+            )
         out = np.zeros((local.shape[0], self.size), dtype=np.float32)
-        out[:, :self.local_dim] = local
+        out[:, : self.local_dim] = local
         out[np.arange(local.shape[0]), self.local_dim + idx] = 1.0
         return out
 
-    def predict(self, local_obs, agent_index, state=None, episode_start=None,
-                deterministic: bool = True):
+    def predict(
+        self, local_obs, agent_index, state=None, episode_start=None, deterministic: bool = True
+    ):
         single = np.ndim(local_obs) == 1
         full = self.full(local_obs, agent_index)
         if self.normalize is not None:

@@ -20,8 +20,9 @@ def _plt():
     return plt
 
 
-def tracking_error_over_time(runs: Mapping[str, Sequence[EpisodeMetrics]], path: Path,
-                             title: str) -> Path:
+def tracking_error_over_time(
+    runs: Mapping[str, Sequence[EpisodeMetrics]], path: Path, title: str
+) -> Path:
     """Mean follower error |e_F| (eq. eff1) over the same episodes, one line per policy,
     with the 10-90 % band across episodes; log scale."""
     plt = _plt()
@@ -30,10 +31,11 @@ def tracking_error_over_time(runs: Mapping[str, Sequence[EpisodeMetrics]], path:
         n = min(len(e.error) for e in eps)
         err = np.stack([e.error[:n] for e in eps])
         t = eps[0].t[:n]
-        line, = ax.plot(t, np.maximum(err.mean(axis=0), 1e-9), label=name)
+        (line,) = ax.plot(t, np.maximum(err.mean(axis=0), 1e-9), label=name)
         lo, hi = np.percentile(err, [10, 90], axis=0)
-        ax.fill_between(t, np.maximum(lo, 1e-9), np.maximum(hi, 1e-9), alpha=0.15,
-                        color=line.get_color())
+        ax.fill_between(
+            t, np.maximum(lo, 1e-9), np.maximum(hi, 1e-9), alpha=0.15, color=line.get_color()
+        )
     ax.set_yscale("log")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("mean follower error |e_F|")
@@ -46,8 +48,9 @@ def tracking_error_over_time(runs: Mapping[str, Sequence[EpisodeMetrics]], path:
     return path
 
 
-def passage_trajectories(runs: Mapping[str, EpisodeMetrics], geometry, m: int, path: Path,
-                         title: str) -> Path:
+def passage_trajectories(
+    runs: Mapping[str, EpisodeMetrics], geometry, m: int, path: Path, title: str
+) -> Path:
     """Leader (solid) and follower (dotted) paths of one episode per policy, walls and goal."""
     plt = _plt()
     k = len(runs)
@@ -59,8 +62,9 @@ def passage_trajectories(runs: Mapping[str, EpisodeMetrics], geometry, m: int, p
         ax.add_patch(goal)
         xs = ep.positions
         for i in range(xs.shape[1]):
-            style = dict(color="tab:blue", lw=1.2) if i < m else dict(color="tab:red", lw=0.8,
-                                                                        ls=":")
+            style = (
+                dict(color="tab:blue", lw=1.2) if i < m else dict(color="tab:red", lw=0.8, ls=":")
+            )
             ax.plot(xs[:, i, 0], xs[:, i, 1], **style)
         ax.plot(xs[0, :, 0], xs[0, :, 1], "o", color="grey", ms=3)
         ax.plot(xs[-1, :, 0], xs[-1, :, 1], "s", color="k", ms=3)
@@ -85,18 +89,23 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
     rows = list(csv.DictReader(lines))
     if not rows:
         return {}
-    return {k: np.array([float(r[k]) if r[k] not in ("", "nan") else np.nan for r in rows])
-            for k in rows[0]}
+    return {
+        k: np.array([float(r[k]) if r[k] not in ("", "nan") else np.nan for r in rows])
+        for k in rows[0]
+    }
 
 
-def learning_curves(runs: Mapping[str, Path], path: Path, title: str,
-                    metric: str = "success_rate") -> Path:
+def learning_curves(
+    runs: Mapping[str, Path], path: Path, title: str, metric: str = "success_rate"
+) -> Path:
     """Per run folder: an evaluation metric on fixed seeds (``eval.csv``: ``success_rate`` or
     ``tracking_error_mean``) and SB3's mean training episode return (``progress.csv``)."""
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
-    ylabel = {"success_rate": "success rate (eval seeds)",
-              "tracking_error_mean": "mean follower error e_F (eval seeds)"}[metric]
+    ylabel = {
+        "success_rate": "success rate (eval seeds)",
+        "tracking_error_mean": "mean follower error e_F (eval seeds)",
+    }[metric]
     if metric == "tracking_error_mean":
         axes[0].set_yscale("log")
     for name, folder in runs.items():
@@ -120,8 +129,14 @@ def learning_curves(runs: Mapping[str, Path], path: Path, title: str,
     return path
 
 
-def sensitivity(xs: Sequence[float], series: Mapping[str, Sequence[float]], path: Path,
-                xlabel: str, ylabel: str, title: str) -> Path:
+def sensitivity(
+    xs: Sequence[float],
+    series: Mapping[str, Sequence[float]],
+    path: Path,
+    xlabel: str,
+    ylabel: str,
+    title: str,
+) -> Path:
     """One line per policy of a metric against a swept parameter (log y)."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6, 3.8))

@@ -97,8 +97,14 @@ class TrainedPolicy:
 class JointMember:
     """Leader ``index``'s part of a joint policy over the group (``LeaderGroupEnv`` layout)."""
 
-    def __init__(self, policy: TrainedPolicy, tap: ObservationTap, group: list[str],
-                 action_sizes: list[int], index: int) -> None:
+    def __init__(
+        self,
+        policy: TrainedPolicy,
+        tap: ObservationTap,
+        group: list[str],
+        action_sizes: list[int],
+        index: int,
+    ) -> None:
         self.policy, self.tap, self.group = policy, tap, group
         self.bounds = np.concatenate([[0], np.cumsum(action_sizes)])
         self.index = index
@@ -138,8 +144,7 @@ class LoadedRun:
         check_model_env(self, env)
         if self.config.sharing == "joint" and len(group) > 1:
             sizes = [env.action_space(a).shape[0] for a in group]
-            return {a: JointMember(self.policy, tap, group, sizes, i)
-                    for i, a in enumerate(group)}
+            return {a: JointMember(self.policy, tap, group, sizes, i) for i, a in enumerate(group)}
         return dict.fromkeys(group, self.policy)
 
 
@@ -151,7 +156,8 @@ def check_mappo_env(run, env, group: list[str]) -> None:
     if len(group) != pol.n_agents:
         raise ModelEnvMismatchError(
             f"{run.path}: the MAPPO model was trained on {pol.n_agents} {run.config.group} "
-            f"agents, this env has {len(group)}")
+            f"agents, this env has {len(group)}"
+        )
     want_act = tuple(run.policy.model.action_space.shape)
     for a in group:
         obs, act = env.observation_space(a).shape, env.action_space(a).shape
@@ -161,7 +167,8 @@ def check_mappo_env(run, env, group: list[str]) -> None:
                 f"({pol.local_dim},) and gives actions of shape {want_act}, but this env's "
                 f"{a} has observations of shape {obs} and actions of shape {act}; likely "
                 "cause: formation_maneuver_v0 instead of v1 (or other v1 arguments), or "
-                "another formation")
+                "another formation"
+            )
 
 
 def _space_shape(space) -> tuple[int, ...] | None:
@@ -188,14 +195,16 @@ def check_model_env(run: LoadedRun, env) -> None:
         raise ModelEnvMismatchError(
             f"{run.path}: the model drives the {group!r} group, but this env has no {group} "
             f"agents (its agents: {', '.join(env.possible_agents) or 'none'}); likely cause: "
-            f"another group (the env arguments leaders / leader_action / followers)")
+            f"another group (the env arguments leaders / leader_action / followers)"
+        )
     obs = [_space_shape(env.observation_space(a)) for a in agents]
     act = [_space_shape(env.action_space(a)) for a in agents]
     if run.config.sharing == "joint" and len(agents) > 1:
         obs = [(sum(o[0] for o in obs),)]
         act = [(sum(a[0] for a in act),)]
-    bad = [i for i, (o, a) in enumerate(zip(obs, act, strict=True))
-           if o != want_obs or a != want_act]
+    bad = [
+        i for i, (o, a) in enumerate(zip(obs, act, strict=True)) if o != want_obs or a != want_act
+    ]
     if not bad:
         return
     i = bad[0]
@@ -203,13 +212,16 @@ def check_model_env(run: LoadedRun, env) -> None:
     raise ModelEnvMismatchError(
         f"{run.path}: the model takes observations of shape {want_obs} and gives actions of "
         f"shape {want_act}, but this env's {who} has observations of shape {obs[i]} and "
-        f"actions of shape {act[i]}; likely cause: {_likely_cause(run, env)}")
+        f"actions of shape {act[i]}; likely cause: {_likely_cause(run, env)}"
+    )
 
 
 def _likely_cause(run: LoadedRun, env) -> str:
     """What differs between the env the model was trained on and ``env`` (one phrase)."""
-    generic = ("another formation graph or number of agents, another task, another "
-               "dimension or another group than the model was trained on")
+    generic = (
+        "another formation graph or number of agents, another task, another "
+        "dimension or another group than the model was trained on"
+    )
     try:
         from cplx_marl.envs.config import FormationManeuverConfig
         from cplx_marl.envs.spec import resolve
@@ -222,19 +234,26 @@ def _likely_cause(run: LoadedRun, env) -> str:
     if old.dim != new.dim:
         causes.append(f"another dimension ({old.dim}-D model, {new.dim}-D env)")
     if (old.n, old.m) != (new.n, new.m):
-        causes.append(f"another number of agents ({old.n} agents with {old.m} leaders in "
-                      f"training, {new.n} with {new.m} here)")
+        causes.append(
+            f"another number of agents ({old.n} agents with {old.m} leaders in "
+            f"training, {new.n} with {new.m} here)"
+        )
     elif old.dim == new.dim and not _same_graph(old, new):
         causes.append("another formation graph (the followers' neighbours differ)")
     if old.task_name != new.task_name:
         causes.append(f"another task ({old.task_name!r} in training, {new.task_name!r} here)")
     if old.kinds != new.kinds or (old.dim == new.dim and old.action_sizes != new.action_sizes):
-        causes.append(f"another group or action mode (agent kinds {list(old.kinds)} in "
-                      f"training, {list(new.kinds)} here)")
-    if old.follower_law != new.follower_law and (old.real_law is not None
-                                                 or new.real_law is not None):
-        causes.append(f"another follower law ({old.follower_law!r} in training, "
-                      f"{new.follower_law!r} here: its followers observe other neighbours)")
+        causes.append(
+            f"another group or action mode (agent kinds {list(old.kinds)} in "
+            f"training, {list(new.kinds)} here)"
+        )
+    if old.follower_law != new.follower_law and (
+        old.real_law is not None or new.real_law is not None
+    ):
+        causes.append(
+            f"another follower law ({old.follower_law!r} in training, "
+            f"{new.follower_law!r} here: its followers observe other neighbours)"
+        )
     if old.commander and new.commander and old.shape_actions != new.shape_actions:
         causes.append("max_shape_rate differs (shape actions on or off)")
     return "; ".join(causes) if causes else generic
@@ -242,8 +261,9 @@ def _likely_cause(run: LoadedRun, env) -> str:
 
 def _same_graph(a, b) -> bool:
     """The scenarios' complex-Laplacian graphs (follower -> its two neighbours) are equal."""
-    return np.array_equal(np.asarray(a.ch.formations[0].neighbors),
-                          np.asarray(b.ch.formations[0].neighbors))
+    return np.array_equal(
+        np.asarray(a.ch.formations[0].neighbors), np.asarray(b.ch.formations[0].neighbors)
+    )
 
 
 def _group_agents(env, group: str) -> list[str]:
@@ -263,8 +283,10 @@ def baseline_policies(name: str, tap: ObservationTap) -> dict[str, object]:
     rc = tap.unwrapped.resolved  # every setting of the env, resolved once
     if name == "scripted":
         if rc.follower_agents:
-            raise ValueError("baseline 'scripted' drives leaders; this env's agents are "
-                             "followers: use 'ff1', 'ff3' or 'ff3-bl'")
+            raise ValueError(
+                "baseline 'scripted' drives leaders; this env's agents are "
+                "followers: use 'ff1', 'ff3' or 'ff3-bl'"
+            )
         return make_baseline_policies(rc)
     if name not in BASELINES:
         raise ValueError(f"unknown baseline {name!r}; baselines are {', '.join(BASELINES)}")
@@ -300,8 +322,10 @@ def find_model(path: str | Path, best: bool = True) -> tuple[Path, Path | None, 
     elif p.with_suffix(".zip").is_file():
         model, run = p.with_suffix(".zip"), p.parent
     else:
-        raise FileNotFoundError(f"{path}: no such run folder or model file, and not a "
-                                f"baseline name ({', '.join(BASELINES)})")
+        raise FileNotFoundError(
+            f"{path}: no such run folder or model file, and not a "
+            f"baseline name ({', '.join(BASELINES)})"
+        )
     stem = model.name.removesuffix(".zip").removesuffix("_model")
     candidates = [run / f"{stem}_vecnormalize.pkl", run / "vecnormalize.pkl"]
     norm = next((c for c in candidates if c.is_file()), None)
@@ -337,7 +361,8 @@ def load_run(path: str | Path, best: bool = True, env=None) -> LoadedRun:
         raise ModelEnvMismatchError(
             f"{model_path}: the observation statistics {norm_path} have shape "
             f"{tuple(np.shape(obs_rms.mean))} but the model takes observations of shape "
-            f"{want}; likely cause: files of two different runs in one folder")
+            f"{want}; likely cause: files of two different runs in one folder"
+        )
     run_ = LoadedRun(TrainedPolicy(model, obs_rms, clip, eps), cfg, model_path)
     if env is not None:
         check_model_env(run_, env)

@@ -45,8 +45,16 @@ import numpy as np
 from .rllib_config import MAPPINGS, RLlibConfig
 from .rllib_runs import RLlibPolicy, _rllib_run_class, is_rllib_run, load_rllib_run
 
-__all__ = ["MAPPINGS", "RLlibConfig", "RLlibPolicy", "RLlibResult", "is_rllib_run",
-           "load_rllib_run", "train_rllib"]
+__all__ = [
+    "MAPPINGS",
+    "RLlibConfig",
+    "RLlibPolicy",
+    "RLlibResult",
+    "is_rllib_run",
+    "load_rllib_run",
+    "train_rllib",
+]
+
 
 @dataclass
 class RLlibResult:
@@ -65,8 +73,9 @@ class RLlibResult:
 
 
 # ---------------------------------------------------------------------------- Ray
-def project_runtime_env(cfg: RLlibConfig, build_dir: str | Path, ship: bool | None = None
-                        ) -> dict[str, Any]:
+def project_runtime_env(
+    cfg: RLlibConfig, build_dir: str | Path, ship: bool | None = None
+) -> dict[str, Any]:
     """The job's ``runtime_env``: thread limits, the project (``ship``, default
     ``cfg.ship_project``), and ``cfg.runtime_env``.
 
@@ -85,13 +94,31 @@ def project_runtime_env(cfg: RLlibConfig, build_dir: str | Path, ship: bool | No
     import cplx_marl
 
     threads = str(cfg.torch_threads)
-    env: dict[str, Any] = {"env_vars": {"OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads,
-                                        "OPENBLAS_NUM_THREADS": "1"}}
+    env: dict[str, Any] = {
+        "env_vars": {
+            "OMP_NUM_THREADS": threads,
+            "MKL_NUM_THREADS": threads,
+            "OPENBLAS_NUM_THREADS": "1",
+        }
+    }
     root = Path(cplx_marl.__file__).resolve().parent.parent
     if (cfg.ship_project if ship is None else ship) and (root / "pyproject.toml").is_file():
         wheels = Path(build_dir) / "wheel"
-        subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps",
-                        "--no-build-isolation", "-w", str(wheels), str(root)], check=True)
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "pip",
+                "wheel",
+                "--quiet",
+                "--no-deps",
+                "--no-build-isolation",
+                "-w",
+                str(wheels),
+                str(root),
+            ],
+            check=True,
+        )
         with zipfile.ZipFile(next(wheels.glob("cplx_marl-*.whl"))) as whl:
             whl.extractall(Path(build_dir) / "site")
         env["py_modules"] = [str(Path(build_dir) / "site" / "cplx_marl")]
@@ -108,12 +135,19 @@ def connect(cfg: RLlibConfig, build_dir: str | Path) -> tuple[bool, str]:
         return False, ray.get_runtime_context().gcs_address
     address = cfg.address or os.environ.get("RAY_ADDRESS") or "local"
     if address == "local":
-        ray.init(address="local", num_cpus=cfg.num_cpus, include_dashboard=False,
-                 runtime_env=project_runtime_env(cfg, build_dir, ship=False),
-                 log_to_driver=bool(cfg.verbose))
+        ray.init(
+            address="local",
+            num_cpus=cfg.num_cpus,
+            include_dashboard=False,
+            runtime_env=project_runtime_env(cfg, build_dir, ship=False),
+            log_to_driver=bool(cfg.verbose),
+        )
     else:
-        ray.init(address=address, runtime_env=project_runtime_env(cfg, build_dir),
-                 log_to_driver=bool(cfg.verbose))
+        ray.init(
+            address=address,
+            runtime_env=project_runtime_env(cfg, build_dir),
+            log_to_driver=bool(cfg.verbose),
+        )
     return True, ray.get_runtime_context().gcs_address
 
 
@@ -129,18 +163,30 @@ def build_algorithm_config(cfg: RLlibConfig):
     return (
         PPOConfig()
         .environment(FormationManeuverRLlibEnv, env_config=env_config)
-        .env_runners(num_env_runners=cfg.num_env_runners,
-                     num_envs_per_env_runner=cfg.envs_per_runner,
-                     rollout_fragment_length=cfg.n_steps, num_cpus_per_env_runner=1)
+        .env_runners(
+            num_env_runners=cfg.num_env_runners,
+            num_envs_per_env_runner=cfg.envs_per_runner,
+            rollout_fragment_length=cfg.n_steps,
+            num_cpus_per_env_runner=1,
+        )
         .learners(num_learners=cfg.num_learners)
-        .multi_agent(policies=set(policy_ids(env_config, cfg.policy_mapping)),
-                     policy_mapping_fn=mapping_fn(cfg.policy_mapping))
-        .training(lr=cfg.learning_rate, gamma=cfg.gamma, num_epochs=cfg.n_epochs,
-                  train_batch_size_per_learner=cfg.train_batch_size,
-                  minibatch_size=min(cfg.batch_size, cfg.train_batch_size),
-                  entropy_coeff=cfg.ent_coef)
-        .rl_module(model_config=DefaultModelConfig(fcnet_hiddens=list(cfg.net_arch),
-                                                   fcnet_activation="tanh"))
+        .multi_agent(
+            policies=set(policy_ids(env_config, cfg.policy_mapping)),
+            policy_mapping_fn=mapping_fn(cfg.policy_mapping),
+        )
+        .training(
+            lr=cfg.learning_rate,
+            gamma=cfg.gamma,
+            num_epochs=cfg.n_epochs,
+            train_batch_size_per_learner=cfg.train_batch_size,
+            minibatch_size=min(cfg.batch_size, cfg.train_batch_size),
+            entropy_coeff=cfg.ent_coef,
+        )
+        .rl_module(
+            model_config=DefaultModelConfig(
+                fcnet_hiddens=list(cfg.net_arch), fcnet_activation="tanh"
+            )
+        )
         .debugging(seed=cfg.seed, log_level="ERROR" if not cfg.verbose else "INFO")
         .reporting(metrics_num_episodes_for_smoothing=10)
     )
@@ -157,8 +203,12 @@ def _progress_row(it: int, result: dict[str, Any], wall: float) -> dict[str, Any
 
     runners = result.get(ENV_RUNNER_RESULTS, {})
     ret = runners.get(EPISODE_RETURN_MEAN, float("nan"))
-    return {"iteration": it, "timesteps": _steps(result), "episode_return_mean": ret,
-            "wall_time": round(wall, 3)}
+    return {
+        "iteration": it,
+        "timesteps": _steps(result),
+        "episode_return_mean": ret,
+        "wall_time": round(wall, 3),
+    }
 
 
 def _append_csv(path: Path, row: dict[str, Any]) -> None:
@@ -187,8 +237,7 @@ def _make_run_dir(cfg: RLlibConfig) -> Path:
 def _save_config(cfg: RLlibConfig, run_dir: Path) -> None:
     cfg.save(run_dir)
     data = json.loads((run_dir / "config.json").read_text())
-    (run_dir / "config.json").write_text(json.dumps({"backend": "rllib", **data}, indent=2)
-                                         + "\n")
+    (run_dir / "config.json").write_text(json.dumps({"backend": "rllib", **data}, indent=2) + "\n")
 
 
 def train_rllib(cfg: RLlibConfig) -> RLlibResult:
@@ -236,10 +285,18 @@ def _train(cfg: RLlibConfig, run_dir: Path, address: str) -> RLlibResult:
         algo.stop()
     best_dir = run_dir / "best_checkpoint"
     trained = steps - start
-    result = RLlibResult(str(run_dir), str(run_dir / "checkpoint"),
-                         str(best_dir) if best_dir.is_dir() else None, steps, trained, it,
-                         wall, trained / wall if wall > 0 else float("nan"), cfg.resume,
-                         address)
+    result = RLlibResult(
+        str(run_dir),
+        str(run_dir / "checkpoint"),
+        str(best_dir) if best_dir.is_dir() else None,
+        steps,
+        trained,
+        it,
+        wall,
+        trained / wall if wall > 0 else float("nan"),
+        cfg.resume,
+        address,
+    )
     (run_dir / "result.json").write_text(json.dumps(asdict(result), indent=2) + "\n")
     return result
 
@@ -247,24 +304,29 @@ def _train(cfg: RLlibConfig, run_dir: Path, address: str) -> RLlibResult:
 def _lifetime_steps(algo) -> int:
     from ray.rllib.utils.metrics import ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED_LIFETIME
 
-    return int(algo.metrics.peek((ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED_LIFETIME),
-                                 default=0))
+    return int(algo.metrics.peek((ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED_LIFETIME), default=0))
 
 
 def _next_multiple(steps: int, every: int) -> int:
     return (steps // every + 1) * every if every else 0
 
 
-def _evaluate_now(cfg: RLlibConfig, algo, run_dir: Path, steps: int, wall: float,
-                  best: float) -> float:
+def _evaluate_now(
+    cfg: RLlibConfig, algo, run_dir: Path, steps: int, wall: float, best: float
+) -> float:
     """Evaluate the current modules on the fixed seeds (same code as ``cplx-marl evaluate``)."""
     from .evaluate import evaluate_source
 
     run = _rllib_run_class()(policy=_policies_of(algo, cfg), config=cfg, path=run_dir)
     row, _ = evaluate_source(run, cfg.env_kwargs(), cfg.eval_episodes, cfg.eval_seed)
-    _append_csv(run_dir / "eval.csv", {"timesteps": steps, "wall_time": round(wall, 3),
-                                       **{k: row[k] for k in ("success_rate", "return_mean",
-                                                              "tracking_error_mean")}})
+    _append_csv(
+        run_dir / "eval.csv",
+        {
+            "timesteps": steps,
+            "wall_time": round(wall, 3),
+            **{k: row[k] for k in ("success_rate", "return_mean", "tracking_error_mean")},
+        },
+    )
     if row["return_mean"] > best:
         algo.save_to_path(str((run_dir / "best_checkpoint").resolve()))
         return row["return_mean"]
@@ -275,8 +337,10 @@ def _evaluate_now(cfg: RLlibConfig, algo, run_dir: Path, steps: int, wall: float
 def _policies_of(algo, cfg: RLlibConfig) -> dict[str, RLlibPolicy]:
     from cplx_marl.envs.rllib import policy_ids
 
-    return {pid: RLlibPolicy(algo.get_module(pid))
-            for pid in policy_ids(cfg.env_kwargs(), cfg.policy_mapping)}
+    return {
+        pid: RLlibPolicy(algo.get_module(pid))
+        for pid in policy_ids(cfg.env_kwargs(), cfg.policy_mapping)
+    }
 
 
 def __getattr__(name: str):

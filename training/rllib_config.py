@@ -68,16 +68,24 @@ class RLlibConfig(TrainConfig):
         if self.algo != "ppo":
             raise _err("algo", f"the rllib backend trains 'ppo' only, got {self.algo!r}")
         if self.sharing != "shared":
-            raise _err("sharing", "the rllib backend has no 'joint' leader policy; use "
-                       "policy_mapping 'shared' or 'group'")
+            raise _err(
+                "sharing",
+                "the rllib backend has no 'joint' leader policy; use "
+                "policy_mapping 'shared' or 'group'",
+            )
         if self.policy_mapping not in MAPPINGS:
-            raise _err("policy_mapping", f"must be one of {', '.join(map(repr, MAPPINGS))}, "
-                       f"got {self.policy_mapping!r}")
+            raise _err(
+                "policy_mapping",
+                f"must be one of {', '.join(map(repr, MAPPINGS))}, got {self.policy_mapping!r}",
+            )
         if self.with_followers and self.group == "follower":
             raise _err("with_followers", "group 'follower' already trains the followers")
         if self.policy_mapping == "shared" and self.with_followers:
-            raise _err("policy_mapping", "'shared' needs equal spaces, but leaders and "
-                       "followers differ (with_followers=True): use 'group'")
+            raise _err(
+                "policy_mapping",
+                "'shared' needs equal spaces, but leaders and "
+                "followers differ (with_followers=True): use 'group'",
+            )
         for name in ("normalize_obs", "normalize_reward"):
             if getattr(self, name):
                 raise _err(name, "not supported by the rllib backend; set it to false")
@@ -87,14 +95,17 @@ class RLlibConfig(TrainConfig):
                 raise _err(name, f"must be an integer >= {low}, got {value!r}")
         for name in ("num_envs_per_env_runner", "num_cpus"):
             value = getattr(self, name)
-            if value is not None and (isinstance(value, bool) or not isinstance(value, int)
-                                      or value < 1):
+            if value is not None and (
+                isinstance(value, bool) or not isinstance(value, int) or value < 1
+            ):
                 raise _err(name, f"must be an integer >= 1, got {value!r}")
         if not isinstance(self.runtime_env, dict):
             raise _err("runtime_env", f"must be a table, got {type(self.runtime_env).__name__}")
         if self.resume is not None and not Path(self.resume, "rllib_checkpoint.json").is_file():
-            raise _err("resume", f"{self.resume!r} is not an RLlib checkpoint folder "
-                       "(no rllib_checkpoint.json)")
+            raise _err(
+                "resume",
+                f"{self.resume!r} is not an RLlib checkpoint folder (no rllib_checkpoint.json)",
+            )
 
     def env_kwargs(self) -> dict[str, Any]:
         """:meth:`TrainConfig.env_kwargs`, with ``followers="agents"`` if ``with_followers``."""

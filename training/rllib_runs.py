@@ -57,8 +57,9 @@ def _rllib_run_class() -> type:
             from cplx_marl.envs.rllib import mapping_fn
 
             fn = mapping_fn(self.config.policy_mapping)
-            return {a: self.policy[fn(a)] for a in tap.unwrapped.possible_agents
-                    if fn(a) in self.policy}
+            return {
+                a: self.policy[fn(a)] for a in tap.unwrapped.possible_agents if fn(a) in self.policy
+            }
 
     RLlibRun.__module__, RLlibRun.__qualname__ = __name__, "RLlibRun"
     return RLlibRun
@@ -99,13 +100,17 @@ def load_rllib_run(path: str | Path, best: bool = True):
         names = (["best_checkpoint"] if best else []) + ["checkpoint"]
         ckpt = next((p / n for n in names if (p / n / "rllib_checkpoint.json").is_file()), None)
         if ckpt is None:
-            raise FileNotFoundError(f"{p}: no RLlib checkpoint/ or best_checkpoint/ in this "
-                                    "run folder")
+            raise FileNotFoundError(
+                f"{p}: no RLlib checkpoint/ or best_checkpoint/ in this run folder"
+            )
     data = json.loads((run / "config.json").read_text())
     data.pop("backend", None)
     data["resume"] = None
     cfg = RLlibConfig.from_dict(data)
     modules = ckpt / COMPONENT_LEARNER_GROUP / COMPONENT_LEARNER / COMPONENT_RL_MODULE
-    policy = {m.name: RLlibPolicy(RLModule.from_checkpoint(m))
-              for m in sorted(modules.iterdir()) if m.is_dir()}
+    policy = {
+        m.name: RLlibPolicy(RLModule.from_checkpoint(m))
+        for m in sorted(modules.iterdir())
+        if m.is_dir()
+    }
     return _rllib_run_class()(policy=policy, config=cfg, path=ckpt)

@@ -91,20 +91,43 @@ def checkpoint_vecnormalize(checkpoint: str | Path) -> Path | None:
 
 def build_model(cfg: TrainConfig, venv, run_dir: Path):
     """A new SB3 model for ``cfg`` on ``venv``."""
-    common = dict(learning_rate=cfg.learning_rate, gamma=cfg.gamma, seed=cfg.seed,
-                  device=cfg.device, verbose=cfg.verbose,
-                  policy_kwargs={"net_arch": list(cfg.net_arch)})
+    common = dict(
+        learning_rate=cfg.learning_rate,
+        gamma=cfg.gamma,
+        seed=cfg.seed,
+        device=cfg.device,
+        verbose=cfg.verbose,
+        policy_kwargs={"net_arch": list(cfg.net_arch)},
+    )
     if cfg.algo == "mappo":
         from .mappo import MAPPOPolicy, mappo_policy_kwargs
 
         common["policy_kwargs"] = mappo_policy_kwargs(venv, cfg.net_arch)
-        return PPO(MAPPOPolicy, venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size,
-                   n_epochs=cfg.n_epochs, ent_coef=cfg.ent_coef, **common)
+        return PPO(
+            MAPPOPolicy,
+            venv,
+            n_steps=cfg.n_steps,
+            batch_size=cfg.batch_size,
+            n_epochs=cfg.n_epochs,
+            ent_coef=cfg.ent_coef,
+            **common,
+        )
     if cfg.algo == "ppo":
-        return PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size,
-                   n_epochs=cfg.n_epochs, ent_coef=cfg.ent_coef, **common)
-    off = dict(buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,
-               batch_size=cfg.batch_size, **common)
+        return PPO(
+            "MlpPolicy",
+            venv,
+            n_steps=cfg.n_steps,
+            batch_size=cfg.batch_size,
+            n_epochs=cfg.n_epochs,
+            ent_coef=cfg.ent_coef,
+            **common,
+        )
+    off = dict(
+        buffer_size=cfg.buffer_size,
+        learning_starts=cfg.learning_starts,
+        batch_size=cfg.batch_size,
+        **common,
+    )
     if cfg.algo == "sac":
         return SAC("MlpPolicy", venv, **off)
     n_act = venv.action_space.shape[0]
@@ -116,9 +139,12 @@ def _check_rollout(cfg: TrainConfig, venv) -> None:
     if cfg.algo in ("ppo", "mappo") and (cfg.n_steps * venv.num_envs) % cfg.batch_size:
         from .config import _err
 
-        raise _err("batch_size", f"must divide the PPO rollout n_steps * sub-envs = "
-                   f"{cfg.n_steps} * {venv.num_envs} = {cfg.n_steps * venv.num_envs}, got "
-                   f"{cfg.batch_size}")
+        raise _err(
+            "batch_size",
+            f"must divide the PPO rollout n_steps * sub-envs = "
+            f"{cfg.n_steps} * {venv.num_envs} = {cfg.n_steps * venv.num_envs}, got "
+            f"{cfg.batch_size}",
+        )
 
 
 def main(cfg: TrainConfig) -> RunResult:
@@ -137,37 +163,55 @@ def main(cfg: TrainConfig) -> RunResult:
         model = ALGORITHMS[cfg.algo].load(cfg.resume, env=venv, device=cfg.device)
     else:
         model = build_model(cfg, venv, run_dir)
-    model.set_logger(configure(str(run_dir), ["csv", "tensorboard"]
-                               + (["stdout"] if cfg.verbose else [])))
+    model.set_logger(
+        configure(str(run_dir), ["csv", "tensorboard"] + (["stdout"] if cfg.verbose else []))
+    )
     start_steps = model.num_timesteps
     remaining = max(cfg.total_timesteps - start_steps, 0)
 
     t0 = time.time()
     callbacks = []
     if cfg.checkpoint_freq:
-        callbacks.append(CheckpointCallback(max(cfg.checkpoint_freq // venv.num_envs, 1),
-                                            str(run_dir / "checkpoints"), name_prefix="model",
-                                            save_vecnormalize=True))
+        callbacks.append(
+            CheckpointCallback(
+                max(cfg.checkpoint_freq // venv.num_envs, 1),
+                str(run_dir / "checkpoints"),
+                name_prefix="model",
+                save_vecnormalize=True,
+            )
+        )
     evaluator = SeededEvalCallback(cfg, run_dir, t0, verbose=cfg.verbose)
     if cfg.eval_freq:
         callbacks.append(evaluator)
     if remaining:
-        model.learn(remaining, callback=CallbackList(callbacks), progress_bar=cfg.progress_bar,
-                    reset_num_timesteps=False, tb_log_name="tb")
+        model.learn(
+            remaining,
+            callback=CallbackList(callbacks),
+            progress_bar=cfg.progress_bar,
+            reset_num_timesteps=False,
+            tb_log_name="tb",
+        )
     wall = time.time() - t0
     model.save(run_dir / "model.zip")
     if hasattr(venv, "obs_rms"):
         venv.save(str(run_dir / "vecnormalize.pkl"))
-    if cfg.eval_freq and (not evaluator.history
-                          or evaluator.history[-1]["timesteps"] != model.num_timesteps):
+    if cfg.eval_freq and (
+        not evaluator.history or evaluator.history[-1]["timesteps"] != model.num_timesteps
+    ):
         evaluator.init_callback(model)
         evaluator.evaluate_now()  # the final model competes for best too
     venv.close()
     trained = model.num_timesteps - start_steps
     best = run_dir / "best_model.zip"
-    result = RunResult(str(run_dir), str(run_dir / "model.zip"),
-                       str(best) if best.is_file() else None, model.num_timesteps, trained,
-                       wall, trained / wall if wall > 0 else float("nan"), cfg.resume)
+    result = RunResult(
+        str(run_dir),
+        str(run_dir / "model.zip"),
+        str(best) if best.is_file() else None,
+        model.num_timesteps,
+        trained,
+        wall,
+        trained / wall if wall > 0 else float("nan"),
+        cfg.resume,
+    )
     (run_dir / "result.json").write_text(json.dumps(asdict(result), indent=2) + "\n")
     return result
-

@@ -72,21 +72,25 @@ def barycentric_weights(r_i: np.ndarray, r_nb: np.ndarray) -> np.ndarray:
     return out
 
 
-def parse_neighbor_sets(neighbors: Mapping[int, Sequence[int]], n: int, n_leaders: int,
-                        size: int, what: str) -> np.ndarray:
+def parse_neighbor_sets(
+    neighbors: Mapping[int, Sequence[int]], n: int, n_leaders: int, size: int, what: str
+) -> np.ndarray:
     """Check a follower -> neighbours mapping (``size`` distinct agents each); ``(n_f, size)``."""
     try:
         items = {int(k): tuple(int(x) for x in v) for k, v in dict(neighbors).items()}
     except (TypeError, ValueError) as exc:
         raise FormationError(
-            f"{what}: neighbors must map follower -> agent indices: {exc}") from None
+            f"{what}: neighbors must map follower -> agent indices: {exc}"
+        ) from None
     followers = set(range(n_leaders, n))
     extra = sorted(set(items) - followers)
     if extra:
         bad = extra[0]
         kind = "a leader" if 0 <= bad < n_leaders else "not an agent"
-        raise FormationError(f"{what}: neighbors has an entry for agent {bad}, which is {kind}; "
-                             f"only followers {n_leaders}..{n - 1} read neighbours")
+        raise FormationError(
+            f"{what}: neighbors has an entry for agent {bad}, which is {kind}; "
+            f"only followers {n_leaders}..{n - 1} read neighbours"
+        )
     missing = sorted(followers - set(items))
     if missing:
         raise FormationError(f"{what}: follower {missing[0]} has no neighbours in `neighbors`")
@@ -96,11 +100,13 @@ def parse_neighbor_sets(neighbors: Mapping[int, Sequence[int]], n: int, n_leader
         if len(nb) != size:
             raise FormationError(
                 f"{what}: follower {i} lists {len(nb)} neighbours {list(nb)}; barycentric "
-                f"coordinates in R^{size - 1} need exactly {size} (d + 1)")
+                f"coordinates in R^{size - 1} need exactly {size} (d + 1)"
+            )
         for x in nb:
             if not 0 <= x < n:
-                raise FormationError(f"{what}: follower {i}: neighbour {x} is not an agent "
-                                     f"(0..{n - 1})")
+                raise FormationError(
+                    f"{what}: follower {i}: neighbour {x} is not an agent (0..{n - 1})"
+                )
             if x == i:
                 raise FormationError(f"{what}: follower {i} lists itself as a neighbour")
         if len(set(nb)) != size:
@@ -151,9 +157,15 @@ class BarycentricFormation(LinearConstraintFormation):
     _what = "barycentric formation"
     _matrix_name = "I - A_ff"
 
-    def __init__(self, nominal: np.ndarray, neighbors: Mapping[int, Sequence[int]],
-                 n_leaders: int, *, max_condition: float = MAX_CONDITION,
-                 label: str = "") -> None:
+    def __init__(
+        self,
+        nominal: np.ndarray,
+        neighbors: Mapping[int, Sequence[int]],
+        n_leaders: int,
+        *,
+        max_condition: float = MAX_CONDITION,
+        label: str = "",
+    ) -> None:
         self.label = label
         what = label or "barycentric formation"
         r, n, d, m = check_sizes(nominal, n_leaders, what)
@@ -175,10 +187,9 @@ class BarycentricFormation(LinearConstraintFormation):
     def _build_weights(self, what: str) -> np.ndarray:
         r, d = self.r, self.d
         nb = r[self.neighbors]  # (n_f, d + 1, d)
-        fol = r[self.m:]
+        fol = r[self.m :]
         vol = signed_volume(nb)
-        edge = np.max(np.linalg.norm(nb[:, :, None, :] - nb[:, None, :, :], axis=-1),
-                      axis=(1, 2))
+        edge = np.max(np.linalg.norm(nb[:, :, None, :] - nb[:, None, :, :], axis=-1), axis=(1, 2))
         ref = np.maximum(edge, 1e-300) ** d / math.factorial(d)
         bad = np.flatnonzero(np.abs(vol) <= MIN_VOLUME_RATIO * ref)
         if bad.size:
@@ -192,5 +203,6 @@ class BarycentricFormation(LinearConstraintFormation):
                 f"{shape} in the nominal configuration (signed {area} {vol[g]:.3g}), so its "
                 f"barycentric coordinates are undefined: it needs {d + 1} affinely "
                 f"independent neighbours (non-generic configuration for this graph). "
-                f"All such followers: {all_bad}")
+                f"All such followers: {all_bad}"
+            )
         return barycentric_weights(fol, nb)

@@ -69,8 +69,9 @@ def _nearest(r: np.ndarray, i: int, placed: list[int], count: int) -> list[int]:
     return [int(c) for c in cand[np.argsort(dist, kind="stable")[:count]]]
 
 
-def complex_graph(nominal: np.ndarray, n_leaders: int, *, candidates: int = 8
-                  ) -> dict[int, tuple[int, int]]:
+def complex_graph(
+    nominal: np.ndarray, n_leaders: int, *, candidates: int = 8
+) -> dict[int, tuple[int, int]]:
     r"""Two neighbours per follower for the complex Laplacian (2-D or 3-D nominal).
 
     ``nominal`` is complex ``(n,)`` or real ``(n, 2)`` / ``(n, 3)``. In 3-D both channels of
@@ -115,7 +116,8 @@ def complex_graph(nominal: np.ndarray, n_leaders: int, *, candidates: int = 8
             raise FormationError(
                 f"complex graph: follower {i} has no pair of placed agents (leaders and "
                 f"followers placed before it) that are pairwise distinct from it and from each "
-                f"other in every channel")
+                f"other in every channel"
+            )
         out[i] = best
         placed.append(i)
     return dict(sorted(out.items()))
@@ -130,8 +132,9 @@ def complex_formation(nominal: np.ndarray, n_leaders: int, **kwargs) -> Formatio
     return Formation3D(q, nb, n_leaders)
 
 
-def barycentric_graph(nominal: np.ndarray, n_leaders: int, *, candidates: int = 8
-                      ) -> dict[int, tuple[int, ...]]:
+def barycentric_graph(
+    nominal: np.ndarray, n_leaders: int, *, candidates: int = 8
+) -> dict[int, tuple[int, ...]]:
     r"""``d + 1`` affinely independent neighbours per follower (Han et al. barycentric law).
 
     Cost of a neighbour set: ``max_j |a_ij|`` (the signed barycentric coordinates; 1 or less
@@ -163,8 +166,10 @@ def barycentric_graph(nominal: np.ndarray, n_leaders: int, *, candidates: int = 
                 if abs(vol) <= 1e3 * MIN_VOLUME_RATIO * edge**d / math.factorial(d):
                     continue
                 a = barycentric_weights(q[i], pts)
-                cost = float(np.max(np.abs(a))) + 0.5 * float(
-                    np.mean(np.linalg.norm(pts - q[i], axis=1))) / d0
+                cost = (
+                    float(np.max(np.abs(a)))
+                    + 0.5 * float(np.mean(np.linalg.norm(pts - q[i], axis=1))) / d0
+                )
                 if cost < best_cost:
                     best, best_cost = combo, cost
             if best is not None:
@@ -173,7 +178,8 @@ def barycentric_graph(nominal: np.ndarray, n_leaders: int, *, candidates: int = 
             shape = "collinear" if d == 2 else "coplanar"
             raise FormationError(
                 f"barycentric graph: follower {i}: every set of {d + 1} agents placed before it "
-                f"is {shape}, so it has no barycentric coordinates (non-generic configuration)")
+                f"is {shape}, so it has no barycentric coordinates (non-generic configuration)"
+            )
         out[i] = tuple(int(x) for x in best)
         placed.append(i)
     return dict(sorted(out.items()))
@@ -185,8 +191,9 @@ def barycentric_formation(nominal: np.ndarray, n_leaders: int, **kwargs) -> Bary
     return BarycentricFormation(q, barycentric_graph(q, n_leaders, **kwargs), n_leaders)
 
 
-def _valid(q: np.ndarray, edges: list[tuple[int, int]], m: int,
-           restarts: int = 1) -> StressFormation | None:
+def _valid(
+    q: np.ndarray, edges: list[tuple[int, int]], m: int, restarts: int = 1
+) -> StressFormation | None:
     try:
         return StressFormation(q, edges, m, design_restarts=restarts)
     except FormationError:
@@ -198,8 +205,9 @@ def _valid(q: np.ndarray, edges: list[tuple[int, int]], m: int,
 PRUNE_FLOOR = 0.25
 
 
-def stress_graph(nominal: np.ndarray, n_leaders: int, *, prune_budget: int = 200,
-                 knn_rounds: int = 6) -> list[tuple[int, int]]:
+def stress_graph(
+    nominal: np.ndarray, n_leaders: int, *, prune_budget: int = 200, knn_rounds: int = 6
+) -> list[tuple[int, int]]:
     r"""An undirected edge set with a valid stress for Zhao's laws (see module docstring).
 
     Start: the cliques of the barycentric graph; if that has no valid stress (more than d + 1
@@ -234,7 +242,8 @@ def stress_graph(nominal: np.ndarray, n_leaders: int, *, prune_budget: int = 200
     if S is None:
         raise FormationError(
             f"stress graph: no PSD equilibrium stress of rank n - d - 1 with Omega_ff > 0 found "
-            f"on {len(edges)} edges after {rounds} nearest-neighbour rounds")
+            f"on {len(edges)} edges after {rounds} nearest-neighbour rounds"
+        )
     trials = 0
     current = [tuple(int(x) for x in e) for e in S.edges]
     weights = dict(zip(current, np.abs(S.omega), strict=True))

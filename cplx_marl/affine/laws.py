@@ -76,8 +76,9 @@ def check_nominal(nominal: np.ndarray, what: str) -> np.ndarray:
     if np.iscomplexobj(r):
         raise FormationError(f"{what}: nominal positions must be real (n, d) arrays, got complex")
     if r.ndim != 2 or r.shape[1] not in (2, 3):
-        raise FormationError(f"{what}: nominal positions must have shape (n, 2) or (n, 3), "
-                             f"got {r.shape}")
+        raise FormationError(
+            f"{what}: nominal positions must have shape (n, 2) or (n, 3), got {r.shape}"
+        )
     r = r.astype(float)
     if not np.all(np.isfinite(r)):
         bad = int(np.argwhere(~np.isfinite(r))[0][0])
@@ -85,8 +86,9 @@ def check_nominal(nominal: np.ndarray, what: str) -> np.ndarray:
     return r
 
 
-def check_sizes(nominal: np.ndarray, n_leaders: object,
-                what: str) -> tuple[np.ndarray, int, int, int]:
+def check_sizes(
+    nominal: np.ndarray, n_leaders: object, what: str
+) -> tuple[np.ndarray, int, int, int]:
     """Validated ``(r, n, d, m)`` of a real nominal configuration and its leader count."""
     r = check_nominal(nominal, what)
     n, d = r.shape
@@ -143,13 +145,17 @@ def leaders_span_error(r: np.ndarray, m: int, what: str) -> FormationError | Non
         resid = r[m:] - base
     dist = np.linalg.norm(resid, axis=1)
     outside = [int(m + g) for g in np.flatnonzero(dist > AFFINE_RTOL * max(scale, 1e-300))]
-    msg = (f"{what}: {cause}, so they do not affinely span R^{d} (Zhao 2018, affine "
-           f"localizability needs leaders that affinely span R^d).")
+    msg = (
+        f"{what}: {cause}, so they do not affinely span R^{d} (Zhao 2018, affine "
+        f"localizability needs leaders that affinely span R^d)."
+    )
     if outside:
         where = "point" if k == 0 else span.split(" ", 1)[1]
-        msg += (f" Followers {outside} lie off the leaders' {where}: with real weights the "
-                "followers' targets stay in the leaders' affine hull, so no barycentric or "
-                "stress constraint can hold this nominal shape (the complex Laplacian can)")
+        msg += (
+            f" Followers {outside} lie off the leaders' {where}: with real weights the "
+            "followers' targets stay in the leaders' affine hull, so no barycentric or "
+            "stress constraint can hold this nominal shape (the complex Laplacian can)"
+        )
     return FormationError(msg)
 
 
@@ -203,7 +209,8 @@ class LinearConstraintFormation:
             raise self._error(
                 f"{self._matrix_name} is singular or ill-conditioned (smallest singular value "
                 f"{smin:.3g}, condition number {cond:.3g} > {max_condition:.3g}): the "
-                f"followers {worst} are not determined by the leaders (not localizable)")
+                f"followers {worst} are not determined by the leaders (not localizable)"
+            )
         self._lu = sla.lu_factor(self.L_ff, check_finite=False)
 
     _matrix_name = "L_ff"
@@ -217,8 +224,10 @@ class LinearConstraintFormation:
         """Validate a real ``(..., n, d)`` state array; returns it as float."""
         p = np.asarray(p)
         if np.iscomplexobj(p) or p.ndim < 2 or p.shape[-2:] != (self.n, self.d):
-            raise FormationError(f"{name} must be real with shape (..., {self.n}, {self.d}), "
-                                 f"got {p.shape} of {p.dtype}")
+            raise FormationError(
+                f"{name} must be real with shape (..., {self.n}, {self.d}), "
+                f"got {p.shape} of {p.dtype}"
+            )
         if not np.all(np.isfinite(p)):
             bad = np.argwhere(~np.isfinite(p))[0]
             raise FormationError(f"{name} is not finite at index {tuple(int(b) for b in bad)}")
@@ -304,14 +313,17 @@ class AffineFollowerController:
         eigenvalue).
     """
 
-    def __init__(self, formation: LinearConstraintFormation, law: str, gain: float,
-                 integrator: str = "exact") -> None:
+    def __init__(
+        self, formation: LinearConstraintFormation, law: str, gain: float, integrator: str = "exact"
+    ) -> None:
         if law not in AFFINE_LAWS:
-            raise FormationError(f"unknown follower law {law!r}; choose one of "
-                                 f"{', '.join(AFFINE_LAWS)}")
+            raise FormationError(
+                f"unknown follower law {law!r}; choose one of {', '.join(AFFINE_LAWS)}"
+            )
         if integrator not in AFFINE_INTEGRATORS:
-            raise FormationError(f"unknown integrator {integrator!r}; choose one of "
-                                 f"{', '.join(AFFINE_INTEGRATORS)}")
+            raise FormationError(
+                f"unknown integrator {integrator!r}; choose one of {', '.join(AFFINE_INTEGRATORS)}"
+            )
         k = float(gain)
         if not (np.isfinite(k) and k > 0):
             raise FormationError(f"bad gain {gain!r} for the {law} law: need a finite k > 0")
@@ -320,15 +332,15 @@ class AffineFollowerController:
             raise formation._error(
                 f"the relative-position law p_F' = -k L_f p diverges: {formation._matrix_name} "
                 f"has an eigenvalue {lam:.4g} with non-positive real part; use the "
-                "feed-forward law or another graph")
+                "feed-forward law or another graph"
+            )
         self.formation = formation
         self.law = law
         self.gain = k
         self.integrator = integrator
         self._cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
 
-    def velocity(self, p: np.ndarray, v_L: np.ndarray, eta: np.ndarray | None = None
-                 ) -> np.ndarray:
+    def velocity(self, p: np.ndarray, v_L: np.ndarray, eta: np.ndarray | None = None) -> np.ndarray:
         """Follower velocities ``(..., n_f, d)``; ``eta`` is noise on the residuals eps_F."""
         F = self.formation
         eps = F.residual(p)
@@ -347,8 +359,9 @@ class AffineFollowerController:
             self._cache[dt] = (E, IE)
         return self._cache[dt]
 
-    def step(self, p: np.ndarray, p_L_next: np.ndarray, dt: float,
-             eta: np.ndarray | None = None) -> np.ndarray:
+    def step(
+        self, p: np.ndarray, p_L_next: np.ndarray, dt: float, eta: np.ndarray | None = None
+    ) -> np.ndarray:
         """Followers at ``t + dt`` given the state at t and the leaders at ``t + dt``.
 
         ``eta`` (optional) is a residual-noise sample held over the step. The exact steps

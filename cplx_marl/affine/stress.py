@@ -139,11 +139,12 @@ def affine_complement(r: np.ndarray) -> np.ndarray:
     n = r.shape[0]
     P = np.column_stack([np.ones(n), r])
     U, _, _ = np.linalg.svd(P, full_matrices=True)
-    return U[:, P.shape[1]:]
+    return U[:, P.shape[1] :]
 
 
-def max_min_eigenvalue(Ms: np.ndarray, *, seed: int = 0, restarts: int = 1,
-                       x0: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+def max_min_eigenvalue(
+    Ms: np.ndarray, *, seed: int = 0, restarts: int = 1, x0: np.ndarray | None = None
+) -> tuple[np.ndarray, float]:
     r"""Maximise ``lambda_min(sum_k x_k M_k)`` over unit vectors x; returns ``(x, value)``.
 
     The objective is concave and positively homogeneous, so over the unit ball this is a
@@ -196,8 +197,14 @@ def max_min_eigenvalue(Ms: np.ndarray, *, seed: int = 0, restarts: int = 1,
         for frac in (1e-1, 1e-2, 1e-3):
             w = np.linalg.eigvalsh(mat(y))
             mu = frac * max(float(w[-1] - w[0]), 1e-12)
-            res = minimize(smooth, y, args=(mu,), jac=True, method="BFGS",
-                           options={"maxiter": 100, "gtol": 1e-9})
+            res = minimize(
+                smooth,
+                y,
+                args=(mu,),
+                jac=True,
+                method="BFGS",
+                options={"maxiter": 100, "gtol": 1e-9},
+            )
             y = res.x / max(np.linalg.norm(res.x), 1e-300)
         val = exact(y)
         if val > best:
@@ -252,10 +259,18 @@ class StressFormation(LinearConstraintFormation):
     _what = "stress formation"
     _matrix_name = "Omega_ff"
 
-    def __init__(self, nominal: np.ndarray, edges: Iterable[Sequence[int]], n_leaders: int,
-                 *, stress: np.ndarray | None = None, require_full_rank: bool = True,
-                 max_condition: float = MAX_CONDITION, label: str = "",
-                 design_restarts: int = 1) -> None:
+    def __init__(
+        self,
+        nominal: np.ndarray,
+        edges: Iterable[Sequence[int]],
+        n_leaders: int,
+        *,
+        stress: np.ndarray | None = None,
+        require_full_rank: bool = True,
+        max_condition: float = MAX_CONDITION,
+        label: str = "",
+        design_restarts: int = 1,
+    ) -> None:
         self.label = label
         what = label or "stress formation"
         r, n, d, m = check_sizes(nominal, n_leaders, what)
@@ -265,7 +280,8 @@ class StressFormation(LinearConstraintFormation):
             raise FormationError(
                 f"{what}: the nominal configuration does not affinely span R^{d} (all agents "
                 f"{'collinear' if d == 2 else 'coplanar'}): Omega would need rank n - d - 1 "
-                f"with a null space larger than span[1 r] (non-generic configuration)")
+                f"with a null space larger than span[1 r] (non-generic configuration)"
+            )
         span = leaders_span_error(r, m, what)
         if span is not None:
             raise span
@@ -279,8 +295,10 @@ class StressFormation(LinearConstraintFormation):
         else:
             omega = np.asarray(stress, dtype=float)
             if omega.shape != (self.edges.shape[0],) or not np.all(np.isfinite(omega)):
-                raise FormationError(f"{what}: stress must be finite with one weight per edge "
-                                     f"({self.edges.shape[0]},), got {omega.shape}")
+                raise FormationError(
+                    f"{what}: stress must be finite with one weight per edge "
+                    f"({self.edges.shape[0]},), got {omega.shape}"
+                )
         self._check_stress(omega, what)
         gamma = np.diag(stress_matrix(omega, self.edges, n))[m:]
         omega = omega / float(np.max(gamma))
@@ -309,28 +327,31 @@ class StressFormation(LinearConstraintFormation):
         few = [int(i) for i in range(self.m, self.n) if deg[i] < self.d + 1]
         if not few:
             return ""
-        return (f" Followers {few} have fewer than d + 1 = {self.d + 1} neighbours; in a "
-                "generic configuration their stresses vanish")
+        return (
+            f" Followers {few} have fewer than d + 1 = {self.d + 1} neighbours; in a "
+            "generic configuration their stresses vanish"
+        )
 
     def _design(self, basis: np.ndarray, what: str) -> np.ndarray:
         if basis.shape[1] == 0:
             raise FormationError(
                 f"{what}: the edge set has no non-zero equilibrium stress (the equilibrium "
-                f"equations E omega = 0 have only omega = 0): add edges." + self._few_neighbours())
+                f"equations E omega = 0 have only omega = 0): add edges." + self._few_neighbours()
+            )
         Q = affine_complement(self.r)
         H = incidence(self.edges, self.n)
         HQ = H @ Q
         Ms = np.stack([HQ.T @ (b[:, None] * HQ) for b in basis.T])
         x, val = max_min_eigenvalue(Ms, restarts=self._restarts)
-        scale = max(float(np.max(np.abs(np.linalg.eigvalsh(np.tensordot(x, Ms, axes=1))))),
-                    1e-300)
+        scale = max(float(np.max(np.abs(np.linalg.eigvalsh(np.tensordot(x, Ms, axes=1))))), 1e-300)
         if self.require_full_rank and val <= STRESS_RTOL * scale * 1e3:
             raise FormationError(
                 f"{what}: no positive semidefinite equilibrium stress of rank n - d - 1 = "
                 f"{self.n - self.d - 1} on these {self.edges.shape[0]} edges (stress space of "
                 f"dimension {basis.shape[1]}, best lambda_(d+2)(Omega) = {val:.3g} relative "
                 f"to {scale:.3g}): the framework is not universally rigid with this graph; "
-                "add edges." + self._few_neighbours())
+                "add edges." + self._few_neighbours()
+            )
         omega = basis @ x
         if not self.require_full_rank:
             w = np.linalg.eigvalsh(stress_matrix(omega, self.edges, self.n))
@@ -350,18 +371,21 @@ class StressFormation(LinearConstraintFormation):
             raise FormationError(
                 f"{what}: the stress is not in equilibrium at agents {bad.tolist()}: "
                 f"sum_j omega_ij (r_j - r_i) = {eq[bad[0]].round(6).tolist()} at agent "
-                f"{int(bad[0])} (need Omega r = 0)")
+                f"{int(bad[0])} (need Omega r = 0)"
+            )
         w = np.linalg.eigvalsh(Omega)
         tol = 1e-9 * max(abs(w[-1]), 1e-300)
         if w[0] < -tol:
             raise FormationError(
                 f"{what}: the stress matrix is not positive semidefinite (smallest eigenvalue "
-                f"{w[0]:.3g}): Zhao's laws need Omega >= 0")
+                f"{w[0]:.3g}): Zhao's laws need Omega >= 0"
+            )
         rank = int(np.sum(w > tol))
         if self.require_full_rank and rank != n - d - 1:
             raise FormationError(
                 f"{what}: the stress matrix has rank {rank}, not n - d - 1 = {n - d - 1}: "
-                "the framework is not universally rigid with this stress." + self._few_neighbours())
+                "the framework is not universally rigid with this stress." + self._few_neighbours()
+            )
 
     def _check_localizable(self, what: str) -> None:
         try:
@@ -373,7 +397,8 @@ class StressFormation(LinearConstraintFormation):
             raise FormationError(
                 f"{what}: Omega_ff is not positive definite (smallest eigenvalue {w[0]:.3g}): "
                 f"the followers {worst} are not affinely localizable by the leaders "
-                "(Zhao 2018 needs Omega_ff > 0)." + self._few_neighbours()) from None
+                "(Zhao 2018 needs Omega_ff > 0)." + self._few_neighbours()
+            ) from None
 
     @property
     def lambda_min_ff(self) -> float:
