@@ -392,8 +392,9 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+def run_from_args(args: argparse.Namespace) -> int:
+    """Run the experiment of parsed :func:`build_parser` arguments and print its summary
+    as JSON (the first and last mean reward instead of the whole history)."""
     res = run_experiment(
         args.algorithm,
         args.task,
@@ -410,6 +411,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(json.dumps(res, indent=2))
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_from_args(build_parser().parse_args(argv))
 
 
 if __name__ == "__main__":

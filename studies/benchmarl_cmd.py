@@ -14,7 +14,6 @@ message naming the extra.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 #: :class:`cplx_marl.envs.benchmarl.FormationManeuverTask` members, lower case.
@@ -55,7 +54,7 @@ def register(sub) -> argparse.ArgumentParser:
 def command(args: argparse.Namespace) -> int:
     """Run the experiment; prints a JSON summary. Exit code 2 without BenchMARL."""
     try:
-        from cplx_marl.envs.benchmarl import run_experiment
+        from cplx_marl.envs.benchmarl import run_from_args
     except ImportError as exc:
         print(
             f"cplx-marl benchmarl: BenchMARL cannot be imported ({exc}); install the "
@@ -63,19 +62,4 @@ def command(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
-    res = run_experiment(
-        args.algorithm,
-        args.task,
-        args.frames,
-        args.num_envs,
-        args.frames_per_batch,
-        args.seed,
-        task_config={"max_steps": args.max_steps},
-        save_folder=args.out,
-    )
-    hist = res.pop("mean_reward")
-    res["mean_reward_first"], res["mean_reward_last"] = (
-        (hist[0], hist[-1]) if hist else (None, None)
-    )
-    print(json.dumps(res, indent=2))
-    return 0
+    return run_from_args(args)
