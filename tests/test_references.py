@@ -1,9 +1,10 @@
 """References a reader can follow: no private notes, no internal tracker numbers, no dead anchors.
 
 Every tracked text file is scanned. It must not cite the private notes file that lived
-outside this repository (:data:`PRIVATE_NOTES_NAME`) nor an internal tracker number
-(``issue 5``, ``Issue 2``, ``issue #12``); an external tracker is cited by its URL, so a
-line holding a ``github.com/<owner>/<repo>/issues/`` URL may say "issue". Every link to
+outside this repository (:data:`PRIVATE_NOTES_NAME`) nor an internal tracker number (the
+word for a tracker entry followed by a number, with or without ``#``; see the examples in
+:func:`test_reference_scanner_flags_what_it_should`); an external tracker is cited by its
+URL, so a line holding a ``github.com/<owner>/<repo>/issues/`` URL may say "issue". Every link to
 ``docs/<file>.md#<anchor>`` (and, in Markdown, every relative ``[text](<file>.md#<anchor>)``
 or ``[text](#<anchor>)`` link) must name an existing file and an anchor defined in it: an
 explicit ``<a id="...">`` or a heading's GitHub slug.
@@ -28,6 +29,8 @@ SKIP_DIRS = {".git", "__pycache__", ".pytest_cache", ".ruff_cache", "build", "di
 #: Spelled in two parts so that this file does not name it either.
 PRIVATE_NOTES_NAME = "NOTES" + ".md"
 PRIVATE_NOTES = re.compile(re.escape(PRIVATE_NOTES_NAME))
+#: Likewise the tracker word of the examples below, so this file holds no such citation.
+ISSUE = "iss" + "ue"
 INTERNAL_ISSUE = re.compile(r"\b[Ii]ssues?\s*#?\s*\d+")
 EXTERNAL_ISSUE_URL = re.compile(r"github\.com/[\w.-]+/[\w.-]+/issues/\d+")
 #: ``docs/x.md#a`` anywhere (code, TOML, Markdown), optionally behind ``./`` or ``../``.
@@ -219,13 +222,13 @@ def test_paper_notes_is_linked_from_the_code() -> None:
     ("line", "bad"),
     [
         (f"see {PRIVATE_NOTES_NAME} section 5", True),
-        ("# Issue 2: all agents converge", True),
-        ("the real-Laplacian laws (issue 6)", True),
-        ("tracked in issue #12", True),
-        ("issues 3 and 4", True),
+        (f"# {ISSUE.title()} 2: all agents converge", True),
+        (f"the real-Laplacian laws ({ISSUE} 6)", True),
+        (f"tracked in {ISSUE} #12", True),
+        (f"{ISSUE}s 3 and 4", True),
         ("PettingZoo issue https://github.com/Farama-Foundation/PettingZoo/issues/1126", False),
         ("the real-Laplacian follower laws", False),
-        ("tissue 3 and reissue", False),
+        (f"t{ISSUE} 3 and re{ISSUE}", False),
         ("see docs/paper-notes.md#typos", False),
     ],
 )
