@@ -17,29 +17,17 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from cplx_marl.baselines.vector import make_sb3_vec_env  # noqa: E402
 from cplx_marl.envs.batched import FormationBatch  # noqa: E402
 from cplx_marl.envs.config import FormationManeuverConfig  # noqa: E402
-from cplx_marl.envs.vector import make_sb3_vec_env  # noqa: E402
-
-
-def rate(fn, seconds: float, windows: int = 3) -> float:
-    """Calls per CPU-second of ``fn``: best of ``windows`` windows (one untimed warm-up)."""
-    fn()
-    best = 0.0
-    for _ in range(windows):
-        calls, t0 = 0, time.process_time()
-        while calls < 2 or time.process_time() - t0 < seconds / windows:
-            fn()
-            calls += 1
-        best = max(best, calls / max(time.process_time() - t0, 1e-9))
-    return best
+from cplx_marl.training.bench import cpu_rate as rate  # noqa: E402
+from cplx_marl.training.bench import engine_stepper  # noqa: E402
 
 
 def vec_env_rate(task: str, leaders: str, B: int, seconds: float) -> float:
@@ -61,22 +49,7 @@ def engine_times(task: str, B: int, seconds: float) -> tuple[float, float]:
         FormationManeuverConfig.from_kwargs(task=task, leaders="scripted", followers="agents"),
         num_formations=B,
     )
-    eng.reset(None, list(range(B)))
-    rng = np.random.default_rng(0)
-    pool = [
-        {k: rng.uniform(-1, 1, (B, eng.counts[k], eng.action_sizes[k])) for k in eng.kinds}
-        for _ in range(8)
-    ]
-    k = [0]
-
-    def step():
-        res = eng.step(pool[k[0] % 8])
-        k[0] += 1
-        eng.observe()
-        ended = res.terminated | res.truncated
-        if ended.any():
-            eng.reset(np.flatnonzero(ended))
-
+    step = engine_stepper(eng)
     step_ms = 1e3 / rate(step, seconds)
     state_ms = 1e3 / rate(eng.state, seconds)
     return step_ms, state_ms

@@ -132,7 +132,9 @@ def _measure(anchor: str, fn: Callable[[], Any]) -> Any:
         ) from exc
 
 
-def _rate(fn: Callable[[], object], seconds: float, min_calls: int = 3, windows: int = 4) -> float:
+def cpu_rate(
+    fn: Callable[[], object], seconds: float, min_calls: int = 3, windows: int = 4
+) -> float:
     """Calls per second of ``fn``: the best of ``windows`` windows of ``seconds / windows``.
 
     Time is this process's CPU time (``time.process_time``; every library runs on one
@@ -179,16 +181,24 @@ def _parallel_env_rate(env, low: float, seconds: float) -> float:
         if not env.agents:
             env.reset()
 
-    return _rate(step, seconds)
+    return cpu_rate(step, seconds)
 
 
 def _engine(B: int, seconds: float) -> float:
-    import numpy as np
 
     from cplx_marl.envs.batched import FormationBatch
     from cplx_marl.envs.config import FormationManeuverConfig
 
     eng = FormationBatch(FormationManeuverConfig.from_kwargs(followers="agents"), B)
+    return cpu_rate(engine_stepper(eng), seconds)
+
+
+def engine_stepper(eng) -> Callable[[], None]:
+    """One engine step + observe on a pool of pre-drawn random actions (policy time left
+    out), resetting the formations that ended: the engine's own loop, for timing."""
+    import numpy as np
+
+    B = eng.B
     eng.reset(None, list(range(B)))
     rng = np.random.default_rng(0)
     pool = [
@@ -197,7 +207,7 @@ def _engine(B: int, seconds: float) -> float:
     ]
     k = [0]
 
-    def step():
+    def step() -> None:
         res = eng.step(pool[k[0] % 8])
         k[0] += 1
         eng.observe()
@@ -205,7 +215,7 @@ def _engine(B: int, seconds: float) -> float:
         if ended.any():
             eng.reset(np.flatnonzero(ended))
 
-    return _rate(step, seconds)
+    return step
 
 
 class _RandomPolicy:
@@ -236,7 +246,7 @@ def _ours_vec_env(B: int, seconds: float, infos: str) -> float:
     )
     venv.reset()
     acts = np.random.default_rng(0).uniform(-1, 1, (venv.num_envs, 2))
-    return _rate(lambda: venv.step(acts), seconds)
+    return cpu_rate(lambda: venv.step(acts), seconds)
 
 
 def _mpe(seconds: float, name: str) -> float:
@@ -257,7 +267,7 @@ def _vmas(num_envs: int, seconds: float, scenario: str = "navigation") -> float:
     env.reset()
     gen = torch.Generator().manual_seed(0)
     acts = [torch.rand((num_envs, 2), generator=gen) * 2 - 1 for _ in env.agents]
-    return _rate(lambda: env.step(acts), seconds)
+    return cpu_rate(lambda: env.step(acts), seconds)
 
 
 # ---------------------------------------------------------------------- section 2
@@ -319,7 +329,7 @@ def _bare_numpy(B: int, seconds: float) -> float:
         (xv @ L + c).astype(np.float32)
         steps >= eng.max_cycles  # noqa: B015 - the truncation test of a real step
 
-    return _rate(step, seconds)
+    return cpu_rate(step, seconds)
 
 
 # ---------------------------------------------------------------------- section 3
@@ -350,7 +360,7 @@ def _scaling(n: int, seconds: float) -> dict[str, float]:
             state["p"] = np.concatenate([p_L, ctrl.step(q, p_L, 0.01)])
             state["k"] = k + 1
 
-        out[f"core_{law}_ms"] = 1e3 / _rate(
+        out[f"core_{law}_ms"] = 1e3 / cpu_rate(
             step,
             seconds if law == "ff1" else 0.2 * seconds,
             min_calls=3 if law == "ff1" else 1,
@@ -374,7 +384,7 @@ def _scaling(n: int, seconds: float) -> dict[str, float]:
         eng.step(acts)
         eng.observe()
 
-    out["env_ff1_ms"] = 1e3 / _rate(env_step, seconds)
+    out["env_ff1_ms"] = 1e3 / cpu_rate(env_step, seconds)
     return out
 
 
