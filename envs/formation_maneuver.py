@@ -90,8 +90,12 @@ class FormationManeuverEnv(ParallelEnv):
         self._build()
 
     # ------------------------------------------------------------------ construction
+    def _make_engine(self, resolved) -> FormationBatch:
+        """The B = 1 engine this env views (a subclass may use a subclass of the engine)."""
+        return FormationBatch(resolved, 1)
+
     def _build(self) -> None:
-        eng = self.engine = FormationBatch(resolve(self.config), 1)
+        eng = self.engine = self._make_engine(resolve(self.config))
         rc = self.resolved = eng.resolved
         self.leader_agents: list[str] = list(rc.leader_agents)
         self.follower_agents: list[str] = list(rc.follower_agents)

@@ -63,9 +63,12 @@ class FormationManeuverV1Env(FormationManeuverEnv):
         self.coop = coop if coop is not None else CooperationConfig.from_kwargs(**v1)
         super().__init__(config, **v0)
 
+    def _make_engine(self, resolved) -> CooperativeBatch:
+        return CooperativeBatch(resolved, 1, self.coop)
+
     def _build(self) -> None:
         super()._build()
-        eng = self.engine = CooperativeBatch(self.resolved, 1, self.coop)
+        eng = self.engine
         for a in self.possible_agents:
             if a.startswith("leader_"):
                 self.observation_spaces[a] = spaces.Box(
