@@ -6,7 +6,7 @@ command           what it does                                 registered by
 ``simulate``      a scenario, scripted leaders, analytical     :mod:`.simulate_cmd`
                   followers: figures, .npz, JSON summary
 ``orientation``   the 3-D plane-switching drift table          :mod:`.orientation_drift`
-``compare-laws``  complex vs real-Laplacian followers          :mod:`.compare_laws`
+``compare-laws``  complex vs real-Laplacian followers          :mod:`.compare_laws_report`
 ``perturb``       analytical followers under delays, dropout,  :mod:`.perturbation_study`
                   actuator limits and failures
 ``bench``         env throughput beside MPE2 and VMAS          :mod:`cplx_marl.training.bench`
@@ -36,7 +36,7 @@ from cplx_marl.training import cli as training_cli
 
 from . import (
     benchmarl_cmd,
-    compare_laws,
+    compare_laws_report,
     orientation_drift,
     perturbation_study,
     render,
@@ -47,7 +47,7 @@ from . import (
 COMMANDS = (
     simulate_cmd,
     orientation_drift,
-    compare_laws,
+    compare_laws_report,
     perturbation_study,
     bench,
     training_cli,
