@@ -161,8 +161,9 @@ class PlanCache:
     """The passage plan for an observed mission, shared by the leaders of one team.
 
     ``mission`` is ``[start, gap centre, goal, gap width, wall thickness, goal radius]`` as
-    the leaders observe it; the plan is rebuilt when it changes (float32 observations are
-    compared at 1e-3) and its leader targets are remembered for the last few times.
+    the leaders observe it (with a window, the gap centre's z is the window's centre
+    height); the plan is rebuilt when it changes (float32 observations are compared at
+    1e-3) and its leader targets are remembered for the last few times.
     """
 
     def __init__(self, planner: PassageTask) -> None:
@@ -179,6 +180,9 @@ class PlanCache:
         d = self.ch.dim
         start, gap, goal = mission[:d], mission[d : 2 * d], mission[2 * d : 3 * d]
         width, thick, radius = mission[3 * d :]
+        # with a window (the planner's own, a design-time constant like h_gap) the gap
+        # centre's z is the window's centre height
+        window = self.planner.window_height
         geo = PassageGeometry(
             start.astype(float),
             float(gap[1]),
@@ -188,6 +192,8 @@ class PlanCache:
             0.0,
             goal.astype(float),
             float(radius),
+            window,
+            float(gap[2]) if window is not None else 0.0,
         )
         return self.planner.plan(geo)
 

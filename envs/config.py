@@ -276,6 +276,11 @@ class FormationManeuverConfig:
     gap_width: float | None = None
     """passage only: width of the gap; default 0.6 x the formation's narrowest nominal width;
     at most :data:`MAGNITUDE` R."""
+    window_height: float | str | None = None
+    """passage in 3-D only: height of a window in the wall, which is then closed above and
+    below the gap except for it (:class:`~cplx_marl.envs.tasks.PassageGeometry`); ``"auto"``
+    = 0.6 x the formation's nominal z extent; ``None`` (default): walls infinite along z. A
+    number is > 0 and at most :data:`MAGNITUDE` R."""
     terminate_on_collision: bool = False
     """End the episode (terminated) at the first collision."""
     reward_weights: RewardWeights = field(default_factory=RewardWeights)
@@ -382,6 +387,18 @@ class FormationManeuverConfig:
         if hi > MAGNITUDE:
             raise _err("scale_bounds", f"h_max must be <= {MAGNITUDE:g}, got {hi:g}")
         s(self, "scale_bounds", (lo, hi))
+        if self.window_height is not None and self.window_height != "auto":
+            if isinstance(self.window_height, str):
+                raise _err(
+                    "window_height",
+                    f"must be None, 'auto' or a height > 0, got {self.window_height!r}",
+                )
+            s(self, "window_height", _number("window_height", self.window_height, low=0.0))
+        if self.task == "track" and self.window_height is not None:
+            raise _err(
+                "window_height",
+                f"is a 'passage' argument; task='track' has no wall (got {self.window_height!r})",
+            )
         if self.task == "track":
             for name in ("gap_width", "start_spread"):
                 if getattr(self, name) is not None:

@@ -267,6 +267,12 @@ def resolve(config: FormationManeuverConfig) -> ResolvedConfig:
                 f"episode of one step), got {dt:g}",
             )
         _check_steps(dt, sc.duration)
+    if cfg.window_height is not None and ch.dim != 3:
+        raise _err(
+            "window_height",
+            f"is for a 3-D passage (a window in the wall); scenario {sc.name!r} is "
+            f"{ch.dim}-D, got window_height={cfg.window_height!r}",
+        )
     _check_magnitudes(cfg, S, dt)
 
     law = cfg.follower_law or sc.follower_law
@@ -315,6 +321,7 @@ def resolve(config: FormationManeuverConfig) -> ResolvedConfig:
             start_spread=cfg.start_spread,
             agent_radius=agent_radius,
             leader_speed=max_leader_speed,
+            window_height=cfg.window_height,
         )
         if dt > task.time_limit:
             raise _err(
@@ -431,6 +438,8 @@ def _check_magnitudes(cfg: FormationManeuverConfig, size: float, dt: float) -> N
     checks += [
         (name, rate, "1 / dt") for name in ("max_scale_rate", "max_rotation_rate", "follower_gain")
     ]
+    if isinstance(cfg.window_height, float):
+        checks.append(("window_height", length, "the scenario's size R"))
     for name, bound, unit in checks:
         value = getattr(cfg, name)
         if value is not None and value > bound:

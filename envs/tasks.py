@@ -153,10 +153,14 @@ def _split_targets(ch: Channels, maneuver, t: float) -> list[tuple[np.ndarray, n
 # ---------------------------------------------------------------------- passage
 @dataclass(frozen=True)
 class PassageGeometry:
-    """One episode's walls, gap and goal (world x-y; the walls are infinite along z in 3-D).
+    """One episode's walls, gap and goal (world coordinates).
 
     The two walls are the rectangles ``x in [wall_x, wall_x + wall_thickness]`` above and below
-    the gap ``|y - gap_y| < gap_width / 2``, each ``wall_extent`` long.
+    the gap ``|y - gap_y| < gap_width / 2``, each ``wall_extent`` long, infinite along z in
+    3-D. With a ``window_height`` (3-D only) the wall between them is closed too, except for
+    the window ``|y - gap_y| < gap_width / 2, |z - gap_z| < window_height / 2``: the wall is
+    then the slab over the walls' y range minus that opening, i.e. the union of the two walls,
+    a lintel above the window and a sill below it (:meth:`boxes`).
     """
 
     start: np.ndarray  # (d,) formation centroid at t = 0
@@ -167,11 +171,15 @@ class PassageGeometry:
     wall_extent: float
     goal: np.ndarray  # (d,)
     goal_radius: float
+    window_height: float | None = None  # None: the walls are infinite along z
+    gap_z: float = 0.0  # the window's centre height (used only with a window_height)
 
     @property
     def gap_center(self) -> np.ndarray:
         c = self.start.copy()
         c[0], c[1] = self.wall_x + 0.5 * self.wall_thickness, self.gap_y
+        if self.window_height is not None:
+            c[2] = self.gap_z
         return c
 
     def rectangles(self) -> np.ndarray:
@@ -183,21 +191,48 @@ class PassageGeometry:
             [[x0, x1, top, top + self.wall_extent], [x0, x1, bot - self.wall_extent, bot]]
         )
 
+    def window_z(self) -> tuple[float, float]:
+        """The window's lower and upper z edge; ``(-inf, inf)`` without a window."""
+        if self.window_height is None:
+            return -math.inf, math.inf
+        half = 0.5 * self.window_height
+        return self.gap_z - half, self.gap_z + half
+
+    def boxes(self) -> np.ndarray:
+        """The wall as closed boxes, rows ``(x0, x1, y0, y1, z0, z1)`` (+-inf where unbounded):
+        the upper and the lower wall, then (with a window) the lintel and the sill."""
+        (x0, x1, t0, t1), (_, _, b0, b1) = self.rectangles()
+        inf = math.inf
+        rows = [[x0, x1, t0, t1, -inf, inf], [x0, x1, b0, b1, -inf, inf]]
+        if self.window_height is not None:
+            z_bot, z_top = self.window_z()
+            rows += [[x0, x1, b1, t0, z_top, inf], [x0, x1, b1, t0, -inf, z_bot]]
+        return np.array(rows)
+
     def obstacle_distance(self, x: np.ndarray) -> np.ndarray:
-        """Distance of each world point ``(..., d)`` to the nearest wall (x-y), ``(...)``."""
+        """Distance of each world point ``(..., d)`` to the wall, ``(...)`` (x-y without a
+        window, where the walls are infinite along z; exact 3-D distance with one)."""
         best = np.full(x.shape[:-1], np.inf)
         for x0, x1, y0, y1 in self.rectangles():
             dx = np.maximum(np.maximum(x0 - x[..., 0], x[..., 0] - x1), 0.0)
             dy = np.maximum(np.maximum(y0 - x[..., 1], x[..., 1] - y1), 0.0)
             best = np.minimum(best, np.hypot(dx, dy))
+        if self.window_height is not None:
+            for x0, x1, y0, y1, z0, z1 in self.boxes()[2:]:
+                dx = np.maximum(np.maximum(x0 - x[..., 0], x[..., 0] - x1), 0.0)
+                dy = np.maximum(np.maximum(y0 - x[..., 1], x[..., 1] - y1), 0.0)
+                dz = np.maximum(np.maximum(z0 - x[..., 2], x[..., 2] - z1), 0.0)
+                best = np.minimum(best, np.sqrt(dx * dx + dy * dy + dz * dz))
         return best
 
     def potential(self, c: np.ndarray) -> float:
-        """Minus the centroid's path length to the goal (via the gap centre until past it)."""
+        """Minus the centroid's path length to the goal (via the gap centre until past it);
+        x-y, or x-y-z with a window (whose centre height then matters)."""
+        k = 2 if self.window_height is None else 3
         g = self.gap_center
         if c[0] < g[0]:
-            return -float(np.linalg.norm(c[:2] - g[:2]) + np.linalg.norm(g[:2] - self.goal[:2]))
-        return -float(np.linalg.norm(c[:2] - self.goal[:2]))
+            return -float(np.linalg.norm(c[:k] - g[:k]) + np.linalg.norm(g[:k] - self.goal[:k]))
+        return -float(np.linalg.norm(c[:k] - self.goal[:k]))
 
     def mission_vector(self) -> np.ndarray:
         """Mission constants the leaders observe: ``[gap_width, thickness, goal_radius]``."""
@@ -215,6 +250,13 @@ class PassageTask:
     Geometry scales with the nominal formation: R = max_i |s_i| (centred shape), start at the
     origin (plus a random lateral offset), walls 3 R ahead, goal 3 R behind the walls, goal
     radius R / 2. Success: the centroid of all agents is within the goal radius.
+
+    ``window_height`` (3-D only): the wall is closed above and below the gap except for a
+    window of that height (``"auto"``: 0.6 x the formation's nominal z extent, as the
+    default gap is 0.6 x its width). The window's centre height ``gap_z`` is drawn like
+    ``gap_y``, uniform in ``[-start_spread, start_spread]`` around the start's height, so the
+    formation must also climb or descend to it; the scripted plan shrinks to fit the gap in y
+    and the window in z at once (h scales z too, eq. ti1).
     """
 
     name = "passage"
@@ -228,6 +270,7 @@ class PassageTask:
         start_spread: float | None,
         agent_radius: float,
         leader_speed: float,
+        window_height: float | str | None = None,
     ) -> None:
         self.scenario = scenario
         self.ch = ch
@@ -259,6 +302,7 @@ class PassageTask:
                 f"safety radius {2 * self.agent_radius:g}: shrinking to fit would make agents "
                 "collide. Widen the gap or lower safety_radius"
             )
+        self.window_height = self._window(window_height, d_min)
         self.spread = 0.5 * self.R if start_spread is None else float(start_spread)
         self.leader_speed = float(leader_speed)
         self.plan_speed = 0.5 * self.leader_speed
@@ -268,7 +312,41 @@ class PassageTask:
         # time limit: twice the nominal plan
         self.time_limit = 2.0 * self._plan.end_time
 
-    def _geometry(self, ys: float, yg: float, yt: float) -> PassageGeometry:
+    def _window(self, window_height: float | str | None, d_min: float) -> float | None:
+        """The window height (None: no window); shrinks ``h_gap`` so the formation's z extent
+        fits it with the same margins as the gap."""
+        if window_height is None:
+            return None
+        name = "window_height"
+        if self.ch.dim != 3:
+            raise FormationError(
+                f"task 'passage': argument {name!r} needs a 3-D scenario (a 2-D formation has "
+                f"no height), got {window_height!r}"
+            )
+        z = self.shape[:, 2]
+        self.z_extent = float(z.max() - z.min())
+        if window_height == "auto":
+            # 0.6 x the z extent (as the default gap is 0.6 x the width), but never lower than
+            # the window the gap's own shrink h_gap passes with the gap's margins: a thin
+            # formation (paper_3d: z extent 2.4 at safety radius 0.75) could not shrink to
+            # 0.6 x its height without its agents colliding.
+            height = max(0.6 * self.z_extent, self.h_gap * self.z_extent + 2 * self.margin)
+        else:
+            height = float(window_height)
+        if self.z_extent > 0:
+            self.h_gap = min(self.h_gap, (height - 2 * self.margin) / self.z_extent)
+        elif height <= 2 * self.margin:
+            self.h_gap = 0.0
+        if self.h_gap <= 0 or self.h_gap * d_min <= 2 * self.agent_radius:
+            raise FormationError(
+                f"task 'passage': argument {name!r}={height:g} is too low for this formation "
+                f"(z extent {self.z_extent:g}, gap_width {self.gap_width:g}, nominal minimum "
+                f"distance {d_min:g}) at safety radius {2 * self.agent_radius:g}: shrinking to "
+                f"fit would make agents collide. Raise {name} or lower safety_radius"
+            )
+        return height
+
+    def _geometry(self, ys: float, yg: float, yt: float, zg: float = 0.0) -> PassageGeometry:
         R = self.R
         d = self.ch.dim
         start = np.zeros(d)
@@ -276,11 +354,15 @@ class PassageTask:
         goal = np.zeros(d)
         wall_x, th = 3.0 * R, 0.5 * R
         goal[0], goal[1] = wall_x + th + 3.0 * R, yt
-        return PassageGeometry(start, yg, self.gap_width, wall_x, th, 4.0 * R, goal, 0.5 * R)
+        return PassageGeometry(
+            start, yg, self.gap_width, wall_x, th, 4.0 * R, goal, 0.5 * R, self.window_height, zg
+        )
 
     def reset(self, rng: np.random.Generator, noise: float) -> np.ndarray:
         ys, yg, yt = rng.uniform(-self.spread, self.spread, size=3)
-        self.geometry = self._geometry(float(ys), float(yg), float(yt))
+        # the window's height is a fourth draw, so configurations without one keep their stream
+        zg = 0.0 if self.window_height is None else rng.uniform(-self.spread, self.spread)
+        self.geometry = self._geometry(float(ys), float(yg), float(yt), float(zg))
         self._plan = self.plan(self.geometry)
         self._memo.clear()
         x0 = self.geometry.start + self.shape
@@ -311,29 +393,44 @@ class PassageTask:
         post = complex(geo.wall_x + geo.wall_thickness - rear + clear, geo.gap_y - y_mid)
         start = complex(geo.start[0], geo.start[1])
         goal = complex(geo.goal[0], geo.goal[1])
+        z = float(geo.start[2]) if self.ch.dim == 3 else 0.0
+        z_gap = z_goal = z
+        if self.window_height is not None:
+            # centre the shrunk formation's z range on the window (yaw leaves z unchanged)
+            zs = self.h_gap * self.shape[:, 2]
+            z_gap = geo.gap_z - 0.5 * (zs.max() + zs.min())
+            z_goal = float(geo.goal[2])
         R, v = self.R, self.plan_speed
+        # math.hypot(a, 0.0) == a: without a window the durations are unchanged
         dur_a = (
             SMOOTHSTEP_PEAK
-            * (abs(pre - start) + R * (1 - self.h_gap) + R * abs(self.theta_gap))
+            * (
+                math.hypot(abs(pre - start), z_gap - z)
+                + R * (1 - self.h_gap)
+                + R * abs(self.theta_gap)
+            )
             / v
         )
         dur_b = SMOOTHSTEP_PEAK * abs(post - pre) / v
         dur_c = (
             SMOOTHSTEP_PEAK
-            * (abs(goal - post) + R * (1 - self.h_gap) + R * abs(self.theta_gap))
+            * (
+                math.hypot(abs(goal - post), z_goal - z_gap)
+                + R * (1 - self.h_gap)
+                + R * abs(self.theta_gap)
+            )
             / v
         )
         t1, t2, t3 = t0 + dur_a, t0 + dur_a + dur_b, t0 + dur_a + dur_b + dur_c
-        z = float(geo.start[2]) if self.ch.dim == 3 else 0.0
 
-        def tr(c: complex):
-            return c if self.ch.dim == 2 else (c.real, c.imag, z)
+        def tr(c: complex, zc: float = z):
+            return c if self.ch.dim == 2 else (c.real, c.imag, zc)
 
         segs = [
-            Segment("translation", t0, t1, tr(pre)),
+            Segment("translation", t0, t1, tr(pre, z_gap)),
             Segment("scale", t0, t1, self.h_gap),
-            Segment("translation", t1, t2, tr(post)),
-            Segment("translation", t2, t3, tr(goal)),
+            Segment("translation", t1, t2, tr(post, z_gap)),
+            Segment("translation", t2, t3, tr(goal, z_goal)),
             Segment("scale", t2, t3, 1.0),
         ]
         if self.theta_gap != 0.0:
@@ -362,6 +459,8 @@ class MissionArrays:
     """The passage missions of B formations as arrays, for vectorised rewards and observations.
 
     Row ``b`` mirrors the :class:`PassageGeometry` of formation b (set by :meth:`set`).
+    ``window_z`` holds each row's window edges ``(z_bot, z_top)``, ``(-inf, inf)`` without a
+    window (then the lintel and the sill are empty and every term is the x-y one).
     """
 
     def __init__(self, batch: int, dim: int) -> None:
@@ -370,12 +469,21 @@ class MissionArrays:
         self.goal = np.zeros((batch, dim))
         self.mission = np.zeros((batch, 3))  # gap width, wall thickness, goal radius
         self.rects = np.zeros((batch, 2, 4))
+        self.window_z = np.tile([-np.inf, np.inf], (batch, 1))
         # Per-row constants of the vectorised terms: the walls' x range (the two walls of a
-        # PassageGeometry share it), each wall's y range as (B, 1) columns, and the length
-        # from the gap centre to the goal.
+        # PassageGeometry share it), each wall's y range as (B, 1) columns, the window's z
+        # edges likewise, and the length from the gap centre to the goal.
         self._x_range = np.zeros((2, batch, 1))
         self._y_ranges = np.zeros((2, 2, batch, 1))
+        self._z_edges = np.zeros((2, batch, 1))
+        self._z_edges[0], self._z_edges[1] = -np.inf, np.inf
         self._gap_to_goal = np.zeros(batch)
+        self._windows = np.zeros(batch, dtype=bool)
+        self._k = 2  # coordinates of the potential: x-y, or x-y-z once a row has a window
+
+    @property
+    def has_window(self) -> bool:
+        return bool(self._windows.any())
 
     def set(self, b: int, geo: PassageGeometry) -> None:
         self.start[b], self.gap_center[b], self.goal[b] = geo.start, geo.gap_center, geo.goal
@@ -385,36 +493,53 @@ class MissionArrays:
             raise ValueError("MissionArrays: the two walls must share their x range")
         self._x_range[:, b, 0] = rects[0, :2]
         self._y_ranges[:, :, b, 0] = rects[:, 2:]
-        g = self.gap_center[b : b + 1, :2] - self.goal[b : b + 1, :2]
+        self.window_z[b] = self._z_edges[:, b, 0] = geo.window_z()
+        self._windows[b] = geo.window_height is not None
+        self._k = 3 if self.has_window else 2
+        k = self._k
+        g = self.gap_center[b : b + 1, :k] - self.goal[b : b + 1, :k]
         self._gap_to_goal[b] = np.linalg.norm(g, axis=-1)[0]
 
-    def obstacle_distance(self, x: np.ndarray) -> np.ndarray:
-        """Distance of each world point ``(B, n, d)`` to the nearest wall (x-y), ``(B, n)``.
+    def _wall_distance(self, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
+        """The distance given the x gap ``dx`` (``(B, n)``).
 
-        Both walls span the same x range, so the nearer wall is the one nearer in y:
-        ``min_w hypot(dx, dy_w) = hypot(dx, min_w dy_w)`` exactly.
+        Every box of the wall spans the same x range, so ``min_k |(dx, dy_k, dz_k)| =
+        hypot(dx, min_k hypot(dy_k, dz_k))`` exactly; the two walls have dz = 0.
         """
-        px, py = x[..., 0], x[..., 1]
-        x0, x1 = self._x_range
-        dx = np.maximum(np.maximum(x0 - px, px - x1), 0.0)
+        py = x[..., 1]
         (t0, t1), (b0, b1) = self._y_ranges
         dy_top = np.maximum(np.maximum(t0 - py, py - t1), 0.0)
         dy_bot = np.maximum(np.maximum(b0 - py, py - b1), 0.0)
-        return np.hypot(dx, np.minimum(dy_top, dy_bot))
+        dyz = np.minimum(dy_top, dy_bot)
+        if self.has_window:
+            # lintel and sill: y between the walls (b1 .. t0), z beyond the window's edges
+            pz = x[..., 2]
+            z_bot, z_top = self._z_edges
+            dy_mid = np.maximum(np.maximum(b1 - py, py - t0), 0.0)
+            # the z gap to the nearer of lintel (z >= z_top) and sill (z <= z_bot); rows
+            # without a window have infinite edges, so the term is inf and drops out
+            dz = np.minimum(np.maximum(z_top - pz, 0.0), np.maximum(pz - z_bot, 0.0))
+            dyz = np.minimum(dyz, np.hypot(dy_mid, dz))
+        return np.hypot(dx, dyz)
+
+    def obstacle_distance(self, x: np.ndarray) -> np.ndarray:
+        """Distance of each world point ``(B, n, d)`` to the wall, ``(B, n)`` (x-y without a
+        window: :meth:`PassageGeometry.obstacle_distance` row by row)."""
+        px = x[..., 0]
+        x0, x1 = self._x_range
+        dx = np.maximum(np.maximum(x0 - px, px - x1), 0.0)
+        return self._wall_distance(x, dx)
 
     def obstacle_hits(self, x: np.ndarray, radius: float) -> np.ndarray:
-        """``obstacle_distance(x) < radius`` ``(B, n)``, skipping the y part when no point is
-        within ``radius`` of the walls' x range (the distance is at least the x gap)."""
-        px, py = x[..., 0], x[..., 1]
+        """``obstacle_distance(x) < radius`` ``(B, n)``, skipping the y-z part when no point
+        is within ``radius`` of the walls' x range (the distance is at least the x gap)."""
+        px = x[..., 0]
         x0, x1 = self._x_range
         dx = np.maximum(np.maximum(x0 - px, px - x1), 0.0)
         near = dx < radius
         if not near.any():
             return near
-        (t0, t1), (b0, b1) = self._y_ranges  # the rest of obstacle_distance
-        dy_top = np.maximum(np.maximum(t0 - py, py - t1), 0.0)
-        dy_bot = np.maximum(np.maximum(b0 - py, py - b1), 0.0)
-        return np.hypot(dx, np.minimum(dy_top, dy_bot)) < radius
+        return self._wall_distance(x, dx) < radius
 
     def potential(self, c: np.ndarray) -> np.ndarray:
         """:meth:`PassageGeometry.potential` of the centroids ``(B, d)``, ``(B,)``."""
@@ -422,18 +547,100 @@ class MissionArrays:
 
     def potential_and_success(self, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`potential` and :meth:`success` of the centroids ``(B, d)`` together (they
-        share the distance to the goal)."""
-        g, goal = self.gap_center[:, :2], self.goal[:, :2]
-        to_gap, to_goal = c[:, :2] - g, c[:, :2] - goal
+        share the distance to the goal when there is no window)."""
+        k = self._k
+        g, goal = self.gap_center[:, :k], self.goal[:, :k]
+        to_gap, to_goal = c[:, :k] - g, c[:, :k] - goal
         # np.linalg.norm(v, axis=-1) of real v, without its dispatch overhead
         d_goal = np.sqrt(np.add.reduce(to_goal * to_goal, axis=-1))
         before = -(np.sqrt(np.add.reduce(to_gap * to_gap, axis=-1)) + self._gap_to_goal)
-        return np.where(c[:, 0] < g[:, 0], before, -d_goal), d_goal <= self.mission[:, 2]
+        potential = np.where(c[:, 0] < g[:, 0], before, -d_goal)
+        success = d_goal <= self.mission[:, 2] if k == 2 else self.success(c)
+        return potential, success
 
     def success(self, c: np.ndarray) -> np.ndarray:
-        """Centroids ``(B, d)`` inside their goal regions, ``(B,)`` bool."""
+        """Centroids ``(B, d)`` inside their goal regions (x-y), ``(B,)`` bool."""
         to_goal = c[:, :2] - self.goal[:, :2]
         return np.sqrt(np.add.reduce(to_goal * to_goal, axis=-1)) <= self.mission[:, 2]
+
+
+def wall_features(xl: np.ndarray, missions, rows=slice(None)) -> np.ndarray:
+    """``(B, m, 4 d)``: the nearest point of the upper and of the lower half of the wall, then
+    the upper and the lower corner of the gap's mouth (entry side), each minus the leader's
+    position.
+
+    ``xl`` are the leaders' world positions ``(B, m, d)``; ``missions`` a
+    :class:`MissionArrays` (or any object with its ``rects`` ``(., 2, 4)`` and ``window_z``
+    ``(., 2)``), of which ``rows`` are the B formations. Without a window this is
+    ``envs.cooperation.wall_block(xl, missions.rects[rows])`` exactly: the halves are the
+    upper and the lower wall, infinite along z, so their nearest points and the corners are
+    level with the leader (0 along z). With a window the upper half is the upper wall plus
+    the parts of the lintel and the sill with y >= gap_y (the lower half likewise), so the
+    nearer of the two points is the nearest point of the whole wall in 3-D; the corners are
+    ``(wall_x, top, z_top)`` and ``(wall_x, bottom, z_bot)``, the window's opposite corners.
+    """
+    B, m, d = xl.shape
+    rects = missions.rects[rows]
+    px, py = xl[..., 0, None], xl[..., 1, None]  # (B, m, 1)
+    r = rects[:, None]  # (B, 1, 2, 4)
+    near_x = np.minimum(np.maximum(px, r[..., 0]), r[..., 1]) - px  # (B, m, 2)
+    near_y = np.minimum(np.maximum(py, r[..., 2]), r[..., 3]) - py
+    corner_x = np.broadcast_to(r[:, :, 0:1, 0] - px, near_x.shape)
+    corner_y = np.concatenate([r[:, :, 0:1, 2] - py, r[:, :, 1:2, 3] - py], axis=-1)
+    near = [near_x, near_y]
+    corners = [corner_x, corner_y]
+    if d > 2:
+        zeros = np.zeros((B, m, 2))
+        near_z, corner_z = zeros, zeros
+        wz = missions.window_z[rows]  # (B, 2)
+        windowed = np.isfinite(wz).all(axis=1)
+        if windowed.any():
+            near_y, near_z = _with_window(xl, rects, wz, windowed, near_y)
+            pz = xl[..., 2, None]
+            edges = np.where(windowed[:, None], wz[:, ::-1], 0.0)[:, None]  # (B, 1, 2)
+            corner_z = np.where(windowed[:, None, None], edges - pz, 0.0)
+            near = [near_x, near_y]
+        near.append(near_z)
+        corners.append(np.broadcast_to(corner_z, near_x.shape))
+        if d > 3:
+            near += [zeros] * (d - 3)
+            corners += [zeros] * (d - 3)
+    pts = np.stack(
+        [np.concatenate([a, c], axis=-1) for a, c in zip(near, corners, strict=True)], axis=-1
+    )  # (B, m, 4, d)
+    return pts.reshape(B, m, 4 * d)
+
+
+def _with_window(xl, rects, wz, windowed, near_y):
+    """The y and z of the nearest points ``(B, m, 2)`` of the wall's upper and lower halves
+    minus the leader's, for rows with a window (the others keep the walls' nearest points);
+    every part of the wall spans the same x range, so x is the walls'."""
+    py, pz = xl[..., 1, None], xl[..., 2, None]
+    wall_y = np.minimum(np.maximum(py, rects[:, None, :, 2]), rects[:, None, :, 3])
+    top, bot = rects[:, None, 0:1, 2], rects[:, None, 1:2, 3]  # (B, 1, 1)
+    mid = 0.5 * (top + bot)
+    z_bot, z_top = wz[:, None, 0:1], wz[:, None, 1:2]
+    # candidates per half: its wall (z free), its part of the lintel, its part of the sill
+    y_lo = np.concatenate([mid, bot], axis=-1)  # the halves' y ranges between the walls
+    y_hi = np.concatenate([top, mid], axis=-1)
+    cy = np.minimum(np.maximum(py, y_lo), y_hi)  # (B, m, 2) nearest y in the lintel/sill part
+    cz_lintel = np.maximum(pz, z_top)
+    cz_sill = np.minimum(pz, z_bot)
+    cands_y = np.stack([wall_y, cy, cy], axis=-1)  # absolute
+    cands_z = np.stack(
+        [
+            np.broadcast_to(pz, cy.shape),
+            np.broadcast_to(cz_lintel, cy.shape),
+            np.broadcast_to(cz_sill, cy.shape),
+        ],
+        axis=-1,
+    )
+    dist2 = (cands_y - py[..., None]) ** 2 + (cands_z - pz[..., None]) ** 2  # (B, m, 2, 3)
+    k = np.argmin(dist2, axis=-1)[..., None]  # first on ties: the wall
+    ny = np.take_along_axis(cands_y, k, axis=-1)[..., 0] - py
+    nz = np.take_along_axis(cands_z, k, axis=-1)[..., 0] - pz
+    w = windowed[:, None, None]
+    return np.where(w, ny, near_y), np.where(w, nz, 0.0)
 
 
 class LeaderShapeResidual:
