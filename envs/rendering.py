@@ -2,7 +2,10 @@ r"""Headless-safe matplotlib rendering of ``formation_maneuver_v0``.
 
 Leaders blue, followers red, their targets faded, sensing edges (follower -> neighbour) grey,
 walls black, the goal region green. A 3-D formation is drawn as its x-y projection beside an
-x-z side view. Frames are drawn on an Agg canvas (``rgb_array``); ``human`` shows the same
+x-z side view. A passage wall with a window (``window_height``) is drawn as the walls in
+black and the lintel and sill between them in grey in the x-y view, and as its section
+through the window's centre (y = gap_y: the lintel above and the sill below the window) in
+the x-z view. Frames are drawn on an Agg canvas (``rgb_array``); ``human`` shows the same
 figure in a window when matplotlib has an interactive backend and a display, and otherwise
 draws off-screen (one warning) so that the call never fails headless.
 """
@@ -79,9 +82,19 @@ class Renderer:
             allp2 = np.concatenate([allp[:, :2], extra, geo.goal[None, :2]])
         else:
             allp2 = allp[:, :2]
+        allp3 = allp[:, [0, 2]] if env.dim == 3 else None
+        if geo is not None and getattr(geo, "window_height", None) is not None:
+            z_bot, z_top = geo.window_z()
+            rect = geo.rectangles()
+            # show the window with a window height of wall above and below it
+            edges = [
+                [rect[:, 0].min(), z_bot - geo.window_height],
+                [rect[:, 1].max(), z_top + geo.window_height],
+            ]
+            allp3 = np.concatenate([allp3, edges])
         out = []
         for cols in ([0, 1], [0, 2])[: env.dim - 1]:
-            src = allp2 if cols == [0, 1] else allp[:, cols]
+            src = allp2 if cols == [0, 1] else allp3
             lo, hi = src.min(axis=0), src.max(axis=0)
             pad = 0.1 * max(float(np.max(hi - lo)), 1.0)
             out.append((lo[0] - pad, hi[0] + pad, lo[1] - pad, hi[1] + pad))
@@ -99,12 +112,24 @@ class Renderer:
             ax.clear()
             cols = [0, 1] if v == 0 else [0, 2]
             a, b = cols
+            window = geo is not None and getattr(geo, "window_height", None) is not None
             if v == 0 and geo is not None:
                 for x0, x1, y0, y1 in geo.rectangles():
                     ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.15"))
+                if window:  # lintel and sill: wall above and below the window
+                    x0, x1, y0, y1 = geo.boxes()[2, :4]
+                    ax.add_patch(
+                        Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.55", label="lintel/sill")
+                    )
                 ax.add_patch(
                     Circle((geo.goal[0], geo.goal[1]), geo.goal_radius, color="#2e9e44", alpha=0.25)
                 )
+            if v == 1 and window:  # the wall's section at y = gap_y
+                z_lo, z_hi = self.limits[1][2:]
+                z_bot, z_top = geo.window_z()
+                x0, x1 = geo.rectangles()[0, :2]
+                ax.add_patch(Rectangle((x0, z_top), x1 - x0, max(z_hi - z_top, 0), color="0.15"))
+                ax.add_patch(Rectangle((x0, z_lo), x1 - x0, max(z_bot - z_lo, 0), color="0.15"))
             for i, nbr in pairs:
                 ax.plot([x[i, a], x[nbr, a]], [x[i, b], x[nbr, b]], color="0.6", lw=0.8, zorder=1)
             ax.scatter(
