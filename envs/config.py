@@ -279,8 +279,9 @@ class FormationManeuverConfig:
     window_height: float | str | None = None
     """passage in 3-D only: height of a window in the wall, which is then closed above and
     below the gap except for it (:class:`~cplx_marl.envs.tasks.PassageGeometry`); ``"auto"``
-    = 0.6 x the formation's nominal z extent; ``None`` (default): walls infinite along z. A
-    number is > 0 and at most :data:`MAGNITUDE` R."""
+    = 0.6 x the formation's nominal z extent, or the height the gap's own shrink passes if
+    that is more; ``None`` (default): walls infinite along z. A number is > 0 and at most
+    :data:`MAGNITUDE` R."""
     terminate_on_collision: bool = False
     """End the episode (terminated) at the first collision."""
     reward_weights: RewardWeights = field(default_factory=RewardWeights)

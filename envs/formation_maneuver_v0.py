@@ -120,7 +120,8 @@ nominal_offset                            d     r_i - centroid(r), constant (ide
 time                                      1     t in seconds (the leader's clock)
 track: target_minus_position              d     p_i*(t) - p_i, eq. (pro)
 track: target_velocity                    d     dp_i*/dt
-passage: to_start, to_gap_center, to_goal 3d    mission points minus p_i
+passage: to_start, to_gap_center, to_goal 3d    mission points minus p_i (gap centre z:
+                                                the window's centre height, if any)
 passage: gap_width, thickness, goal_r     3     mission constants
 ========================================  ====  ==============================================
 
@@ -220,7 +221,11 @@ Tasks
     goal region) terminates; ``max_cycles`` (default twice the scripted plan) truncates.
     The scripted reference (scripted leaders, the baselines) translates to the gap while
     shrinking to fit, passes, and expands at the goal
-    (:meth:`~cplx_marl.envs.tasks.PassageTask.plan`).
+    (:meth:`~cplx_marl.envs.tasks.PassageTask.plan`). In 3-D the walls are infinite along
+    z unless ``window_height`` is given: the wall is then closed above and below the gap
+    except for a window of that height (a gap of ``gap_width`` x ``window_height``) whose
+    centre height is drawn like the gap's lateral offset; the plan also climbs or descends
+    to it and shrinks to fit both (docs/passage.md).
 
 Arguments
 ---------
@@ -239,8 +244,10 @@ All keyword arguments are fields of :class:`~cplx_marl.envs.config.FormationMane
 ``scale_bounds`` ((0.2, 3)), ``initial_noise`` (0.1: std of the Gaussian perturbation of
 each initial coordinate), ``start_spread`` (R / 2), ``observation_noise`` (0: std on the
 measured blocks), ``safety_radius`` (1/4 of the nominal minimum distance; in track at most
-half the closest approach of the maneuver's targets), ``gap_width``,
-``terminate_on_collision`` (False), ``reward_weights`` (mapping term -> weight),
+half the closest approach of the maneuver's targets), ``gap_width``, ``window_height``
+(None: walls infinite along z; a height > 0 or "auto" = max(0.6 x the nominal z extent,
+the height the gap's shrink needs); 3-D passage only), ``terminate_on_collision`` (False),
+``reward_weights`` (mapping term -> weight),
 ``render_mode`` (None | "rgb_array" | "human"), ``observation_layout`` ("default" |
 "general": the follower observation of :mod:`~cplx_marl.envs.follower_general`, 16 + 3 K
 entries on every planar formation, lengths scaled by the nominal size; eqs. ff1, disj),
@@ -248,7 +255,8 @@ entries on every planar formation, lengths scaled by the nominal size; eqs. ff1,
 is an error naming it).
 
 Rendering: leaders blue, followers red, targets faded, sensing edges grey, walls black,
-goal green; 3-D shows the x-y projection beside the x-z side view. ``human`` opens a
+goal green; 3-D shows the x-y projection beside the x-z side view (with a window: the
+lintel and sill grey in x-y, the wall's section through the window in x-z). ``human`` opens a
 matplotlib window when a display exists and otherwise draws off-screen (one warning).
 
 Version history
@@ -257,7 +265,9 @@ Version history
   followers, 2-D and 3-D). Later additions that leave every existing configuration's spaces,
   rewards and dynamics unchanged: the real-Laplacian ``follower_law`` values (new
   configurations only); ``observation_layout="general"`` and ``max_readers`` (the default
-  layout and spaces are unchanged).
+  layout and spaces are unchanged); ``window_height`` (3-D passage; default None keeps the
+  walls infinite along z, and with a window the observation spaces keep their sizes: the
+  gap centre's z carries the window's centre height).
 * v1 (:mod:`cplx_marl.envs.formation_maneuver_v1`, a separate env; v0 is unchanged): leader
   observations for cooperation (the other leaders over a communication graph, the k nearest
   agents within a sensing radius with a mask, wall geometry relative to the leader) and the

@@ -253,7 +253,8 @@ class PassageTask:
 
     ``window_height`` (3-D only): the wall is closed above and below the gap except for a
     window of that height (``"auto"``: 0.6 x the formation's nominal z extent, as the
-    default gap is 0.6 x its width). The window's centre height ``gap_z`` is drawn like
+    default gap is 0.6 x its width, raised to the height the gap's shrink passes when that
+    is more). The window's centre height ``gap_z`` is drawn like
     ``gap_y``, uniform in ``[-start_spread, start_spread]`` around the start's height, so the
     formation must also climb or descend to it; the scripted plan shrinks to fit the gap in y
     and the window in z at once (h scales z too, eq. ti1).
