@@ -289,3 +289,27 @@ def test_render_draws_the_window(window):
         assert lintel.get_y() == pytest.approx(z_top)
         assert sill.get_y() + sill.get_height() == pytest.approx(z_bot)
     env.close()
+
+
+# ---------------------------------------------------------------------- batches
+@pytest.mark.parametrize("action", ["velocity", "maneuver"])
+def test_batched_baseline_equals_row_by_row_with_window(action):
+    from cplx_marl.envs.batched import FormationBatch
+
+    env = fm.parallel_env(**ENV_3D, leader_action=action, window_height="auto")
+    B = 4
+    eng = FormationBatch(env.config, B)
+    eng.reset(None, list(range(B)))
+    heights = {round(t.geometry.gap_z, 9) for t in eng.tasks}
+    assert len(heights) == B  # each formation draws its own window height
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        eng.step(
+            {k: rng.uniform(-1, 1, (B, eng.counts[k], eng.action_sizes[k])) for k in eng.kinds}
+        )
+    obs = {k: v.reshape(-1, v.shape[-1]) for k, v in eng.observe().items()}
+    for a, pol in make_baseline_policies(env).items():
+        rows = obs[a.split("_")[0]]
+        batch, _ = pol.predict(rows)
+        np.testing.assert_array_equal(batch, np.stack([pol.predict(r)[0] for r in rows]))
+    env.close()
