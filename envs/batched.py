@@ -15,6 +15,7 @@ episode the PettingZoo env gives after ``reset(seed=s)``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any
@@ -33,6 +34,7 @@ from .spec import (  # noqa: F401 - MEASURED, RESOLVED_ATTRIBUTES: public here t
     resolved_property,
 )
 from .tasks import (
+    FollowerErrors,
     LeaderShapeResidual,
     MissionArrays,
     PassageTask,
@@ -57,6 +59,48 @@ class StepResult:
     min_pairwise_distance: np.ndarray  # (B,)
     collision: np.ndarray  # (B,) bool
     success: np.ndarray | None  # (B,) bool, passage only
+    #: Without a commander: the rewards ``(B, agents)`` and the terms on the joint agent
+    #: axis (agent order) that ``rewards`` and ``terms`` are views of; else None. A subclass
+    #: engine that rewrites ``rewards`` or ``terms`` must reset it to None.
+    joint: tuple[np.ndarray, dict[str, np.ndarray]] | None = None
+
+
+class _PairDistances:
+    """:class:`~cplx_marl.envs.tasks.Proximity` of a small formation in fewer, larger calls.
+
+    The pair differences are one product ``D x`` with ``D`` (pairs, n) holding +1 at i and -1
+    at j, so each entry is the single rounding of ``x_i - x_j`` (the other terms are exact
+    zeros): equal to Proximity's gathered differences. The flags are one boolean product
+    with the pair-to-agent incidence (any hit of an agent's pairs), equal to Proximity's
+    count > 0. Used up to :attr:`LIMIT` agents, where ``D`` stays small.
+    """
+
+    LIMIT = 32
+
+    def __init__(self, proximity: Proximity) -> None:
+        i, j = proximity.i, proximity.j
+        D = np.zeros((i.size, proximity.n))
+        D[np.arange(i.size), i] = 1.0
+        D[np.arange(i.size), j] = -1.0
+        self.difference = D
+        self.incidence = proximity.incidence > 0
+
+    def __call__(self, x: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+        diff = np.matmul(self.difference, x)
+        d2 = np.einsum("bpk,bpk->bp", diff, diff)
+        return np.sqrt(d2.min(axis=1)), np.matmul(d2 < radius * radius, self.incidence)
+
+
+class JointActions(dict):
+    """Actions ``{kind: (B, count, size)}`` that are views of one ``(B, agents, size)`` float
+    block, ``joint``, in agent order (no commander: every kind's action is a velocity).
+
+    :meth:`FormationBatch.step` passes its clipped actions to ``_score`` this way. A caller
+    of ``step`` may too (the PettingZoo env does, after validating): then ``joint`` must be
+    a fresh float array the engine may clip in place, and the views must be of it.
+    """
+
+    joint: np.ndarray | None = None
 
 
 class FormationBatch:
@@ -95,6 +139,7 @@ class FormationBatch:
         )
         self.shape_residual = LeaderShapeResidual(self.ch, self.nominal)
         self.proximity = Proximity(self.n)
+        self._pairs = _PairDistances(self.proximity) if self.n <= _PairDistances.LIMIT else None
         self.counts: dict[str, int] = dict(rc.counts)
         self.action_sizes: dict[str, int] = dict(rc.action_sizes)
         self._noise_masks = rc.noise_masks
@@ -162,7 +207,8 @@ class FormationBatch:
     def _leader_targets_now(self) -> tuple[np.ndarray, np.ndarray]:
         """``track``: world leader targets and velocities ``(B, m, d)`` now, once per step."""
         if self._now[0] != self._version:
-            self._now = (self._version, self.reference.leader_world(self.steps * self.substeps))
+            k = self.steps * self._settings().substeps
+            self._now = (self._version, self.reference.leader_world(k))
         return self._now[1]
 
     # ------------------------------------------------------------------ reset
@@ -196,35 +242,112 @@ class FormationBatch:
         return self.observe(idx)
 
     # ------------------------------------------------------------------ step
+    def _settings(self) -> SimpleNamespace:
+        """What every step reads from :attr:`resolved`, derived once per resolved config.
+
+        Rebuilt whenever ``resolved`` is replaced (the env's ``max_cycles`` setter does that),
+        so it never goes stale; the properties of :data:`RESOLVED_ATTRIBUTES` stay the source.
+        """
+        if self._settings_of is not self.resolved:
+            rc, cfg = self.resolved, self.config
+            kinds = tuple(rc.kinds)
+            counts = [rc.counts[k] for k in kinds]
+            offsets = np.cumsum([0, *counts]).tolist()
+            m, n = rc.m, rc.n
+            joint = not rc.commander
+            velocity = joint and cfg.leaders == "agents" and cfg.followers == "agents"
+            self._fast = SimpleNamespace(
+                kinds=kinds,
+                #: rows of each kind on the agent axis of the joint action block
+                rows={k: (offsets[q], offsets[q + 1]) for q, k in enumerate(kinds)},
+                #: no commander: every kind acts with a velocity of size d, so the clipped
+                #: actions of all kinds form one (B, agents, d) block and rewards one
+                #: (B, agents) array per term (each kind's arrays are views of it)
+                joint=joint,
+                #: every agent is velocity-driven: the step is p += h v on that block
+                velocity=velocity,
+                speed=np.array([[rc.max_leader_speed]] * m + [[rc.max_follower_speed]] * (n - m)),
+                #: world agent rows (leaders first) of the joint agent axis
+                world=slice(0 if "leader" in kinds else m, n if "follower" in kinds else m),
+                m=m,
+                d=rc.dim,
+                #: the dense e_F map when its components per follower are d (then the
+                #: leaders' and followers' errors share one norm), else None
+                e_map=(
+                    rc.follower_errors.map
+                    if type(rc.follower_errors) is FollowerErrors
+                    and rc.follower_errors.map is not None
+                    and rc.follower_errors.map.shape[1] == (n - m) * rc.dim
+                    else None
+                ),
+                safety_radius=rc.safety_radius,
+                dt=rc.dt,
+                substeps=rc.substeps,
+                h=rc.dt / rc.substeps,
+                max_cycles=rc.max_cycles,
+            )
+            self._settings_of = rc
+        return self._fast
+
+    _settings_of: Any = None
+
     def step(self, actions: dict[str, np.ndarray]) -> StepResult:
         """Advance every formation by dt; ``actions[kind]`` is ``(B, count, size)`` in [-1, 1].
 
         The caller validates the actions (finite, right shape); they are clipped here.
         Raises FloatingPointError (and applies nothing) if a state would turn non-finite.
         """
-        cfg, dt, B = self.config, self.dt, self.B
-        acts = {
-            k: np.minimum(np.maximum(np.asarray(actions[k], dtype=float), -1.0), 1.0)
-            for k in self.kinds
-        }
-        kw: dict[str, Any] = {}
-        base = self.steps * self.substeps
-        h = dt / self.substeps
-        rates = None
-        if cfg.leaders == "scripted":
-            ref = self.reference
-            kw["leader_targets"] = lambda k: ref.leader_channels(base + k)
-        elif self.commander:
-            rates = self._rates(acts["commander"][:, 0])
-            params = self.params
-            kw["leader_targets"] = lambda k: [p for p, _ in params.leader_targets(k * h, rates)]
+        fast = self._settings()
+        cfg, dt, B = self.config, fast.dt, self.B
+        if fast.joint:
+            kinds = fast.kinds
+            if isinstance(actions, JointActions) and actions.joint is not None:
+                a = actions.joint  # a fresh float block of the caller's (see JointActions)
+            elif len(kinds) == 1:
+                a = np.array(actions[kinds[0]], dtype=float)  # a copy: clipped in place
+            else:
+                a = np.concatenate(
+                    [actions[k] for k in kinds], axis=1, dtype=float, casting="unsafe"
+                )
+            np.maximum(a, -1.0, out=a)
+            np.minimum(a, 1.0, out=a)
+            if isinstance(actions, JointActions) and actions.joint is a:
+                acts = actions  # its views now show the clipped values
+            else:
+                acts = JointActions((k, a[:, lo:hi]) for k, (lo, hi) in fast.rows.items())
+                acts.joint = a
         else:
-            kw["leader_velocity"] = self.max_leader_speed * acts["leader"]
-        if "follower" in acts:
-            kw["follower_velocity"] = self.max_follower_speed * acts["follower"]
-        x_new = self.physics.step(self.x, dt, **kw)
-        finite = np.isfinite(x_new)
-        if not finite.all():
+            acts = JointActions(
+                (k, np.minimum(np.maximum(np.asarray(actions[k], dtype=float), -1.0), 1.0))
+                for k in self.kinds
+            )
+        rates = None
+        if fast.velocity:
+            # every agent moves at its commanded velocity, held over the substeps
+            # (FormationPhysics.step for leader and follower velocities, without its dicts)
+            hv = fast.h * (fast.speed * a)
+            x_new = self.x + hv
+            for _ in range(fast.substeps - 1):
+                x_new = x_new + hv
+        else:
+            kw: dict[str, Any] = {}
+            base = self.steps * fast.substeps
+            h = fast.h
+            if cfg.leaders == "scripted":
+                ref = self.reference
+                kw["leader_targets"] = lambda k: ref.leader_channels(base + k)
+            elif self.commander:
+                rates = self._rates(acts["commander"][:, 0])
+                params = self.params
+                kw["leader_targets"] = lambda k: [p for p, _ in params.leader_targets(k * h, rates)]
+            else:
+                kw["leader_velocity"] = self.max_leader_speed * acts["leader"]
+            if "follower" in acts:
+                kw["follower_velocity"] = self.max_follower_speed * acts["follower"]
+            x_new = self.physics.step(self.x, dt, **kw)
+        # a finite sum means finite entries; an overflowing one is checked elementwise
+        if not math.isfinite(x_new.sum()) and not np.isfinite(x_new).all():
+            finite = np.isfinite(x_new)
             b, i = (int(q) for q in np.argwhere(~finite)[0][:2])
             where = f"formation {b}, " if B > 1 else ""
             raise FloatingPointError(
@@ -276,7 +399,7 @@ class FormationBatch:
 
     def diagnostics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """Minimum pairwise distance ``(B,)``, per-agent collision flags ``(B, n)``, success."""
-        dmin, collide = self.proximity(self.x, self.safety_radius)
+        dmin, collide = (self._pairs or self.proximity)(self.x, self._settings().safety_radius)
         success = None
         if self.missions is not None:
             collide |= self.missions.obstacle_hits(self.x, self.agent_radius)
@@ -297,18 +420,34 @@ class FormationBatch:
         )
 
     def _score(self, acts: dict[str, np.ndarray]) -> StepResult:
-        cfg, w, m, B = self.config, self.config.reward_weights, self.m, self.B
+        cfg, w, B = self.config, self.config.reward_weights, self.B
+        fast = self._settings()
+        m, x = fast.m, self.x
         dmin, collide, success = self.diagnostics()
-        eF = self.follower_errors(self.x)  # (B, n_f)
         shared: dict[str, np.ndarray] = {}
         track = cfg.task == "track"
-        if track:
+        err_joint = None
+        if track and fast.e_map is not None:
+            # the leaders' errors p_L - p_L* and the followers' e_F components (their dense
+            # map, as FollowerErrors computes them) side by side: one norm for all agents
             targets, _ = self._leader_targets_now()
-            dL = self.x[:, :m] - targets
-            err = {"leader": np.sqrt(np.einsum("bik,bik->bi", dL, dL)), "follower": eF}
-            if self.commander:
-                err["commander"] = ((err["leader"].sum(axis=1) + eF.sum(axis=1)) / self.n)[:, None]
+            comps = np.concatenate(
+                [x[:, :m] - targets, (x.reshape(B, -1) @ fast.e_map).reshape(B, -1, fast.d)],
+                axis=1,
+            )
+            e_all = np.sqrt(np.einsum("bik,bik->bi", comps, comps))
+            eF = e_all[:, m:]
+            err = {"leader": e_all[:, :m], "follower": eF}
+            err_joint = e_all[:, fast.world]
         else:
+            eF = self.follower_errors(x)  # (B, n_f)
+        if track and err_joint is None:
+            targets, _ = self._leader_targets_now()
+            dL = x[:, :m] - targets
+            err = {"leader": np.sqrt(np.einsum("bik,bik->bi", dL, dL)), "follower": eF}
+        if track and self.commander:
+            err["commander"] = ((err["leader"].sum(axis=1) + eF.sum(axis=1)) / self.n)[:, None]
+        if not track:
             pot = self._mission_terms()[0]
             shared["reward_progress"] = w.progress * (pot - self.potential)[:, None]
             self.potential = pot
@@ -316,11 +455,58 @@ class FormationBatch:
                 np.add.reduce(eF, axis=1) / eF.shape[1] + self.shape_residual(self.x)
             )[:, None]
             shared["reward_success"] = np.where(success, w.success, 0.0)[:, None]
+        joint = getattr(acts, "joint", None)
+        flat = None
+        if joint is not None and fast.joint:
+            if track and err_joint is None:
+                kinds = fast.kinds
+                err_joint = (
+                    err[kinds[0]]
+                    if len(kinds) == 1
+                    else np.concatenate([err[k] for k in kinds], axis=1)
+                )
+            rewards, terms, flat = self._score_joint(joint, shared, err_joint, collide)
+        else:
+            rewards, terms = self._score_kinds(acts, shared, err if track else None, collide)
+        any_collision = collide.any(axis=1)
+        if success is None:
+            done = any_collision if cfg.terminate_on_collision else np.zeros(B, dtype=bool)
+        else:
+            done = success | any_collision if cfg.terminate_on_collision else success.copy()
+        trunc = self.steps >= fast.max_cycles
+        if cfg.terminate_on_collision or success is not None:  # else done is all False
+            trunc &= ~done
+        t = self.steps * fast.dt
+        return StepResult(rewards, terms, done, trunc, t, dmin, any_collision, success, flat)
+
+    def _score_joint(self, a, shared, err, collide):
+        """``_score``'s reward terms on the joint agent axis (no commander), one array per
+        term whose kinds' blocks are views: the same arithmetic as :meth:`_score_kinds`."""
+        w, fast = self.config.reward_weights, self._fast
+        count = a.shape[1]
+        weighted = {k: v.repeat(count, axis=1) if count > 1 else v for k, v in shared.items()}
+        if err is not None:  # track: the tracking errors (B, agents)
+            weighted["reward_tracking"] = err * (-w.tracking)
+        weighted["reward_collision"] = np.where(collide[:, fast.world], -w.collision, 0.0)
+        weighted["reward_effort"] = np.einsum("bij,bij->bi", a, a) * (-w.effort) + 0.0
+        values = list(weighted.values())
+        total = values[0] + values[1]
+        for v in values[2:]:
+            total += v
+        rewards, terms = {}, {}
+        for kind, (lo, hi) in fast.rows.items():
+            rewards[kind] = total[:, lo:hi]
+            terms[kind] = {k: v[:, lo:hi] for k, v in weighted.items()}
+        return rewards, terms, (total, weighted)
+
+    def _score_kinds(self, acts, shared, err, collide):
+        """``_score``'s reward terms kind by kind (the commander's differ from the others)."""
+        w, m = self.config.reward_weights, self.m
         rewards, terms = {}, {}
         for kind in self.kinds:
             count = self.counts[kind]
             weighted = {k: v.repeat(count, axis=1) if count > 1 else v for k, v in shared.items()}
-            if track:
+            if err is not None:
                 weighted["reward_tracking"] = err[kind] * (-w.tracking)
             if kind == "commander":
                 weighted["reward_collision"] = (
@@ -336,13 +522,7 @@ class FormationBatch:
             for v in values[2:]:
                 total += v
             rewards[kind], terms[kind] = total, weighted
-        any_collision = collide.any(axis=1)
-        if success is None:
-            done = any_collision if cfg.terminate_on_collision else np.zeros(B, dtype=bool)
-        else:
-            done = success | any_collision if cfg.terminate_on_collision else success.copy()
-        trunc = (self.steps >= self.max_cycles) & ~done
-        return StepResult(rewards, terms, done, trunc, self.t, dmin, any_collision, success)
+        return rewards, terms
 
     # ------------------------------------------------------------------ observations
     def observe(self, idx: np.ndarray | slice | None = None) -> dict[str, np.ndarray]:
@@ -350,9 +530,13 @@ class FormationBatch:
 
         With ``observation_noise > 0`` each formation draws its noise from its own generator.
         """
+        whole = idx is None or (isinstance(idx, slice) and idx == slice(None))
         idx = slice(None) if idx is None else idx
         obs: dict[str, np.ndarray] = {}
-        x, t = self.x[idx], self.t[idx]
+        if whole:
+            x, t = self.x, self.steps * self._settings().dt
+        else:
+            x, t = self.x[idx], self.t[idx]
         missions = None
         if self.missions is not None:
             M = self.missions
@@ -362,25 +546,25 @@ class FormationBatch:
                 goal=M.goal[idx],
                 mission=M.mission[idx],
             )
-        k = self.steps[idx] * self.substeps
         track = self.config.task == "track"
         if "leader" in self.counts:
             target = None
             if track:
                 target = (
                     self._leader_targets_now()
-                    if isinstance(idx, slice) and idx == slice(None)
-                    else self.reference.leader_world(k)
+                    if whole
+                    else self.reference.leader_world(self.steps[idx] * self.substeps)
                 )
             obs["leader"] = self.obs_model.leaders(x, t, self.nominal, target, missions)
         if "commander" in self.counts:
+            k = self.steps[idx] * self.substeps
             params = self.params.subset(idx)
             tw = self.ch.join([p for p, _ in params.leader_targets()])
             obs["commander"] = self.obs_model.commanders(
                 params, x, t, tw, self.reference.parameters(k) if track else None, missions
             )
         if "follower" in self.counts:
-            obs["follower"] = self.obs_model.followers(x, self.v[idx])
+            obs["follower"] = self.obs_model.followers(x, self.v if whole else self.v[idx])
         noise = self.config.observation_noise
         if noise > 0:
             rows = np.arange(self.B)[idx]

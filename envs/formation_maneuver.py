@@ -11,6 +11,7 @@ the tasks in :mod:`.tasks`, the observation vectors in :mod:`.observations`.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 import numpy as np
@@ -19,7 +20,7 @@ from pettingzoo import ParallelEnv
 
 from cplx_marl.errors import FormationError
 
-from .batched import MEASURED, FormationBatch
+from .batched import MEASURED, FormationBatch, JointActions
 from .config import MAX_CYCLES, ConfigError, FormationManeuverConfig, _integer, check_seed
 from .spec import RESOLVED_ATTRIBUTES, resolve, resolved_property
 
@@ -106,6 +107,20 @@ class FormationManeuverEnv(ParallelEnv):
             (kind, self.leader_agents if kind != "follower" else self.follower_agents)
             for kind in rc.kinds
         ]
+        #: the one-block action check (see _check_actions): every agent in group order, the
+        #: common action shape and each kind's rows; None if the kinds' action sizes differ
+        sizes = {eng.action_sizes[kind] for kind in rc.kinds}
+        self._block = None
+        if len(sizes) == 1:
+            order = [a for _, names in self._groups for a in names]
+            rows, lo = [], 0
+            for kind, names in self._groups:
+                rows.append((kind, lo, lo + len(names)))
+                lo += len(names)
+            self._block = (order, (sizes.pop(),), rows)
+        # StepResult.joint is only trusted from engines whose _score is the base one (a
+        # subclass that rewrites rewards or terms gets the kind-by-kind path)
+        self._joint_ok = self._block is not None and type(eng)._score is FormationBatch._score
 
         def box(size: int, bound: float = np.inf) -> spaces.Box:
             return spaces.Box(-bound, bound, shape=(size,), dtype=np.float32)
@@ -201,23 +216,31 @@ class FormationManeuverEnv(ParallelEnv):
                 "step() called on a finished episode (all agents are done); call reset() first"
             )
         res = self.engine.step(self._check_actions(actions))
-        done, trunc = bool(res.terminated[0]), bool(res.truncated[0])
-        diag = {
-            "t": float(res.t[0]),
-            "min_pairwise_distance": float(res.min_pairwise_distance[0]),
-            "collision": bool(res.collision[0]),
-        }
+        done, trunc = res.terminated.item(), res.truncated.item()  # B = 1: Python bools
+        # every agent's info: its reward terms, then the formation's diagnostics
+        diag_keys = ("t", "min_pairwise_distance", "collision")
+        diag = [res.t.item(), res.min_pairwise_distance.item(), res.collision.item()]
         if res.success is not None:
-            diag["success"] = bool(res.success[0])
+            diag_keys += ("success",)
+            diag.append(res.success.item())
         rewards, infos = {}, {}
-        for kind, names in self._groups:
-            keys = list(res.terms[kind])
-            cols = [v[0].tolist() for v in res.terms[kind].values()]
-            for a, r, *vals in zip(names, res.rewards[kind][0].tolist(), *cols, strict=True):
-                rewards[a] = r
-                info = dict(zip(keys, vals, strict=True))
-                info.update(diag)
-                infos[a] = info
+        if res.joint is not None and self._joint_ok:
+            # every agent at once, in agent order (the kinds' arrays are views of these)
+            total, terms = res.joint
+            keys = (*terms, *diag_keys)
+            names = self._block[0]
+            rewards = dict(zip(names, total.tolist()[0], strict=True))
+            cols = [v.tolist()[0] for v in terms.values()]
+            for a, *vals in zip(names, *cols, strict=True):
+                infos[a] = dict(zip(keys, vals + diag, strict=True))
+        else:
+            for kind, names in self._groups:
+                terms = res.terms[kind]
+                keys = (*terms, *diag_keys)
+                rewards.update(zip(names, res.rewards[kind].tolist()[0], strict=True))
+                cols = [v.tolist()[0] for v in terms.values()]
+                for a, *vals in zip(names, *cols, strict=True):
+                    infos[a] = dict(zip(keys, vals + diag, strict=True))
         terminations = dict.fromkeys(self.agents, done)
         truncations = dict.fromkeys(self.agents, trunc)
         obs = self._obs_dict(self.engine.observe())
@@ -228,9 +251,7 @@ class FormationManeuverEnv(ParallelEnv):
     def _obs_dict(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         out: dict[str, np.ndarray] = {}
         for kind, names in self._groups:
-            rows = obs[kind][0]
-            for i, a in enumerate(names):
-                out[a] = rows[i]
+            out.update(zip(names, obs[kind][0], strict=True))
         return out
 
     def _check_actions(self, actions: dict[str, Any]) -> dict[str, np.ndarray]:
@@ -239,6 +260,10 @@ class FormationManeuverEnv(ParallelEnv):
             raise ActionError(
                 f"actions must be a dict agent -> action, got {type(actions).__name__}"
             )
+        if self._block is not None and len(actions) == len(self._block[0]) == len(self.agents):
+            block = self._one_block(actions)  # all agents' keys present: no unknown ones
+            if block is not None:
+                return block
         if len(actions) != len(self.agents) or any(a not in self.action_spaces for a in actions):
             live = set(self.agents)
             for a in actions:
@@ -267,6 +292,33 @@ class FormationManeuverEnv(ParallelEnv):
                     f"{block[i].tolist()} (NaN or infinite entries)"
                 )
             out[kind] = block[None]
+        return out
+
+    def _one_block(self, actions: dict[str, Any]) -> dict[str, np.ndarray] | None:
+        """The common case of :meth:`_check_actions` in one pass: every live agent's action a
+        real ``np.ndarray`` of its space's shape. Returns the engine's arrays (views of one
+        float block), or None to let the kind-by-kind checks name the problem."""
+        order, shape, rows = self._block
+        try:
+            items = [actions[a] for a in order]
+        except KeyError:
+            return None
+        for x in items:
+            if type(x) is not np.ndarray or x.shape != shape or x.dtype.kind not in REAL_KINDS:
+                return None
+        block = np.array(items, dtype=float)[None]
+        # a finite sum means finite entries (NaN and inf propagate); an overflowing sum of
+        # finite entries is told apart by the elementwise test
+        if not math.isfinite(block.sum()) and not np.isfinite(block).all():
+            i = int(np.argwhere(~np.isfinite(block[0]))[0][0])
+            raise ActionError(
+                f"action of agent {order[i]!r} is not finite: "
+                f"{block[0, i].tolist()} (NaN or infinite entries)"
+            )
+        out = JointActions()
+        for kind, lo, hi in rows:
+            out[kind] = block[:, lo:hi]
+        out.joint = block  # the engine may clip this fresh block in place
         return out
 
     def _check_slowly(self, actions: dict[str, Any], names: list[str]) -> np.ndarray:

@@ -75,6 +75,7 @@ class ObservationModel:
         self.neighbors = F0.neighbors
         self.weights = [F.weights for F in ch.formations]
         self._linear: tuple[np.ndarray, np.ndarray] | None = None
+        self._leader_template: tuple[np.ndarray, np.ndarray] | None = None
         self._sizes: dict[str, int] = {}
 
     # ------------------------------------------------------------ layouts
@@ -173,14 +174,19 @@ class ObservationModel:
         """
         d, m = self.d, self.ch.m
         B = x.shape[0]
-        out = np.empty((B, m, self.size("leader")), dtype=np.float32)
+        # the nominal-offset block is constant: copied from a template kept per (B, nominal)
+        tpl = self._leader_template
+        if tpl is None or tpl[0] is not nominal or tpl[1].shape[0] != B:
+            base = np.zeros((B, m, self.size("leader")), dtype=np.float32)
+            base[..., d : 2 * d] = nominal[:m]
+            tpl = self._leader_template = (nominal, base)
+        out = tpl[1].copy()
         xl = x[:, :m]
         out[..., :d] = xl
-        out[..., d : 2 * d] = nominal[:m]
         out[..., 2 * d] = t[:, None]
         o = 2 * d + 1
         if self.task == "track":
-            out[..., o : o + d] = target[0] - xl
+            np.subtract(target[0], xl, out=out[..., o : o + d])  # float64, rounded once
             out[..., o + d : o + 2 * d] = target[1]
         else:
             for k, pt in enumerate((missions.start, missions.gap_center, missions.goal)):
@@ -204,7 +210,7 @@ class ObservationModel:
         B = x.shape[0]
         if self._linear is not None:
             L, c = self._linear
-            xv = np.concatenate([x.reshape(B, -1), v.reshape(B, -1)], axis=1)
+            xv = np.concatenate([x, v], axis=1).reshape(B, -1)  # [x (n d), v (n d)] per row
             out = (xv @ L + c).astype(np.float32)
             return out.reshape(B, self.ch.n - self.ch.m, -1)
         return self._followers_gather(x, v).astype(np.float32)
