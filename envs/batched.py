@@ -15,7 +15,6 @@ episode the PettingZoo env gives after ``reset(seed=s)``.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any
@@ -42,6 +41,9 @@ from .tasks import (
     TrackTask,
 )
 
+#: Largest table of leader-observation rows kept for B = 1 (float32 entries, 8 MB).
+MAX_LEADER_ROWS = 2_000_000
+
 
 @dataclass
 class StepResult:
@@ -51,8 +53,8 @@ class StepResult:
     of :attr:`FormationBatch.kinds` (``"leader"``, ``"commander"``, ``"follower"``).
     """
 
-    rewards: dict[str, np.ndarray]
-    terms: dict[str, dict[str, np.ndarray]]
+    rewards: dict[str, np.ndarray] | None  # None only for JointActions.kind_views = False
+    terms: dict[str, dict[str, np.ndarray]] | None
     terminated: np.ndarray  # (B,) bool
     truncated: np.ndarray  # (B,) bool, never together with terminated
     t: np.ndarray  # (B,)
@@ -87,7 +89,10 @@ class _PairDistances:
 
     def __call__(self, x: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
         diff = np.matmul(self.difference, x)
-        d2 = np.einsum("bpk,bpk->bp", diff, diff)
+        return self.finish(np.einsum("bpk,bpk->bp", diff, diff), radius)
+
+    def finish(self, d2: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(min distance, flags)`` from the squared pair distances ``(B, pairs)``."""
         return np.sqrt(d2.min(axis=1)), np.matmul(d2 < radius * radius, self.incidence)
 
 
@@ -101,6 +106,9 @@ class JointActions(dict):
     """
 
     joint: np.ndarray | None = None
+    #: False: the caller reads only ``StepResult.joint``, so the step leaves the kinds'
+    #: ``rewards`` and ``terms`` out (None) -- the PettingZoo env, for the base engine
+    kind_views = True
 
 
 class FormationBatch:
@@ -207,8 +215,14 @@ class FormationBatch:
     def _leader_targets_now(self) -> tuple[np.ndarray, np.ndarray]:
         """``track``: world leader targets and velocities ``(B, m, d)`` now, once per step."""
         if self._now[0] != self._version:
-            k = self.steps * self._settings().substeps
-            self._now = (self._version, self.reference.leader_world(k))
+            fast = self._settings()
+            tab = fast.leader_table
+            i = int(self.steps[0]) * fast.substeps if self.B == 1 else -1
+            if tab is not None and 0 <= i < len(tab[0]):  # B = 1: views, no gather
+                now = (tab[0][i : i + 1], tab[1][i : i + 1])
+            else:
+                now = self.reference.leader_world(self.steps * fast.substeps)
+            self._now = (self._version, now)
         return self._now[1]
 
     # ------------------------------------------------------------------ reset
@@ -256,6 +270,12 @@ class FormationBatch:
             m, n = rc.m, rc.n
             joint = not rc.commander
             velocity = joint and cfg.leaders == "agents" and cfg.followers == "agents"
+            fe = rc.follower_errors
+            dense = (
+                type(fe) is FollowerErrors
+                and fe.map is not None
+                and fe.map.shape[1] == (n - m) * rc.dim
+            )
             self._fast = SimpleNamespace(
                 kinds=kinds,
                 #: rows of each kind on the agent axis of the joint action block
@@ -271,16 +291,21 @@ class FormationBatch:
                 world=slice(0 if "leader" in kinds else m, n if "follower" in kinds else m),
                 m=m,
                 d=rc.dim,
-                #: the dense e_F map when its components per follower are d (then the
-                #: leaders' and followers' errors share one norm), else None
-                e_map=(
-                    rc.follower_errors.map
-                    if type(rc.follower_errors) is FollowerErrors
-                    and rc.follower_errors.map is not None
-                    and rc.follower_errors.map.shape[1] == (n - m) * rc.dim
-                    else None
-                ),
+                #: the dense e_F map (d components per follower) that FollowerErrors uses
+                e_map=fe.map if dense else None,
                 safety_radius=rc.safety_radius,
+                #: track: the reference's leader targets and rates (read-only), as
+                #: leader_world returns them, for every substep index it tabulates
+                leader_table=(table := self._leader_table()),
+                #: track, B = 1: the position-free blocks of the leaders' observations at
+                #: every tabulated step (ObservationModel.leader_track_rows), else None
+                leader_rows=self._leader_rows(table),
+                #: _score computes the diagnostics and errors of track in one norm (the
+                #: base class's diagnostics, small formations, a dense e_F map)
+                fused=cfg.task == "track"
+                and dense
+                and self._pairs is not None
+                and type(self).diagnostics is FormationBatch.diagnostics,
                 dt=rc.dt,
                 substeps=rc.substeps,
                 h=rc.dt / rc.substeps,
@@ -290,6 +315,28 @@ class FormationBatch:
         return self._fast
 
     _settings_of: Any = None
+
+    def _leader_rows(self, table) -> np.ndarray | None:
+        rc = self.resolved
+        if table is None or self.B != 1 or "leader" not in rc.counts:
+            return None
+        steps = (len(table[0]) - 1) // rc.substeps + 1
+        if steps * rc.m * rc.obs_model.size("leader") > MAX_LEADER_ROWS:
+            return None
+        k = np.arange(steps) * rc.substeps
+        return rc.obs_model.leader_track_rows(
+            np.arange(steps) * rc.dt, (table[0][k], table[1][k]), rc.nominal
+        )
+
+    def _leader_table(self) -> tuple[np.ndarray, np.ndarray] | None:
+        ref = getattr(self, "reference", None)
+        if not isinstance(ref, TrackReference) or ref.last < 0:
+            return None
+        p, dp = ref.leader_world(np.arange(ref.last + 1))
+        p, dp = np.ascontiguousarray(p), np.ascontiguousarray(dp)
+        p.setflags(write=False)
+        dp.setflags(write=False)
+        return p, dp
 
     def step(self, actions: dict[str, np.ndarray]) -> StepResult:
         """Advance every formation by dt; ``actions[kind]`` is ``(B, count, size)`` in [-1, 1].
@@ -345,8 +392,7 @@ class FormationBatch:
             if "follower" in acts:
                 kw["follower_velocity"] = self.max_follower_speed * acts["follower"]
             x_new = self.physics.step(self.x, dt, **kw)
-        # a finite sum means finite entries; an overflowing one is checked elementwise
-        if not math.isfinite(x_new.sum()) and not np.isfinite(x_new).all():
+        if not np.logical_and.reduce(np.isfinite(x_new), axis=None):  # .all() without its hop
             finite = np.isfinite(x_new)
             b, i = (int(q) for q in np.argwhere(~finite)[0][:2])
             where = f"formation {b}, " if B > 1 else ""
@@ -423,23 +469,34 @@ class FormationBatch:
         cfg, w, B = self.config, self.config.reward_weights, self.B
         fast = self._settings()
         m, x = fast.m, self.x
-        dmin, collide, success = self.diagnostics()
         shared: dict[str, np.ndarray] = {}
         track = cfg.task == "track"
         err_joint = None
-        if track and fast.e_map is not None:
-            # the leaders' errors p_L - p_L* and the followers' e_F components (their dense
-            # map, as FollowerErrors computes them) side by side: one norm for all agents
+        if track and fast.fused:
+            # the pair differences, the leaders' errors p_L - p_L* and the followers' e_F
+            # components (their dense map, as FollowerErrors computes them) side by side:
+            # one squared norm for every pair and agent (what diagnostics() and
+            # FollowerErrors compute, row by row the same)
             targets, _ = self._leader_targets_now()
+            pairs = self._pairs
             comps = np.concatenate(
-                [x[:, :m] - targets, (x.reshape(B, -1) @ fast.e_map).reshape(B, -1, fast.d)],
+                [
+                    np.matmul(pairs.difference, x),
+                    x[:, :m] - targets,
+                    (x.reshape(B, -1) @ fast.e_map).reshape(B, -1, fast.d),
+                ],
                 axis=1,
             )
-            e_all = np.sqrt(np.einsum("bik,bik->bi", comps, comps))
+            sq = np.einsum("bik,bik->bi", comps, comps)
+            P = pairs.difference.shape[0]
+            dmin, collide = pairs.finish(sq[:, :P], fast.safety_radius)
+            success = None  # track
+            e_all = np.sqrt(sq[:, P:])
             eF = e_all[:, m:]
             err = {"leader": e_all[:, :m], "follower": eF}
             err_joint = e_all[:, fast.world]
         else:
+            dmin, collide, success = self.diagnostics()
             eF = self.follower_errors(x)  # (B, n_f)
         if track and err_joint is None:
             targets, _ = self._leader_targets_now()
@@ -465,7 +522,9 @@ class FormationBatch:
                     if len(kinds) == 1
                     else np.concatenate([err[k] for k in kinds], axis=1)
                 )
-            rewards, terms, flat = self._score_joint(joint, shared, err_joint, collide)
+            rewards, terms, flat = self._score_joint(
+                joint, shared, err_joint, collide, acts.kind_views
+            )
         else:
             rewards, terms = self._score_kinds(acts, shared, err if track else None, collide)
         any_collision = collide.any(axis=1)
@@ -479,7 +538,7 @@ class FormationBatch:
         t = self.steps * fast.dt
         return StepResult(rewards, terms, done, trunc, t, dmin, any_collision, success, flat)
 
-    def _score_joint(self, a, shared, err, collide):
+    def _score_joint(self, a, shared, err, collide, kind_views=True):
         """``_score``'s reward terms on the joint agent axis (no commander), one array per
         term whose kinds' blocks are views: the same arithmetic as :meth:`_score_kinds`."""
         w, fast = self.config.reward_weights, self._fast
@@ -493,6 +552,8 @@ class FormationBatch:
         total = values[0] + values[1]
         for v in values[2:]:
             total += v
+        if not kind_views:
+            return None, None, (total, weighted)
         rewards, terms = {}, {}
         for kind, (lo, hi) in fast.rows.items():
             rewards[kind] = total[:, lo:hi]
@@ -533,10 +594,8 @@ class FormationBatch:
         whole = idx is None or (isinstance(idx, slice) and idx == slice(None))
         idx = slice(None) if idx is None else idx
         obs: dict[str, np.ndarray] = {}
-        if whole:
-            x, t = self.x, self.steps * self._settings().dt
-        else:
-            x, t = self.x[idx], self.t[idx]
+        x = self.x if whole else self.x[idx]
+        t = None  # the formations' times, when a kind's vectors need them
         missions = None
         if self.missions is not None:
             M = self.missions
@@ -547,7 +606,14 @@ class FormationBatch:
                 mission=M.mission[idx],
             )
         track = self.config.task == "track"
-        if "leader" in self.counts:
+        lrows = self._settings().leader_rows
+        s = int(self.steps[0]) if lrows is not None and whole else -1
+        if 0 <= s < len(lrows if lrows is not None else ()):  # track, B = 1, tabulated step
+            obs["leader"] = self.obs_model.leaders_from_row(
+                lrows[s : s + 1], x, self._leader_targets_now()[0]
+            )
+        elif "leader" in self.counts:
+            t = self.t[idx]
             target = None
             if track:
                 target = (
@@ -557,6 +623,7 @@ class FormationBatch:
                 )
             obs["leader"] = self.obs_model.leaders(x, t, self.nominal, target, missions)
         if "commander" in self.counts:
+            t = self.t[idx] if t is None else t
             k = self.steps[idx] * self.substeps
             params = self.params.subset(idx)
             tw = self.ch.join([p for p, _ in params.leader_targets()])

@@ -11,7 +11,6 @@ the tasks in :mod:`.tasks`, the observation vectors in :mod:`.observations`.
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any
 
 import numpy as np
@@ -231,8 +230,11 @@ class FormationManeuverEnv(ParallelEnv):
             names = self._block[0]
             rewards = dict(zip(names, total.tolist()[0], strict=True))
             cols = [v.tolist()[0] for v in terms.values()]
-            for a, *vals in zip(names, *cols, strict=True):
-                infos[a] = dict(zip(keys, vals + diag, strict=True))
+            cols += [[x] * len(names) for x in diag]
+            infos = {
+                a: dict(zip(keys, vals, strict=True))
+                for a, vals in zip(names, zip(*cols, strict=True), strict=True)
+            }
         else:
             for kind, names in self._groups:
                 terms = res.terms[kind]
@@ -296,20 +298,21 @@ class FormationManeuverEnv(ParallelEnv):
 
     def _one_block(self, actions: dict[str, Any]) -> dict[str, np.ndarray] | None:
         """The common case of :meth:`_check_actions` in one pass: every live agent's action a
-        real ``np.ndarray`` of its space's shape. Returns the engine's arrays (views of one
+        real numpy array of its space's shape. Returns the engine's arrays (views of one
         float block), or None to let the kind-by-kind checks name the problem."""
         order, shape, rows = self._block
         try:
             items = [actions[a] for a in order]
-        except KeyError:
+            for dt in {x.dtype for x in items}:  # AttributeError: a list, a tensor, ...
+                if dt.kind not in REAL_KINDS:
+                    return None
+            block = np.array(items, dtype=float)  # ValueError: shapes differ
+        except (KeyError, AttributeError, TypeError, ValueError):
             return None
-        for x in items:
-            if type(x) is not np.ndarray or x.shape != shape or x.dtype.kind not in REAL_KINDS:
-                return None
-        block = np.array(items, dtype=float)[None]
-        # a finite sum means finite entries (NaN and inf propagate); an overflowing sum of
-        # finite entries is told apart by the elementwise test
-        if not math.isfinite(block.sum()) and not np.isfinite(block).all():
+        if block.shape != (len(order), *shape):
+            return None
+        block = block[None]
+        if not np.logical_and.reduce(np.isfinite(block), axis=None):  # .all() without its hop
             i = int(np.argwhere(~np.isfinite(block[0]))[0][0])
             raise ActionError(
                 f"action of agent {order[i]!r} is not finite: "
@@ -319,6 +322,7 @@ class FormationManeuverEnv(ParallelEnv):
         for kind, lo, hi in rows:
             out[kind] = block[:, lo:hi]
         out.joint = block  # the engine may clip this fresh block in place
+        out.kind_views = not self._joint_ok  # step() reads StepResult.joint when it can
         return out
 
     def _check_slowly(self, actions: dict[str, Any], names: list[str]) -> np.ndarray:

@@ -194,6 +194,25 @@ class ObservationModel:
             out[..., o + 3 * d :] = missions.mission[:, None]
         return out
 
+    def leader_track_rows(
+        self, t: np.ndarray, target: tuple[np.ndarray, np.ndarray], nominal: np.ndarray
+    ) -> np.ndarray:
+        """``track``: the blocks of the leaders' vectors that do not depend on the positions,
+        at S steps at once: :meth:`leaders` at x = 0 for times ``t`` (S,) and targets
+        ``(S, m, d)``; row s serves :meth:`leaders_from_row` at step s."""
+        x0 = np.zeros((len(t), self.ch.n, self.d))
+        return self.leaders(x0, t, nominal, target, None)
+
+    def leaders_from_row(self, row: np.ndarray, x: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """:meth:`leaders` (``track``) of one formation from its step's row ``(1, m, size)`` of
+        :meth:`leader_track_rows`: only the position blocks are written, the same values."""
+        d, m = self.d, self.ch.m
+        out = row.copy()
+        xl = x[:, :m]
+        out[..., :d] = xl
+        np.subtract(target, xl, out=out[..., 2 * d + 1 : 3 * d + 1])  # float64, rounded once
+        return out
+
     def followers(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Observations of all followers, ``(B, n_f, size)``, from positions and last velocities.
 
