@@ -64,6 +64,8 @@ THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 #: The anchor packages of the ``[bench]`` extra; a missing one is an error, not "n/a".
 ANCHOR_PACKAGES = ("mpe2", "vmas", "supersuit")
+#: The bound's row: :class:`~cplx_marl.training.bench_bound.MinimalTrackEnv`.
+BOUND_ROW = "minimal ParallelEnv bound (same arithmetic, 3 leaders + 3 followers)"
 #: The VMAS scenarios measured (6 agents each, same settings).
 VMAS_SCENARIOS = ("navigation", "simple_spread")
 EXIT_ANCHOR = 2
@@ -162,6 +164,26 @@ def _ours_pettingzoo(seconds: float, **kw) -> float:
 def _parallel_env_rate(env, low: float, seconds: float) -> float:
     """Env steps/s of any PettingZoo ParallelEnv on a pool of 64 random joint actions in
     ``[low, 1]``, resetting when the episode ends: the same loop for ours and for MPE2."""
+    return cpu_rate(parallel_env_stepper(env, low), seconds)
+
+
+def interleaved_rates(
+    steppers: dict[str, Callable[[], object]], seconds: float, windows: int = 8
+) -> dict[str, float]:
+    """Calls per second of each stepper, best of ``windows`` windows taken in turn (one
+    window of each, then the next round), so that load on a shared machine hits all alike."""
+    best = dict.fromkeys(steppers, 0.0)
+    for fn in steppers.values():
+        fn()  # warm-up, not timed
+    for _ in range(windows):
+        for name, fn in steppers.items():
+            best[name] = max(best[name], cpu_rate(fn, seconds / windows, windows=1))
+    return best
+
+
+def parallel_env_stepper(env, low: float) -> Callable[[], None]:
+    """One step of ``env`` on a pool of 64 pre-drawn random joint actions in ``[low, 1]``,
+    resetting when the episode ends (the loop of :func:`_parallel_env_rate`)."""
     import numpy as np
 
     env.reset(seed=0)
@@ -181,7 +203,7 @@ def _parallel_env_rate(env, low: float, seconds: float) -> float:
         if not env.agents:
             env.reset()
 
-    return cpu_rate(step, seconds)
+    return step
 
 
 def _engine(B: int, seconds: float) -> float:
@@ -249,11 +271,31 @@ def _ours_vec_env(B: int, seconds: float, infos: str) -> float:
     return cpu_rate(lambda: venv.step(acts), seconds)
 
 
-def _mpe(seconds: float, name: str) -> float:
+def _mpe_env(name: str):
     _import_anchor("mpe2")
     mod = importlib.import_module(f"mpe2.{name}")
-    env = mod.parallel_env(N=6, max_cycles=25, continuous_actions=True)
-    return _parallel_env_rate(env, 0.0, seconds)  # MPE2's continuous actions live in [0, 1]
+    return mod.parallel_env(N=6, max_cycles=25, continuous_actions=True)
+
+
+def _mpe(seconds: float, name: str) -> float:
+    # MPE2's continuous actions live in [0, 1]
+    return _parallel_env_rate(_mpe_env(name), 0.0, seconds)
+
+
+def _ours_bound_mpe(seconds: float, spread: str) -> dict[str, float]:
+    """Env steps/s of our PettingZoo env (3 leader + 3 follower agents), of the minimal
+    ParallelEnv bound doing its arithmetic (:mod:`.bench_bound`) and of MPE2, measured in
+    turn (:func:`interleaved_rates`) with the loop of :func:`_parallel_env_rate`."""
+    from cplx_marl.envs import formation_maneuver_v0 as fm
+
+    from .bench_bound import MinimalTrackEnv
+
+    steppers = {
+        "ours": parallel_env_stepper(fm.parallel_env(followers="agents"), -1.0),
+        "bound": parallel_env_stepper(MinimalTrackEnv(), -1.0),
+        "mpe2": _measure(f"'mpe2' ({spread})", lambda: parallel_env_stepper(_mpe_env(spread), 0.0)),
+    }
+    return _measure(f"'mpe2' ({spread})", lambda: interleaved_rates(steppers, 3 * seconds))
 
 
 def _vmas(num_envs: int, seconds: float, scenario: str = "navigation") -> float:
@@ -481,14 +523,10 @@ def run(quick: bool = False, seconds: float | None = None) -> dict:
     spread = mpe2_simple_spread()
     print("Anchors: " + "; ".join(f"{k} {v}" for k, v in anchors.items()))
     rows: list[tuple[str, int, int, float | None]] = []  # name, agents per env, envs, env-steps/s
-    rows.append(
-        (
-            "ours PettingZoo parallel_env (3 leaders + 3 followers)",
-            6,
-            1,
-            _ours_pettingzoo(sec, followers="agents"),
-        )
-    )
+    pz = _ours_bound_mpe(sec, spread)  # in turn: the ratios hold under shared load
+    mpe = pz["mpe2"]
+    rows.append(("ours PettingZoo parallel_env (3 leaders + 3 followers)", 6, 1, pz["ours"]))
+    rows.append((BOUND_ROW, 6, 1, pz["bound"]))
     rows.append(
         ("ours PettingZoo parallel_env (3 leaders, ff3 followers)", 3, 1, _ours_pettingzoo(sec))
     )
@@ -503,7 +541,6 @@ def run(quick: bool = False, seconds: float | None = None) -> dict:
                 1024 * _ours_vec_env(1024, sec, infos),
             )
         )
-    mpe = _measure(f"'mpe2' ({spread})", lambda: _mpe(sec, spread))
     rows.append((f"MPE2 {spread} (N=6)", 6, 1, mpe))
     vmas_rows = {}
     for scenario in VMAS_SCENARIOS:
@@ -543,6 +580,12 @@ def run(quick: bool = False, seconds: float | None = None) -> dict:
             f"{_ratio(aps, 6 * bare) if envs == 1024 else '-'} |"
         )
 
+    ratio = pz["ours"] / pz["bound"]
+    print(
+        f"\nours PettingZoo env (3 leaders + 3 followers) / {BOUND_ROW}: {ratio:.2f} "
+        "(measured in turn in this run)"
+    )
+
     print("\n## One step at n agents (random layered formations, m = sqrt(n) leaders)\n")
     print(
         "| n | sparse | core vi2 + ff1 (ms) | core vi2 + ff3 (ms) | ff3 Newton its | "
@@ -574,7 +617,14 @@ def run(quick: bool = False, seconds: float | None = None) -> dict:
         f"({ppo.get('supersuit_num_envs', 'n/a')} sub-envs); ratio "
         f"{_ratio(ppo['ours'], ppo.get('supersuit'))}"
     )
-    return {"anchors": anchors, "throughput": table, "scaling": scaling, "memory": mem, "ppo": ppo}
+    return {
+        "anchors": anchors,
+        "throughput": table,
+        "ours_over_bound": ratio,
+        "scaling": scaling,
+        "memory": mem,
+        "ppo": ppo,
+    }
 
 
 def run_benchmarl(quick: bool = False, num_envs: int | None = None) -> dict:
