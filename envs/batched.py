@@ -86,6 +86,17 @@ class _PairDistances:
         D[np.arange(i.size), j] = -1.0
         self.difference = D
         self.incidence = proximity.incidence > 0
+        self.pairs = i.size
+        self._with_leaders: tuple[int, np.ndarray] | None = None
+
+    def with_leaders(self, m: int) -> np.ndarray:
+        """``D`` with m more rows selecting the leaders (1 at leader i): ``[D; S_L] x`` is the
+        pair differences and exact copies of the leaders' positions, in one product."""
+        if self._with_leaders is None or self._with_leaders[0] != m:
+            S = np.zeros((m, self.difference.shape[1]))
+            S[np.arange(m), np.arange(m)] = 1.0
+            self._with_leaders = (m, np.vstack([self.difference, S]))
+        return self._with_leaders[1]
 
     def __call__(self, x: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
         diff = np.matmul(self.difference, x)
@@ -289,6 +300,8 @@ class FormationBatch:
                 speed=np.array([[rc.max_leader_speed]] * m + [[rc.max_follower_speed]] * (n - m)),
                 #: world agent rows (leaders first) of the joint agent axis
                 world=slice(0 if "leader" in kinds else m, n if "follower" in kinds else m),
+                world_part=kinds != ("leader", "follower"),
+                r2=rc.safety_radius * rc.safety_radius,  # as Proximity squares it
                 m=m,
                 d=rc.dim,
                 #: the dense e_F map (d components per follower) that FollowerErrors uses
@@ -479,22 +492,25 @@ class FormationBatch:
             # FollowerErrors compute, row by row the same)
             targets, _ = self._leader_targets_now()
             pairs = self._pairs
+            P = pairs.pairs
             comps = np.concatenate(
                 [
-                    np.matmul(pairs.difference, x),
-                    x[:, :m] - targets,
+                    np.matmul(pairs.with_leaders(m), x),  # pair differences, then x_L
                     (x.reshape(B, -1) @ fast.e_map).reshape(B, -1, fast.d),
                 ],
                 axis=1,
             )
+            lead = comps[:, P : P + m]
+            np.subtract(lead, targets, out=lead)  # p_L - p_L*
             sq = np.einsum("bik,bik->bi", comps, comps)
-            P = pairs.difference.shape[0]
-            dmin, collide = pairs.finish(sq[:, :P], fast.safety_radius)
+            d2 = sq[:, :P]
+            dmin = np.sqrt(d2.min(axis=1))
+            collide = np.matmul(d2 < fast.r2, pairs.incidence)
             success = None  # track
             e_all = np.sqrt(sq[:, P:])
             eF = e_all[:, m:]
             err = {"leader": e_all[:, :m], "follower": eF}
-            err_joint = e_all[:, fast.world]
+            err_joint = e_all[:, fast.world] if fast.world_part else e_all
         else:
             dmin, collide, success = self.diagnostics()
             eF = self.follower_errors(x)  # (B, n_f)
@@ -546,7 +562,8 @@ class FormationBatch:
         weighted = {k: v.repeat(count, axis=1) if count > 1 else v for k, v in shared.items()}
         if err is not None:  # track: the tracking errors (B, agents)
             weighted["reward_tracking"] = err * (-w.tracking)
-        weighted["reward_collision"] = np.where(collide[:, fast.world], -w.collision, 0.0)
+        rows = collide[:, fast.world] if fast.world_part else collide
+        weighted["reward_collision"] = np.where(rows, -w.collision, 0.0)
         weighted["reward_effort"] = np.einsum("bij,bij->bi", a, a) * (-w.effort) + 0.0
         values = list(weighted.values())
         total = values[0] + values[1]
