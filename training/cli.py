@@ -112,6 +112,12 @@ def add_train_parser(sub) -> argparse.ArgumentParser:
         flag = "--" + f.name.replace("_", "-")
         kind = hints[f.name]
         h = helps.get(f.name, "")
+        if f.name == "group":
+            h += (
+                ' Or "leader+follower" (with --algo mappo --env-version 1): MAPPO leaders '
+                "and learned followers trained together, one model for both "
+                "(cplx_marl.training.joint)."
+            )
         if kind is bool:
             p.add_argument(
                 flag, dest=f.name, action=argparse.BooleanOptionalAction, default=None, help=h
@@ -128,12 +134,20 @@ def config_from_args(args: argparse.Namespace):
     """The :class:`TrainConfig` (``--backend rllib``: :class:`RLlibConfig`) of parsed
     ``train`` arguments (TOML, then options)."""
     from .config import TrainConfig
+    from .joint import JOINT_GROUP, config_class
     from .rllib_config import RLlibConfig
 
-    cls = RLlibConfig if getattr(args, "backend", "sb3") == "rllib" else TrainConfig
+    rllib = getattr(args, "backend", "sb3") == "rllib"
+    cls = RLlibConfig if rllib else TrainConfig
     data: dict[str, Any] = {}
     if args.config:
-        data = cls.from_toml(input_file(args.config, "--config")).to_dict()
+        path = input_file(args.config, "--config")
+        data = config_class(_toml_group(path)).from_toml(path).to_dict()
+    group = args.group if args.group is not None else data.get("group")
+    if group == JOINT_GROUP:
+        if rllib:
+            raise ArgumentError(f"--group {JOINT_GROUP} needs --backend sb3 (one SB3 MAPPO model)")
+        cls = config_class(group)
     for f in dataclasses.fields(RLlibConfig):
         if f.name not in {g.name for g in dataclasses.fields(cls)}:
             if getattr(args, f.name, None) is not None:
@@ -147,6 +161,17 @@ def config_from_args(args: argparse.Namespace):
         env[k] = {**env.get(k, {}), **v} if isinstance(v, dict) else v
     data["env"] = env
     return cls.from_dict(data)
+
+
+def _toml_group(path) -> Any:
+    """The ``group`` of a TOML config file (None if unreadable: ``from_toml`` then says why)."""
+    import tomllib
+
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh).get("group")
+    except (OSError, tomllib.TOMLDecodeError):
+        return None
 
 
 def _check_train_args(args: argparse.Namespace, cfg) -> None:

@@ -134,6 +134,10 @@ class LoadedRun:
         observation and action shapes the model was trained with.
         """
         env = tap.unwrapped
+        from .joint import is_joint, joint_policies
+
+        if is_joint(self.config):  # leaders and followers from the one model
+            return joint_policies(self, env)
         group = _group_agents(env, self.config.group)
         if self.config.algo == "mappo":
             from .mappo import MAPPOActor, MAPPOMember
@@ -348,7 +352,9 @@ def load_run(path: str | Path, best: bool = True, env=None) -> LoadedRun:
         raise FileNotFoundError(f"{run}: config.json missing (needed to rebuild the env)")
     data = json.loads(cfg_file.read_text())
     data["resume"] = None  # the checkpoint of a finished run need not exist any more
-    cfg = TrainConfig.from_dict(data)
+    from .joint import config_from_dict
+
+    cfg = config_from_dict(data)  # TrainConfig, or JointTrainConfig for leader+follower
     model = ALGORITHMS[cfg.algo].load(str(model_path), device="cpu")
     obs_rms, clip, eps = None, 10.0, 1e-8
     if norm_path is not None:

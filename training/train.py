@@ -1,5 +1,8 @@
 r"""Train a leader, commander or follower policy with stable-baselines3: ``main(cfg)``.
 
+``cfg`` may also be a :class:`~cplx_marl.training.joint.JointTrainConfig` (group
+``"leader+follower"``): MAPPO leaders and learned followers in one run.
+
 Reads top to bottom like a CleanRL script, but as a function that tests call with tiny
 budgets::
 
@@ -100,9 +103,13 @@ def build_model(cfg: TrainConfig, venv, run_dir: Path):
         policy_kwargs={"net_arch": list(cfg.net_arch)},
     )
     if cfg.algo == "mappo":
+        from .joint import is_joint, joint_policy_kwargs
         from .mappo import MAPPOPolicy, mappo_policy_kwargs
 
-        common["policy_kwargs"] = mappo_policy_kwargs(venv, cfg.net_arch)
+        # a joint run (leaders and followers) is the same MAPPO policy with its id block
+        # = kind and slot one-hots (cplx_marl.training.joint)
+        kwargs_of = joint_policy_kwargs if is_joint(cfg) else mappo_policy_kwargs
+        common["policy_kwargs"] = kwargs_of(venv, cfg.net_arch)
         return PPO(
             MAPPOPolicy,
             venv,
@@ -156,7 +163,10 @@ def main(cfg: TrainConfig) -> RunResult:
     run_dir = make_run_dir(cfg)
     cfg.save(run_dir)
     norm_file = checkpoint_vecnormalize(cfg.resume) if cfg.resume else None
-    venv = make_train_env(cfg, run_dir, vecnormalize=norm_file)
+    from .joint import is_joint, make_joint_train_env
+
+    make_env = make_joint_train_env if is_joint(cfg) else make_train_env
+    venv = make_env(cfg, run_dir, vecnormalize=norm_file)
     _check_rollout(cfg, venv)
 
     if cfg.resume:
