@@ -257,45 +257,6 @@ class JointAgentPolicy:
         return act[..., : self.action_size], None
 
 
-def joint_policies(run, env) -> dict[str, JointAgentPolicy]:
-    """``{agent: policy}`` for every leader and follower of ``env`` (a PettingZoo env,
-    possibly wrapped) from a loaded joint run; ``ModelEnvMismatchError`` if the env's agents
-    do not fit the model."""
-    from .policies import ModelEnvMismatchError
-
-    env = env.unwrapped
-    names = {kind: [a for a in env.possible_agents if a.startswith(kind + "_")] for kind in KINDS}
-    model = run.policy.model
-    pol = model.policy
-    counts = {kind: len(v) for kind, v in names.items()}
-    if pol.n_agents != len(KINDS) + sum(counts.values()) or min(counts.values()) == 0:
-        raise ModelEnvMismatchError(
-            f"{run.path}: the joint model was trained on formations of "
-            f"{pol.n_agents - len(KINDS)} agents (leaders and followers), this env has "
-            f"{counts['leader']} leader and {counts['follower']} follower agents"
-        )
-    trained = trained_layout(run.config)
-    out = {}
-    for kind in KINDS:
-        want_obs, want_act = trained[kind]
-        for a in names[kind]:
-            obs, act = env.observation_space(a).shape, env.action_space(a).shape
-            if tuple(obs) != (want_obs,) or tuple(act) != (want_act,):
-                raise ModelEnvMismatchError(
-                    f"{run.path}: the joint actor was trained on {kind} observations of "
-                    f"shape ({want_obs},) and actions of shape ({want_act},), but this env's "
-                    f"{a} has observations of shape {obs} and actions of shape {act}; likely "
-                    "cause: formation_maneuver_v0 instead of v1 (or other v1 arguments), or "
-                    "another formation"
-                )
-    sizes = {kind: trained[kind][0] for kind in KINDS}
-    actor = JointActor(model, counts, sizes, run.policy.normalize)
-    for kind in KINDS:
-        for i, a in enumerate(names[kind]):
-            out[a] = JointAgentPolicy(actor, kind, i, trained[kind][1])
-    return out
-
-
 def trained_layout(cfg: TrainConfig) -> dict[str, tuple[int, int]]:
     """``{kind: (local observation size, action size)}`` of the env a joint run trained on."""
     from cplx_marl.envs.joint_vector import make_joint_vec_env
