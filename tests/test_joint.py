@@ -30,7 +30,11 @@ from cplx_marl.training.joint import (  # noqa: E402
     joint_policy_kwargs,
 )
 from cplx_marl.training.mappo import MAPPOPolicy  # noqa: E402
-from cplx_marl.training.policies import ModelEnvMismatchError, load_run  # noqa: E402
+from cplx_marl.training.policies import (  # noqa: E402
+    ModelEnvMismatchError,
+    ObservationTap,
+    load_run,
+)
 from cplx_marl.training.train import main  # noqa: E402
 
 torch.set_num_threads(1)
@@ -83,6 +87,16 @@ def test_tiny_joint_run_saves_loads_and_predicts_for_every_agent(tmp_path):
         obs, *_ = env.step(actions)
         steps += 1
     assert steps >= 1 and result.num_timesteps >= 768
+    # under an ObservationTap one batched predict per step gives the same actions
+    tap = ObservationTap(formation_maneuver_v1.parallel_env(**run.config.env_kwargs()))
+    batched = run.policies(tap)
+    assert all(p.step is not None for p in batched.values())
+    obs, _ = tap.reset(seed=6)
+    while tap.env.agents:
+        actions = {a: batched[a].predict(obs[a])[0] for a in tap.env.agents}
+        for a, act in actions.items():
+            np.testing.assert_allclose(act, pols[a].predict(obs[a])[0], atol=1e-6)
+        obs, *_ = tap.step(actions)
     # the same run on an env with other v1 blocks does not fit: a one-line mismatch error
     other = formation_maneuver_v1.parallel_env(**{**run.config.env_kwargs(), "k_nearest": 2})
     with pytest.raises(ModelEnvMismatchError, match="leader_0 has observations of shape"):

@@ -243,17 +243,58 @@ class JointActor:
         return (act[0] if single else act), None
 
 
+class JointStep:
+    """Every agent's action of one env step from one ``predict`` call.
+
+    ``cplx-marl evaluate`` asks each agent's policy in turn; with six agents that is six
+    forward passes per step. Under an :class:`~cplx_marl.training.policies.ObservationTap`
+    the first agent's call computes all agents' actions from the tap's observations of the
+    step and the others read them (the same actions: the actor reads only each row's own
+    local and id columns). A call whose observation is not the tap's is computed on its own.
+    """
+
+    def __init__(self, actor: JointActor, tap, agents: dict[str, tuple[str, int]]) -> None:
+        self.actor, self.tap, self.agents = actor, tap, agents
+        self._key: tuple | None = None
+        self._actions: dict[str, np.ndarray] = {}
+
+    def action(self, agent: str, observation, deterministic: bool) -> np.ndarray | None:
+        obs = self.tap.last_obs
+        if agent not in obs or not np.array_equal(np.asarray(observation), obs[agent]):
+            return None
+        key = (id(obs), self.tap.steps, deterministic)
+        if key != self._key:
+            live = [a for a in self.agents if a in obs]
+            rows = np.concatenate([self.actor.full(obs[a], *self.agents[a]) for a in live])
+            if self.actor.normalize is not None:
+                rows = self.actor.normalize(rows)
+            acts, _ = self.actor.model.predict(rows, deterministic=deterministic)
+            self._actions, self._key = dict(zip(live, acts, strict=True)), key
+        return self._actions[agent]
+
+
 class JointAgentPolicy:
     """Agent ``{kind}_{index}``'s deployed policy: SB3-style ``predict(local_obs)``, its
     action the first ``action_size`` entries of the shared action."""
 
-    def __init__(self, actor: JointActor, kind: str, index: int, action_size: int) -> None:
+    def __init__(
+        self,
+        actor: JointActor,
+        kind: str,
+        index: int,
+        action_size: int,
+        step: JointStep | None = None,
+        name: str | None = None,
+    ) -> None:
         actor.slot(kind, index)  # range check
         self.actor, self.kind, self.index = actor, kind, int(index)
         self.action_size = int(action_size)
+        self.step, self.name = step, name or f"{kind}_{index}"
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        act, _ = self.actor.predict(observation, self.kind, self.index, deterministic)
+        act = None if self.step is None else self.step.action(self.name, observation, deterministic)
+        if act is None:
+            act, _ = self.actor.predict(observation, self.kind, self.index, deterministic)
         return act[..., : self.action_size], None
 
 

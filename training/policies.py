@@ -137,7 +137,7 @@ class LoadedRun:
         from .joint import is_joint
 
         if is_joint(self.config):  # leaders and followers from the one model
-            return joint_policies(self, env)
+            return joint_policies(self, env, tap)
         group = _group_agents(env, self.config.group)
         if self.config.algo == "mappo":
             from .mappo import MAPPOActor, MAPPOMember
@@ -152,11 +152,12 @@ class LoadedRun:
         return dict.fromkeys(group, self.policy)
 
 
-def joint_policies(run, env) -> dict[str, object]:
+def joint_policies(run, env, tap=None) -> dict[str, object]:
     """``{agent: policy}`` for every leader and follower of ``env`` (a PettingZoo env,
     possibly wrapped) from a loaded joint run; ``ModelEnvMismatchError`` if the env's agents
-    do not fit the model."""
-    from .joint import KINDS, JointActor, JointAgentPolicy, trained_layout
+    do not fit the model. Under an :class:`ObservationTap` ``tap`` the agents' actions of a
+    step come from one batched ``predict`` (:class:`~cplx_marl.training.joint.JointStep`)."""
+    from .joint import KINDS, JointActor, JointAgentPolicy, JointStep, trained_layout
 
     env = env.unwrapped
     names = {kind: [a for a in env.possible_agents if a.startswith(kind + "_")] for kind in KINDS}
@@ -185,9 +186,10 @@ def joint_policies(run, env) -> dict[str, object]:
                 )
     sizes = {kind: trained[kind][0] for kind in KINDS}
     actor = JointActor(model, counts, sizes, run.policy.normalize)
-    for kind in KINDS:
-        for i, a in enumerate(names[kind]):
-            out[a] = JointAgentPolicy(actor, kind, i, trained[kind][1])
+    agents = {a: (kind, i) for kind in KINDS for i, a in enumerate(names[kind])}
+    step = JointStep(actor, tap, agents) if isinstance(tap, ObservationTap) else None
+    for a, (kind, i) in agents.items():
+        out[a] = JointAgentPolicy(actor, kind, i, trained[kind][1], step, a)
     return out
 
 
