@@ -218,6 +218,13 @@ def test_rewards_and_local_obs_replay_the_pettingzoo_env():
             break
 
 
+def test_training_and_env_agree_on_the_group_name_and_kinds():
+    from cplx_marl.envs import joint_vector
+    from cplx_marl.training import joint
+
+    assert (joint.JOINT_GROUP, joint.KINDS) == (joint_vector.JOINT_GROUP, joint_vector.KINDS)
+
+
 def test_pad_columns_pads_with_zeros_and_refuses_to_cut():
     a = np.arange(6.0).reshape(2, 3)
     np.testing.assert_array_equal(pad_columns(a, 5), [[0, 1, 2, 0, 0], [3, 4, 5, 0, 0]])

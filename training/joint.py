@@ -40,9 +40,14 @@ from typing import Any
 
 import numpy as np
 
-from cplx_marl.envs.joint_vector import JOINT_GROUP, KINDS
-
 from .config import TrainConfig, _err
+
+# The same names as cplx_marl.envs.joint_vector's (a test checks): kept here so that the
+# command line can tell a joint run without importing the envs and SB3 (the RLlib venv).
+#: The ``group`` of a run in which leaders and followers learn together.
+JOINT_GROUP = "leader+follower"
+#: The two groups, in sub-env order within a formation.
+KINDS = ("leader", "follower")
 
 
 # ---------------------------------------------------------------------- the config
