@@ -134,6 +134,10 @@ class LoadedRun:
         observation and action shapes the model was trained with.
         """
         env = tap.unwrapped
+        from .joint import is_joint
+
+        if is_joint(self.config):  # leaders and followers from the one model
+            return joint_policies(self, env, tap)
         group = _group_agents(env, self.config.group)
         if self.config.algo == "mappo":
             from .mappo import MAPPOActor, MAPPOMember
@@ -146,6 +150,47 @@ class LoadedRun:
             sizes = [env.action_space(a).shape[0] for a in group]
             return {a: JointMember(self.policy, tap, group, sizes, i) for i, a in enumerate(group)}
         return dict.fromkeys(group, self.policy)
+
+
+def joint_policies(run, env, tap=None) -> dict[str, object]:
+    """``{agent: policy}`` for every leader and follower of ``env`` (a PettingZoo env,
+    possibly wrapped) from a loaded joint run; ``ModelEnvMismatchError`` if the env's agents
+    do not fit the model. Under an :class:`ObservationTap` ``tap`` the agents' actions of a
+    step come from one batched ``predict`` (:class:`~cplx_marl.training.joint.JointStep`)."""
+    from .joint import KINDS, JointActor, JointAgentPolicy, JointStep, trained_layout
+
+    env = env.unwrapped
+    names = {kind: [a for a in env.possible_agents if a.startswith(kind + "_")] for kind in KINDS}
+    model = run.policy.model
+    pol = model.policy
+    counts = {kind: len(v) for kind, v in names.items()}
+    if pol.n_agents != len(KINDS) + sum(counts.values()) or min(counts.values()) == 0:
+        raise ModelEnvMismatchError(
+            f"{run.path}: the joint model was trained on formations of "
+            f"{pol.n_agents - len(KINDS)} agents (leaders and followers), this env has "
+            f"{counts['leader']} leader and {counts['follower']} follower agents"
+        )
+    trained = trained_layout(run.config)
+    out = {}
+    for kind in KINDS:
+        want_obs, want_act = trained[kind]
+        for a in names[kind]:
+            obs, act = env.observation_space(a).shape, env.action_space(a).shape
+            if tuple(obs) != (want_obs,) or tuple(act) != (want_act,):
+                raise ModelEnvMismatchError(
+                    f"{run.path}: the joint actor was trained on {kind} observations of "
+                    f"shape ({want_obs},) and actions of shape ({want_act},), but this env's "
+                    f"{a} has observations of shape {obs} and actions of shape {act}; likely "
+                    "cause: formation_maneuver_v0 instead of v1 (or other v1 arguments), or "
+                    "another formation"
+                )
+    sizes = {kind: trained[kind][0] for kind in KINDS}
+    actor = JointActor(model, counts, sizes, run.policy.normalize)
+    agents = {a: (kind, i) for kind in KINDS for i, a in enumerate(names[kind])}
+    step = JointStep(actor, tap, agents) if isinstance(tap, ObservationTap) else None
+    for a, (kind, i) in agents.items():
+        out[a] = JointAgentPolicy(actor, kind, i, trained[kind][1], step, a)
+    return out
 
 
 def check_mappo_env(run, env, group: list[str]) -> None:
@@ -348,7 +393,9 @@ def load_run(path: str | Path, best: bool = True, env=None) -> LoadedRun:
         raise FileNotFoundError(f"{run}: config.json missing (needed to rebuild the env)")
     data = json.loads(cfg_file.read_text())
     data["resume"] = None  # the checkpoint of a finished run need not exist any more
-    cfg = TrainConfig.from_dict(data)
+    from .joint import config_from_dict
+
+    cfg = config_from_dict(data)  # TrainConfig, or JointTrainConfig for leader+follower
     model = ALGORITHMS[cfg.algo].load(str(model_path), device="cpu")
     obs_rms, clip, eps = None, 10.0, 1e-8
     if norm_path is not None:
