@@ -28,6 +28,28 @@ follower's error); the team collision term is ``-collision_weight`` at every ste
 ``reward_collision`` is the weighted individual part and ``reward_team_collision`` the
 weighted team part, so the reward terms still sum to the reward.
 
+``clearance_weight`` (>= 0, default 0: off) and ``clearance_distance`` (> 0, default 0.25)
+add a dense **team** shaping term ``reward_clearance`` that warns before a collision. The
+*clearance* of a formation is its smallest margin to a collision,
+``c = min(min_ij |p_i - p_j| - safety_radius, min_i dist(p_i, walls) - agent_radius)`` (the
+wall part in ``passage`` only), and every leader and follower agent gets
+``-clearance_weight * clip(1 - c / clearance_distance, 0, 1)`` per step: 0 while every
+margin exceeds ``clearance_distance``, growing linearly to ``-clearance_weight`` at contact.
+Both parts count because the learned passage leaders failed on both: a wall clipped at the
+gap's mouth, and -- more often -- a formation left shrunk after the gap until two agents
+touched. The key ``reward_clearance`` is in the infos only with ``clearance_weight > 0``.
+
+The v1 arguments (each range-checked, the error naming it):
+
+* ``reward_sharing`` -- ``"individual"`` (default), ``"team"`` or a mix weight in [0, 1];
+* ``sensing_radius`` -- range of ``nearest_agents``, > 0, may be inf (default twice the
+  formation radius);
+* ``k_nearest`` -- slots of ``nearest_agents``, integer >= 0 (default 3);
+* ``comm_graph`` -- ``"complete"`` (default), ``"ring"``, ``"none"`` or a list of edges;
+* ``clearance_weight`` -- weight of ``reward_clearance``, finite >= 0 (default 0: off);
+* ``clearance_distance`` -- margin below which ``reward_clearance`` is nonzero, finite > 0
+  (default 0.25).
+
 Everything here is a pure function of arrays (batch axis first) plus
 :class:`CooperativeBatch`, the batched engine with these blocks and rewards and a cheap
 global state for a centralised critic (:meth:`CooperativeBatch.critic_state`).
@@ -45,7 +67,14 @@ from .batched import FormationBatch, StepResult
 from .config import ConfigError, FormationManeuverConfig
 
 #: The arguments that ``formation_maneuver_v1`` adds to v0's.
-V1_ARGUMENTS = ("reward_sharing", "sensing_radius", "k_nearest", "comm_graph")
+V1_ARGUMENTS = (
+    "reward_sharing",
+    "sensing_radius",
+    "k_nearest",
+    "comm_graph",
+    "clearance_weight",
+    "clearance_distance",
+)
 COMM_GRAPHS = ("complete", "ring", "none")
 
 
@@ -54,6 +83,20 @@ def _err(name: str, message: str) -> ConfigError:
 
 
 # ---------------------------------------------------------------------- argument checks
+def _finite_number(name: str, value: Any, positive: bool) -> float:
+    """``value`` as a float if it is a finite number > 0 (``positive``) or >= 0, else a
+    :class:`ConfigError` naming ``name``."""
+    bound = "> 0" if positive else ">= 0"
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float | np.integer | np.floating)
+        or not math.isfinite(value)
+        or not (value > 0 if positive else value >= 0)
+    ):
+        raise _err(name, f"must be a finite number {bound}, got {value!r}")
+    return float(value)
+
+
 def reward_sharing_weight(value: Any) -> float:
     """The team weight w of ``reward_sharing``: 0 (``"individual"``), 1 (``"team"``) or a number
     in [0, 1]; anything else raises :class:`ConfigError` naming ``reward_sharing``."""
@@ -135,6 +178,10 @@ class CooperationConfig:
     """Sensed agents per leader (>= 0; padded with a 0 mask if fewer are in range)."""
     comm_graph: Any = "complete"
     """The leaders' communication graph (:func:`comm_adjacency`)."""
+    clearance_weight: float = 0.0
+    """Weight of the team shaping term ``reward_clearance`` (>= 0, finite; 0: off)."""
+    clearance_distance: float = 0.25
+    """Margin to a collision below which ``reward_clearance`` is nonzero (> 0, finite)."""
 
     def __post_init__(self) -> None:
         reward_sharing_weight(self.reward_sharing)
@@ -153,6 +200,8 @@ class CooperationConfig:
         if isinstance(self.comm_graph, list):
             object.__setattr__(self, "comm_graph", [list(e) for e in self.comm_graph])
         comm_adjacency(self.comm_graph, 64)  # form check; index range is checked per env
+        _finite_number("clearance_weight", self.clearance_weight, positive=False)
+        _finite_number("clearance_distance", self.clearance_distance, positive=True)
 
     @property
     def team_weight(self) -> float:
@@ -301,6 +350,24 @@ def share_collision(
     return (1.0 - team_weight) * individual + 0.0, team_weight * team + 0.0
 
 
+def clearance_penalty(
+    dmin: np.ndarray,
+    wall_distance: np.ndarray | None,
+    safety_radius: float,
+    agent_radius: float,
+    weight: float,
+    distance: float,
+) -> np.ndarray:
+    """The weighted team clearance term ``(B,)`` (module docstring): ``-weight * clip(1 - c /
+    distance, 0, 1)`` with the clearance ``c = min(dmin - safety_radius, min_i wall_distance
+    - agent_radius)``; ``dmin`` ``(B,)`` is the minimum pairwise distance, ``wall_distance``
+    ``(B, n)`` each agent's distance to the nearest wall (None: no walls)."""
+    c = dmin - safety_radius
+    if wall_distance is not None:
+        c = np.minimum(c, wall_distance.min(axis=1) - agent_radius)
+    return -float(weight) * np.clip(1.0 - c / float(distance), 0.0, 1.0) + 0.0
+
+
 # ---------------------------------------------------------------------- the engine
 class CooperativeBatch(FormationBatch):
     """:class:`FormationBatch` with v1's leader blocks and reward sharing (``coop`` given) and
@@ -331,6 +398,8 @@ class CooperativeBatch(FormationBatch):
         self.sensing_radius = 2.0 * R if coop.sensing_radius is None else float(coop.sensing_radius)
         self.k_nearest = int(coop.k_nearest)
         self.team_weight = coop.team_weight
+        self.clearance_weight = float(coop.clearance_weight)
+        self.clearance_distance = float(coop.clearance_distance)
         self.coop_layout = cooperation_layout(
             self.m, self.dim, self.k_nearest, self.config.task == "passage"
         )
@@ -366,13 +435,27 @@ class CooperativeBatch(FormationBatch):
         if self.coop is None:
             return keys
         i = keys.index("reward_collision") + 1
-        return keys[:i] + ("reward_team_collision",) + keys[i:]
+        extra = ("reward_team_collision",)
+        if self.clearance_weight > 0:
+            extra += ("reward_clearance",)
+        return keys[:i] + extra + keys[i:]
 
     def _score(self, acts: dict[str, np.ndarray]) -> StepResult:
         res = super()._score(acts)
         if self.coop is None:
             return res
         wc = self.config.reward_weights.collision
+        clear = None
+        if self.clearance_weight > 0:
+            walls = None if self.missions is None else self.missions.obstacle_distance(self.x)
+            clear = clearance_penalty(
+                res.min_pairwise_distance,
+                walls,
+                self.safety_radius,
+                self.agent_radius,
+                self.clearance_weight,
+                self.clearance_distance,
+            )[:, None]
         for kind in self.kinds:
             if kind == "commander":  # already counts every agent's collision
                 continue
@@ -381,11 +464,16 @@ class CooperativeBatch(FormationBatch):
                 terms["reward_collision"], res.collision, wc, self.team_weight
             )
             res.rewards[kind] = res.rewards[kind] - terms["reward_collision"] + own + team
+            if clear is not None:
+                shaped = np.broadcast_to(clear, own.shape)
+                res.rewards[kind] = res.rewards[kind] + shaped
             new = {}
             for name, val in terms.items():
                 new[name] = own if name == "reward_collision" else val
                 if name == "reward_collision":
                     new["reward_team_collision"] = team
+                    if clear is not None:
+                        new["reward_clearance"] = shaped
             res.terms[kind] = new
         return res
 

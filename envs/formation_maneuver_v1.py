@@ -9,7 +9,13 @@ tasks, follower and commander observations, ``state()``), with these changes:
 * new arguments ``reward_sharing`` ("individual" | "team" | a mix weight in [0, 1], default
   "individual"), ``sensing_radius`` (> 0, default twice the formation radius), ``k_nearest``
   (>= 0, default 3) and ``comm_graph`` ("complete" | "ring" | "none" | list of leader index
-  pairs, default "complete"), each range-checked with an error naming it;
+  pairs, default "complete"), ``clearance_weight`` (>= 0, default 0: off) and
+  ``clearance_distance`` (> 0, default 0.25), each range-checked with an error naming it;
+* with ``clearance_weight > 0`` every leader and follower agent also gets the team shaping
+  term ``reward_clearance`` (info key of the same name): ``-clearance_weight`` times how far
+  the formation's smallest margin to a collision (agent pairs and walls) is below
+  ``clearance_distance``, as a fraction of it
+  (:func:`~cplx_marl.envs.cooperation.clearance_penalty`);
 * with ``reward_sharing`` other than "individual", every leader and follower agent has the
   info key ``reward_team_collision`` (the weighted team collision term) beside its weighted
   individual ``reward_collision``.
@@ -26,6 +32,8 @@ Version history
 * v1: leader observations for cooperation (other leaders over a communication graph, the k
   nearest agents within a sensing radius with a mask, wall geometry relative to the leader);
   ``reward_sharing``. v0 stays importable and unchanged.
+* v1 (later, same version: the default is off, so existing v1 rewards and infos are
+  unchanged): ``clearance_weight`` / ``clearance_distance``, the ``reward_clearance`` term.
 """
 
 from __future__ import annotations

@@ -1,0 +1,121 @@
+"""The clearance shaping term of ``formation_maneuver_v1`` (``clearance_weight``, ``_distance``).
+
+The term is checked as math against distances computed here from the positions (pairwise
+distances, distances to the wall rectangles), the arguments are range-checked by name, and
+the reward stays the sum of its ``reward_*`` infos.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cplx_marl.envs import formation_maneuver_v1
+from cplx_marl.envs.config import ConfigError
+from cplx_marl.envs.cooperation import V1_ARGUMENTS, CooperationConfig, clearance_penalty
+
+LEADERS = {
+    "task": "passage",
+    "leaders": "agents",
+    "leader_action": "velocity",
+    "dt": 0.1,
+    "max_leader_speed": 4.0,
+    "reward_sharing": "team",
+}
+
+
+def _wall_distance(p: np.ndarray, rects: np.ndarray) -> np.ndarray:
+    """Distance of points ``(n, 2)`` to the nearest rectangle ``(k, 4)`` (x0, x1, y0, y1)."""
+    out = np.full(len(p), np.inf)
+    for x0, x1, y0, y1 in rects:
+        dx = np.maximum(np.maximum(x0 - p[:, 0], p[:, 0] - x1), 0.0)
+        dy = np.maximum(np.maximum(y0 - p[:, 1], p[:, 1] - y1), 0.0)
+        out = np.minimum(out, np.hypot(dx, dy))
+    return out
+
+
+def test_clearance_arguments_are_v1_arguments():
+    assert {"clearance_weight", "clearance_distance"} <= set(V1_ARGUMENTS)
+    c = CooperationConfig(clearance_weight=2, clearance_distance=0.5)
+    assert (c.clearance_weight, c.clearance_distance) == (2, 0.5)
+
+
+@pytest.mark.parametrize(
+    ("kw", "name"),
+    [
+        ({"clearance_weight": -0.1}, "clearance_weight"),
+        ({"clearance_weight": float("nan")}, "clearance_weight"),
+        ({"clearance_weight": float("inf")}, "clearance_weight"),
+        ({"clearance_weight": "big"}, "clearance_weight"),
+        ({"clearance_weight": True}, "clearance_weight"),
+        ({"clearance_distance": 0.0}, "clearance_distance"),
+        ({"clearance_distance": -1}, "clearance_distance"),
+        ({"clearance_distance": float("inf")}, "clearance_distance"),
+        ({"clearance_distance": None}, "clearance_distance"),
+    ],
+)
+def test_clearance_arguments_are_range_checked_by_name(kw, name):
+    with pytest.raises(ConfigError, match=f"argument '{name}'"):
+        formation_maneuver_v1.parallel_env(**LEADERS, **kw)
+
+
+def test_clearance_penalty_is_a_linear_ramp_on_the_smaller_margin():
+    dmin = np.array([2.0, 0.85, 2.0, 0.70, 0.80])
+    walls = np.array([[5.0, 5.0], [5.0, 5.0], [0.375 + 0.05, 3.0], [5.0, 5.0], [0.375, 9.0]])
+    got = clearance_penalty(dmin, walls, 0.75, 0.375, 2.0, 0.2)
+    # margins: 1.25 (none), 0.10 (pairs), 0.05 (wall), -0.05 (inside), 0.0 (wall contact)
+    np.testing.assert_allclose(got, [0.0, -1.0, -1.5, -2.0, -2.0])
+    # without walls only the pairwise margin counts
+    np.testing.assert_allclose(clearance_penalty(dmin[2:3], None, 0.75, 0.375, 2.0, 0.2), [0.0])
+
+
+def test_clearance_reward_matches_the_distances_and_infos_sum_to_the_reward():
+    kw = {**LEADERS, "gap_width": 2.4, "clearance_weight": 1.5, "clearance_distance": 0.4}
+    env = formation_maneuver_v1.parallel_env(**kw)
+    env.reset(seed=0)
+    eng = env.engine
+    seen = []
+    while env.agents:  # straight towards the wall: the margin shrinks, then a collision
+        _, rew, _, _, infos = env.step({a: np.array([1.0, 0.4]) for a in env.agents})
+        x = eng.x[0]
+        D = np.linalg.norm(x[:, None] - x[None], axis=-1)[np.triu_indices(eng.n, 1)]
+        c = min(D.min() - eng.safety_radius, _wall_distance(x, eng.missions.rects[0]).min() - 0.375)
+        want = -1.5 * min(max(1.0 - c / 0.4, 0.0), 1.0)
+        for a, r in rew.items():
+            assert infos[a]["reward_clearance"] == pytest.approx(want, abs=1e-12)
+            terms = [val for key, val in infos[a].items() if key.startswith("reward_")]
+            assert sum(terms) == pytest.approx(r)
+        seen.append(want)
+    assert eng.agent_radius == 0.375
+    assert seen[0] == 0.0 and min(seen) == -1.5  # far at first, full weight at contact
+
+
+def test_clearance_off_by_default_leaves_the_rewards_unchanged():
+    env0 = formation_maneuver_v1.parallel_env(**LEADERS)
+    env1 = formation_maneuver_v1.parallel_env(**LEADERS, clearance_weight=1.0)
+    env0.reset(seed=4)
+    env1.reset(seed=4)
+    shaped = False
+    while env0.agents:
+        act = {a: np.array([1.0, 0.4]) for a in env0.agents}
+        _, r0, _, _, i0 = env0.step(act)
+        _, r1, _, _, i1 = env1.step(act)
+        assert "reward_clearance" not in i0["leader_0"]
+        for a in r0:
+            assert r1[a] == pytest.approx(r0[a] + i1[a]["reward_clearance"])
+            shaped |= i1[a]["reward_clearance"] < 0
+    assert shaped
+
+
+def test_clearance_argument_errors_reach_train_config(tmp_path):
+    from cplx_marl.training.config import TrainConfig, TrainConfigError
+
+    with pytest.raises(TrainConfigError, match=r"TrainConfig\.env.*'clearance_distance'"):
+        TrainConfig(
+            task="passage",
+            group="leader",
+            algo="mappo",
+            env_version=1,
+            output_dir=str(tmp_path),
+            env={"reward_sharing": "team", "clearance_distance": -0.5},
+        )
