@@ -57,6 +57,7 @@ global state for a centralised critic (:meth:`CooperativeBatch.critic_state`).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -269,20 +270,158 @@ def wall_block(xl: np.ndarray, rects: np.ndarray) -> np.ndarray:
     ``xl`` are the leaders' world positions ``(B, m, d)``; ``rects`` the walls ``(B, 2, 4)``
     as rows ``(x0, x1, y0, y1)`` (upper wall first, :meth:`PassageGeometry.rectangles`).
     """
+    return _wall_points(xl, rects)
+
+
+#: Columns of ``rects.reshape(B, 8)`` (rows ``x0, x1, y0, y1`` of the upper, then the lower
+#: wall) that bound each of the 4 points of :func:`wall_block` from below, then from above,
+#: as (x, y) pairs: the two walls' rectangles, then each corner of the gap's mouth as a
+#: degenerate box (upper wall's x0 with its y0, upper wall's x0 with the lower wall's y1).
+_WALL_BOUNDS = np.array([0, 2, 4, 6, 0, 2, 0, 7, 1, 3, 5, 7, 0, 2, 0, 7], dtype=np.intp)
+
+
+@functools.lru_cache(maxsize=64)
+def _wall_index(m: int, d: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gather indices of :func:`_wall_points`: leader i's (x, y) for each of its 4 points,
+    into ``xl.reshape(B, m d)``, and the points' lower then upper bounds, into
+    ``rects.reshape(B, 8)``; each ``(m 4 2)`` in (leader, point, x/y) order."""
+    pos = (np.arange(m)[:, None, None] * d + np.arange(2)[None, None, :]).repeat(4, axis=1)
+    lo, hi = _WALL_BOUNDS[:8].reshape(4, 2), _WALL_BOUNDS[8:].reshape(4, 2)
+    bounds = np.concatenate([np.tile(lo, (m, 1, 1)).ravel(), np.tile(hi, (m, 1, 1)).ravel()])
+    return pos.ravel(), bounds
+
+
+def _wall_points(xl: np.ndarray, rects: np.ndarray) -> np.ndarray:
+    """:func:`wall_block` as ``(B, m, 4 d)``: every point is the leader's position clamped
+    into a box (a wall, or a corner as a box of zero size, where the clamp gives the corner
+    exactly), minus the position."""
     B, m, d = xl.shape
-    px, py = xl[..., 0, None], xl[..., 1, None]  # (B, m, 1)
-    r = rects[:, None]  # (B, 1, 2, 4)
-    near_x = np.minimum(np.maximum(px, r[..., 0]), r[..., 1]) - px  # (B, m, 2)
-    near_y = np.minimum(np.maximum(py, r[..., 2]), r[..., 3]) - py
-    corner_x = np.broadcast_to(r[:, :, 0:1, 0] - px, near_x.shape)
-    corner_y = np.concatenate([r[:, :, 0:1, 2] - py, r[:, :, 1:2, 3] - py], axis=-1)
-    pts = np.stack(
-        [np.concatenate([near_x, corner_x], axis=-1), np.concatenate([near_y, corner_y], axis=-1)],
-        axis=-1,
-    )  # (B, m, 4, 2)
-    if d > 2:
-        pts = np.concatenate([pts, np.zeros((B, m, 4, d - 2))], axis=-1)
-    return pts.reshape(B, m, 4 * d)
+    pos, bounds = _wall_index(m, d)
+    gathered = np.concatenate(
+        [xl.reshape(B, m * d).take(pos, axis=1), rects.reshape(B, 8).take(bounds, axis=1)], axis=1
+    )
+    return _clamp_walls(gathered, B, m, d)
+
+
+def _clamp_walls(gathered: np.ndarray, batch: int, m: int, d: int) -> np.ndarray:
+    """``(B, m, 4 d)`` wall points from ``[positions | lower bounds | upper bounds]``, each
+    ``m 4 2`` columns in (leader, point, x/y) order (:func:`_wall_index`): three same-shape
+    operations for all points, because this runs at every step and reset and numpy's
+    per-call cost, not the arithmetic, dominates at this size."""
+    q = m * 8
+    p, lo, hi = gathered[:, :q], gathered[:, q : 2 * q], gathered[:, 2 * q :]
+    pts = np.minimum(np.maximum(p, lo), hi) - p
+    if d > 2:  # the walls are infinite along z
+        pts = np.concatenate([pts.reshape(batch, m, 4, 2), np.zeros((batch, m, 4, d - 2))], axis=-1)
+    return pts.reshape(batch, m, 4 * d)
+
+
+@functools.lru_cache(maxsize=64)
+def _block_index(batch: int, m: int, n: int, d: int, adjacency: bytes, walls: bool) -> tuple:
+    """Gather plan of :func:`_leader_parts`, built once per shape and graph.
+
+    A formation's ``row`` is ``[x (n d) | v (n d) | 1 | 0 | rects (8)]`` (the walls only
+    with ``walls``). For ``w = 2 d + 1`` fields ``[p, v, 1]``:
+
+    * ``take_j``, ``take_i``: columns of ``row`` such that ``row[take_j][:L] - row[take_i]``
+      is ``[p_j - p_i, v_j - v_i, 1]`` for every leader i and every other agent j in index
+      order (``L = m (n - 1) w`` columns, the candidates of ``nearest_agents``), then for
+      every leader i and every other *leader* j (``other_leaders``); ``take_j`` goes on
+      with the wall geometry's positions and bounds (:func:`_wall_points`);
+    * ``mask``: the other-leader 0/1 mask per column (None when every edge is there:
+      multiplying by 1 changes nothing); ``onezero`` ``(batch, 2)`` the constant columns;
+    * ``near_offsets``, ``d2_offsets`` ``(batch, m, 1)``: the row starts that make a
+      candidate index a flat index of the difference rows and of the distances.
+    """
+    A = np.frombuffer(adjacency, dtype=bool).reshape(m, m)
+    w, nd = 2 * d + 1, n * d
+    fields = np.arange(w)
+
+    def columns(agent: np.ndarray, constant: int) -> np.ndarray:
+        a, f = agent[..., None], fields
+        pos, vel = a * d + f, nd + a * d + f - d
+        return np.where(f < d, pos, np.where(f < 2 * d, vel, constant)).reshape(-1)
+
+    cand = np.array([[j for j in range(n) if j != i] for i in range(m)], dtype=np.intp)
+    others = cand[:, : m - 1]  # the other leaders are the first candidates
+    lead = np.arange(m)[:, None]
+    take_j = [columns(cand, 2 * nd), columns(others, 2 * nd)]
+    take_i = [
+        columns(np.broadcast_to(lead, cand.shape), 2 * nd + 1),
+        columns(np.broadcast_to(lead, others.shape), 2 * nd + 1),
+    ]
+    if walls:
+        pos, bounds = _wall_index(m, d)
+        take_j += [pos, 2 * nd + 2 + bounds]
+    mask = np.repeat(A[lead, others].astype(float).reshape(-1), w)[None, :]
+    if m < 2 or mask.all():
+        mask = None
+    n_rows = (m * (n - 1) + m * (m - 1)) if n > 1 else 0  # difference rows per formation
+    near_offsets = np.arange(batch)[:, None, None] * n_rows + lead[None] * (n - 1)
+    d2_offsets = (np.arange(batch * m) * (n - 1)).reshape(batch, m, 1)
+    return (
+        np.concatenate(take_j),
+        np.concatenate(take_i),
+        mask,
+        np.tile([1.0, 0.0], (batch, 1)),
+        near_offsets,
+        d2_offsets,
+    )
+
+
+def _leader_parts(
+    x: np.ndarray,
+    v: np.ndarray,
+    m: int,
+    adjacency: np.ndarray,
+    k: int,
+    radius: float,
+    rects: np.ndarray | None,
+) -> list[np.ndarray]:
+    """The blocks of :func:`leader_blocks` as a list of ``(B, m, size_i)`` arrays: every
+    difference, the other leaders and the wall points come from two gathers of one row
+    per formation (:func:`_block_index`)."""
+    B, n, d = x.shape
+    w = 2 * d + 1
+    walls = rects is not None
+    take_j, take_i, mask, onezero, near_offsets, d2_offsets = _block_index(
+        B, m, n, d, np.ascontiguousarray(adjacency, dtype=bool).tobytes(), walls
+    )
+    cols = [x.reshape(B, n * d), v.reshape(B, n * d), onezero]
+    if walls:
+        cols.append(rects.reshape(B, 8))
+    row = np.concatenate(cols, axis=1)
+    gathered = row.take(take_j, axis=1)
+    n_diff = take_i.size
+    diff = gathered[:, :n_diff] - row.take(take_i, axis=1)
+    n_near = m * (n - 1) * w  # candidates first, then the other leaders
+    parts = []
+    if m > 1:
+        other = diff[:, n_near:]
+        if mask is not None:
+            other = other * mask
+        parts.append(other.reshape(B, m, (m - 1) * w))
+    if k > 0 and n > 1:
+        cand = diff[:, :n_near].reshape(B, m, n - 1, w)
+        d2 = cand[..., 0] * cand[..., 0]  # |p_j - p_i|^2, summed in order as einsum does
+        for c in range(1, d):
+            d2 += cand[..., c] * cand[..., c]
+        # A stable sort of the candidates (every agent but i, in index order), then the
+        # taken slots beyond the radius masked: nearest_agents_block's blocks, which sets
+        # i itself and the agents beyond the radius to inf before its stable sort -- the
+        # agents within the radius come first and in the same order either way.
+        kk = min(k, n - 1)
+        order = np.argsort(d2, axis=2, kind="stable")[:, :, :kk]
+        near = diff.reshape(-1, w).take((order + near_offsets).reshape(-1), axis=0)
+        near *= (d2.reshape(-1).take((order + d2_offsets).reshape(-1)) <= radius * radius)[:, None]
+        parts.append(near.reshape(B, m, kk * w))
+        if kk < k:
+            parts.append(np.zeros((B, m, (k - kk) * w)))
+    elif k > 0:
+        parts.append(np.zeros((B, m, k * w)))
+    if walls:
+        parts.append(_clamp_walls(gathered[:, n_diff:], B, m, d))
+    return parts
 
 
 def leader_blocks(
@@ -297,35 +436,15 @@ def leader_blocks(
     """``other_leaders | nearest_agents [| wall_geometry]`` of every leader, ``(B, m, size)``.
 
     Equal to concatenating :func:`other_leaders_block`, :func:`nearest_agents_block` and
-    :func:`wall_block` (``rects`` None: no walls), with the relative positions and velocities
-    formed once (what the engine calls every step).
+    :func:`wall_block` (``rects`` None: no walls), entry by entry (a test checks it), with
+    the relative positions and velocities formed once and few array operations: this is
+    what the engine calls every step, and at its sizes (B x 3 leaders x 6 agents) numpy's
+    cost per call, not the arithmetic, is what a step pays.
     """
-    B, n, d = x.shape
-    rel = np.concatenate(
-        [x[:, None, :, :] - x[:, :m, None, :], v[:, None, :, :] - v[:, :m, None, :]], axis=-1
-    )  # (B, m, n, 2d)
-    ones = np.ones((B, m, n, 1))
-    rel1 = np.concatenate([rel, ones], axis=-1)  # (B, m, n, 2d + 1)
-    parts = []
-    if m > 1:
-        others = np.array([[j for j in range(m) if j != i] for i in range(m)], dtype=np.intp)
-        mask = adjacency[np.arange(m)[:, None], others].astype(float)[None, :, :, None]
-        parts.append((rel1[:, np.arange(m)[:, None], others] * mask).reshape(B, m, -1))
-    if k > 0:
-        d2 = np.einsum("bink,bink->bin", rel[..., :d], rel[..., :d])
-        d2[:, np.arange(m), np.arange(m)] = np.inf
-        d2[d2 > radius * radius] = np.inf
-        kk = min(k, n - 1)
-        order = np.argsort(d2, axis=2, kind="stable")[:, :, :kk]
-        flat = (order + (np.arange(B * m) * n).reshape(B, m, 1)).reshape(-1)
-        mask = np.isfinite(d2.reshape(-1)[flat]).reshape(B, m, kk, 1)
-        near = rel1.reshape(B * m * n, 2 * d + 1)[flat].reshape(B, m, kk, 2 * d + 1) * mask
-        parts.append(near.reshape(B, m, -1))
-        if kk < k:
-            parts.append(np.zeros((B, m, (k - kk) * (2 * d + 1))))
-    if rects is not None:
-        parts.append(wall_block(x[:, :m], rects))
-    return np.concatenate(parts, axis=-1) if parts else np.zeros((B, m, 0))
+    parts = _leader_parts(x, v, m, adjacency, k, radius, rects)
+    if not parts:
+        return np.zeros((x.shape[0], m, 0))
+    return np.concatenate(parts, axis=-1)
 
 
 def cooperation_layout(m: int, d: int, k: int, passage: bool) -> list[tuple[str, int]]:
@@ -345,9 +464,13 @@ def share_collision(
     ``individual`` is the agent's own weighted collision term ``(B, count)`` (``-weight`` or
     0), ``any_collision`` ``(B,)`` whether any agent of the formation collides.
     """
-    team = np.where(any_collision, -float(collision_weight), 0.0)[:, None]
-    team = np.broadcast_to(team, individual.shape)
-    return (1.0 - team_weight) * individual + 0.0, team_weight * team + 0.0
+    w = float(team_weight)
+    # w * where(any, -weight, 0) + 0.0 entry by entry, with the product taken once
+    team = np.where(any_collision, w * -float(collision_weight) + 0.0, 0.0)[:, None]
+    team = team.repeat(individual.shape[1], axis=1)
+    if w == 1.0:  # (1 - w) * individual + 0.0 is exactly 0 (the term is finite)
+        return np.zeros_like(individual), team
+    return (1.0 - w) * individual + 0.0, team
 
 
 def clearance_penalty(
@@ -422,10 +545,11 @@ class CooperativeBatch(FormationBatch):
             return obs
         sl = slice(None) if idx is None else idx
         rects = None if self.missions is None else self.missions.rects[sl]
-        extra = leader_blocks(
+        parts = _leader_parts(
             self.x[sl], self.v[sl], self.m, self.comm, self.k_nearest, self.sensing_radius, rects
         )
-        obs["leader"] = np.concatenate([obs["leader"], extra.astype(np.float32)], axis=-1)
+        # one concatenation, cast to float32 on the way (as astype would round)
+        obs["leader"] = np.concatenate([obs["leader"], *parts], axis=-1, dtype=np.float32)
         return obs
 
     # ------------------------------------------------------------ rewards
@@ -463,10 +587,14 @@ class CooperativeBatch(FormationBatch):
             own, team = share_collision(
                 terms["reward_collision"], res.collision, wc, self.team_weight
             )
-            res.rewards[kind] = res.rewards[kind] - terms["reward_collision"] + own + team
+            reward = res.rewards[kind] - terms["reward_collision"]
+            if self.team_weight != 1.0:  # else own is 0
+                reward += own
+            reward += team
             if clear is not None:
-                shaped = np.broadcast_to(clear, own.shape)
-                res.rewards[kind] = res.rewards[kind] + shaped
+                shaped = clear.repeat(own.shape[1], axis=1)
+                reward += shaped
+            res.rewards[kind] = reward
             new = {}
             for name, val in terms.items():
                 new[name] = own if name == "reward_collision" else val

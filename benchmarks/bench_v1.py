@@ -1,0 +1,82 @@
+"""Throughput of ``formation_maneuver_v1`` beside v0: the leader VecEnv on ``passage``.
+
+Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_v1.py [--formations 32] [--seconds 2]
+[--rounds 3]``. Measures, for the leader group (one sub-env per leader, B formations, the
+analytical ff3 followers), on a pool of pre-drawn random leader actions (policy time
+excluded), agent-steps/s (B x 3 leader sub-envs stepped per call):
+
+* ``v0`` -- ``make_sb3_vec_env("leader", B)`` (v0 observations and rewards);
+* ``v1`` -- ``make_v1_vec_env("leader", B)`` with ``reward_sharing="team"`` (the v1 blocks);
+* ``v1 mappo`` -- ``make_mappo_vec_env`` (the v1 VecEnv under ``CriticStateVecEnv``: the
+  one-hot and the global critic state appended), with ``reward_sharing="team"`` and the
+  clearance term on, as Study 1c trains it.
+
+The three are measured in turns (``--rounds`` rounds, best of each), so a load change on a
+shared machine touches them alike; rates are per CPU-second of this process
+(``time.process_time``, the best of a few windows, as ``cplx-marl bench`` measures them).
+The ratio v1 / v0 is the number the v1 overhead is judged by.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from cplx_marl.baselines.vector import make_sb3_vec_env  # noqa: E402
+from cplx_marl.training.bench import cpu_rate as rate  # noqa: E402
+from cplx_marl.training.mappo import make_mappo_vec_env, make_v1_vec_env  # noqa: E402
+
+ENV = {"task": "passage", "dt": 0.1, "max_leader_speed": 4.0, "terminate_on_collision": True}
+V1 = {"reward_sharing": "team"}
+MAPPO = {**V1, "clearance_weight": 1.0, "clearance_distance": 0.25}
+
+
+def make(kind: str, B: int):
+    if kind == "v0":
+        return make_sb3_vec_env("leader", B, seed=0, infos="episode", **ENV)
+    if kind == "v1":
+        return make_v1_vec_env("leader", B, seed=0, infos="episode", **ENV, **V1)
+    return make_mappo_vec_env("leader", B, seed=0, infos="episode", **ENV, **MAPPO)
+
+
+def stepper(venv):
+    venv.reset()
+    rng = np.random.default_rng(0)
+    pool = [rng.uniform(-1, 1, (venv.num_envs, venv.action_space.shape[0])) for _ in range(8)]
+    k = [0]
+
+    def step():
+        venv.step(pool[k[0] % 8])
+        k[0] += 1
+
+    return step
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--formations", type=int, default=32)
+    ap.add_argument("--seconds", type=float, default=2.0, help="per measurement")
+    ap.add_argument("--rounds", type=int, default=3)
+    args = ap.parse_args(argv)
+    B = args.formations
+    kinds = ("v0", "v1", "v1 mappo")
+    envs = {k: make(k, B) for k in kinds}
+    steps = {k: stepper(v) for k, v in envs.items()}
+    best = dict.fromkeys(kinds, 0.0)
+    for _ in range(args.rounds):
+        for k in kinds:
+            best[k] = max(best[k], rate(steps[k], args.seconds) * envs[k].num_envs)
+    print(f"passage, leader group, B = {B} formations ({envs['v0'].num_envs} sub-envs)")
+    print("| env | leader agent-steps/s | / v0 |")
+    print("|---|---:|---:|")
+    for k in kinds:
+        print(f"| {k} | {best[k]:,.0f} | {best[k] / best['v0']:.2f} |")
+
+
+if __name__ == "__main__":
+    main()
