@@ -16,6 +16,7 @@ from typing import Any
 from cplx_marl.envs import resolve
 from cplx_marl.envs import vector as _vector
 from cplx_marl.envs.config import FormationManeuverConfig
+from cplx_marl.envs.random_formation import random_formations_of
 
 from .evaluate import make_baseline_policies
 
@@ -39,8 +40,10 @@ def make_sb3_vec_env(
 ):
     """:func:`cplx_marl.envs.vector.make_sb3_vec_env`, the other group driven by the
     analytical baselines unless ``other_policies`` is given."""
-    if other_policies is None:
-        other_policies = baseline_policies_for(_vector.group_config(group, **env_kwargs))
+    config = _vector.group_config(group, **env_kwargs)
+    # random formations train one group alone (baselines are bound to one formation)
+    if other_policies is None and random_formations_of(config) is None:
+        other_policies = baseline_policies_for(config)
     return _vector.make_sb3_vec_env(
         group, num_formations, seed, other_policies, infos=infos, **env_kwargs
     )

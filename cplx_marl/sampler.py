@@ -23,12 +23,22 @@ stream; redraws continue that stream). ``RandomDraw.redraws`` says how many form
 this draw were rejected. Env users pass the fields of :class:`RandomSpec` as
 ``scenario="random"`` arguments or a ``[formation.random]`` TOML table
 (docs/scenario-format.md, section "Random formations").
+
+Files: a scenario file with a ``[formation.random]`` table is read by
+:func:`load_random_formations` (a :class:`RandomFormations`: the spec and the env-side
+``follower_speed_per_size``); one of its draws is named ``"file.toml#seed=S[&n=N][&m=M]"``
+(:func:`random_draw_name`) and loaded by :func:`load_scenario_or_draw`, which the envs use
+in place of :func:`cplx_marl.scenario.load_scenario`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import os
 from dataclasses import dataclass, fields
+from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
@@ -37,7 +47,14 @@ from .errors import FormationError, ScenarioError
 from .formation import Formation
 from .gains import sharp_gain_bound_for
 from .maneuver import Maneuver, Segment
-from .scenario import Scenario
+from .scenario import (
+    DRAW_MARK,
+    Scenario,
+    list_scenarios,
+    load_scenario,
+    random_table,
+    read_scenario_text,
+)
 
 #: Attempts at placing one point at the minimum spacing before the disc grows by 10 %.
 _PLACEMENT_TRIES = 200
@@ -231,3 +248,129 @@ def sample_scenario(
         f"random scenario (seed {seed}): no localizable formation in "
         f"{spec.max_redraws + 1} draws; last reason: {last}"
     )
+
+
+# ---------------------------------------------------------------------- files of random formations
+@dataclass(frozen=True)
+class RandomFormations:
+    """A ``[formation.random]`` file: the sampler's spec and the env-side settings.
+
+    Attributes
+    ----------
+    spec : RandomSpec
+        The ranges of a draw (docs/scenario-format.md, section "Random formations").
+    follower_speed_per_size : float or None
+        If set, an env gives each draw ``max_follower_speed = follower_speed_per_size * R``
+        (R: the draw's nominal size), so a follower action means the same on every size.
+    name, description, source : str
+    """
+
+    spec: RandomSpec
+    follower_speed_per_size: float | None
+    name: str
+    description: str
+    source: str
+
+
+def load_random_formations(name_or_path: str | os.PathLike[str]) -> RandomFormations | None:
+    """The random formations of a ``[formation.random]`` file; None for a fixed scenario.
+
+    Every key of the table is checked (unknown keys, ranges); errors name the file,
+    ``formation.random`` and the key. A draw name is one fixed scenario, hence None.
+    """
+    if isinstance(name_or_path, str) and DRAW_MARK in name_or_path:
+        return None
+    text, source = read_scenario_text(name_or_path)
+    data = random_table(text, source)
+    if data is None:
+        return None
+    label = os.path.basename(source) or source
+    table = dict(data["formation"]["random"])
+    key = "formation.random.follower_speed_per_size"
+    speed = table.pop("follower_speed_per_size", None)
+    if speed is not None:
+        if isinstance(speed, bool) or not isinstance(speed, int | float):
+            raise ScenarioError(f"{label}: {key}: must be a number, got {speed!r}")
+        if not (math.isfinite(speed) and speed > 0):
+            raise ScenarioError(f"{label}: {key}: must be a finite number > 0 (1/s), got {speed}")
+        speed = float(speed)
+    try:
+        spec = RandomSpec.from_mapping(table, where=f"{label}: formation.random")
+    except ScenarioError as exc:
+        raise ScenarioError(f"{label}: formation.random: {exc}") from None
+    except TypeError as exc:  # e.g. a bool where a pair belongs
+        raise ScenarioError(f"{label}: formation.random: {exc}") from None
+    name = data.get("name", os.path.splitext(label)[0])
+    return RandomFormations(spec, speed, name, data.get("description", ""), source)
+
+
+def random_draw_name(
+    source: str | os.PathLike[str], seed: int, n: int | None = None, m: int | None = None
+) -> str:
+    """The scenario name of one draw, ``"file.toml#seed=S[&n=N][&m=M]"`` (:func:`random_draw`)."""
+    parts = [f"seed={int(seed)}"]
+    parts += [f"{k}={int(v)}" for k, v in (("n", n), ("m", m)) if v is not None]
+    return f"{os.fspath(source)}{DRAW_MARK}{'&'.join(parts)}"
+
+
+def _draw_fragment(name: str, fragment: str) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for part in fragment.split("&"):
+        key, eq, value = part.partition("=")
+        if key not in ("seed", "n", "m") or not eq or key in out:
+            raise ScenarioError(
+                f"{name}: a draw is named 'file.toml{DRAW_MARK}seed=S' with optional "
+                f"'&n=N' and '&m=M', got {DRAW_MARK}{fragment!r}"
+            )
+        try:
+            out[key] = int(value)
+        except ValueError:
+            raise ScenarioError(f"{name}: draw {key}= must be an integer, got {value!r}") from None
+    if "seed" not in out:
+        raise ScenarioError(f"{name}: a draw needs seed=S, got {DRAW_MARK}{fragment!r}")
+    return out
+
+
+def load_scenario_or_draw(name_or_path: str | os.PathLike[str]) -> Scenario:
+    """:func:`cplx_marl.scenario.load_scenario`, and one draw of a ``[formation.random]``
+    file by its name ``"file.toml#seed=S[&n=N][&m=M]"`` (:func:`random_draw`)."""
+    if isinstance(name_or_path, str) and DRAW_MARK in name_or_path:
+        if name_or_path in list_scenarios():  # pragma: no cover - shipped names have no '#'
+            return load_scenario(name_or_path)
+        path, fragment = name_or_path.split(DRAW_MARK, 1)
+        return random_draw(path, **_draw_fragment(name_or_path, fragment)).scenario
+    return load_scenario(name_or_path)
+
+
+def random_draw(
+    source: str | os.PathLike[str], seed: int, n: int | None = None, m: int | None = None
+) -> RandomDraw:
+    """Draw ``seed`` of a ``[formation.random]`` file (:func:`sample_scenario`).
+
+    ``n`` / ``m`` fix the number of agents / leaders (each must lie in the spec's range);
+    the draw then uses the spec with that range narrowed to the one value. Draws are cached
+    (per file and modification time), so an env that draws and then resolves the draw's
+    name samples once.
+    """
+    path = Path(source)
+    rf = load_random_formations(path) if path.is_file() else None
+    if rf is None:
+        raise ScenarioError(
+            f"{os.fspath(source)}: a draw ({DRAW_MARK}seed=S) needs a file with a "
+            "[formation.random] table"
+        )
+    for key, value, rng in (("n", n, rf.spec.n_range), ("m", m, rf.spec.leaders_range)):
+        if value is not None and not rng[0] <= value <= rng[1]:
+            raise ScenarioError(
+                f"{path.name}: draw {key}={value} is outside the file's "
+                f"{'n_range' if key == 'n' else 'leaders_range'} {list(rng)}"
+            )
+    return _cached_draw(str(path.resolve()), path.stat().st_mtime_ns, int(seed), n, m)
+
+
+@lru_cache(maxsize=256)
+def _cached_draw(path: str, mtime: int, seed: int, n: int | None, m: int | None) -> RandomDraw:
+    rf = load_random_formations(path)
+    assert rf is not None  # checked by random_draw
+    fixed = {k: (v, v) for k, v in (("n_range", n), ("leaders_range", m)) if v is not None}
+    return sample_scenario(dataclasses.replace(rf.spec, **fixed), seed, name=rf.name)

@@ -224,12 +224,34 @@ def list_scenarios() -> list[str]:
 def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
     """Load a shipped scenario by name (``"paper_2d"``) or a TOML file by path.
 
+    A file with a ``[formation.random]`` table is a family of scenarios, not one, and is
+    refused here; one of its draws, ``"file.toml#seed=S"``, is loaded by
+    :func:`cplx_marl.sampler.load_scenario_or_draw` (which the envs use).
+
     Raises
     ------
     ScenarioError
         The file does not exist or is not valid TOML, or any field is invalid; the message
         starts with the file name and the TOML key path.
     """
+    if isinstance(name_or_path, str) and DRAW_MARK in name_or_path:
+        raise ScenarioError(
+            f"{name_or_path}: a draw of random formations; load it with "
+            "cplx_marl.sampler.load_scenario_or_draw"
+        )
+    text, source = _read_scenario_text(name_or_path)
+    if random_table(text, source) is not None:
+        raise ScenarioError(
+            f"{os.path.basename(source)}: a [formation.random] file describes random "
+            f"formations, not one: load one draw as '{source}{DRAW_MARK}seed=S', or give "
+            "the file to an env (formation_maneuver_v0.parallel_env, the vector envs), "
+            "which draws a new formation at every reset"
+        )
+    return parse_scenario(text, source=source)
+
+
+def _read_scenario_text(name_or_path: str | os.PathLike[str]) -> tuple[str, str]:
+    """The TOML text and source label of a shipped name or a file path."""
     text: str
     if isinstance(name_or_path, str) and name_or_path in list_scenarios():
         res = resources.files("cplx_marl.scenarios").joinpath(f"{name_or_path}.toml")
@@ -259,7 +281,7 @@ def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
                 f"{path.name}: cannot be read: {exc.strerror or exc}; file {path}"
             ) from None
         source = str(path)
-    return parse_scenario(text, source=source)
+    return text, source
 
 
 def parse_scenario(text: str, *, source: str = "<string>") -> Scenario:
@@ -605,3 +627,37 @@ def _dump(sc: Scenario) -> str:
             f"to = {text}",
         ]
     return "\n".join(out) + "\n"
+
+
+# ---------------------------------------------------------------------- random formations
+#: Separates a random-formation file from the draw it names: ``"file.toml#seed=S"``.
+DRAW_MARK = "#"
+
+
+def random_table(text: str, source: str) -> dict | None:
+    """The parsed TOML of a ``[formation.random]`` file, or None for a fixed scenario.
+
+    Checks the file's structure (only ``name``, ``description`` and ``[formation.random]``);
+    :func:`cplx_marl.sampler.load_random_formations` checks the table's keys.
+    """
+    label = os.path.basename(source) or source
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{label}: not valid TOML: {exc}") from None
+    formation = data.get("formation")
+    if not isinstance(formation, dict) or "random" not in formation:
+        return None
+    loader = _Loader(label, source)
+    loader.table(data, "", {"formation"}, {"name", "description"})
+    loader.table(formation, "formation", {"random"}, set())
+    if not isinstance(formation["random"], dict):
+        raise loader.error("formation.random", "must be a table")
+    loader.string(data.get("name", ""), "name")
+    loader.string(data.get("description", ""), "description")
+    return data
+
+
+def read_scenario_text(name_or_path: str | os.PathLike[str]) -> tuple[str, str]:
+    """The TOML text and source (file path or shipped label) of a scenario name or path."""
+    return _read_scenario_text(name_or_path)

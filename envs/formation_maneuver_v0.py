@@ -251,6 +251,20 @@ Rendering: leaders blue, followers red, targets faded, sensing edges grey, walls
 goal green; 3-D shows the x-y projection beside the x-z side view. ``human`` opens a
 matplotlib window when a display exists and otherwise draws off-screen (one warning).
 
+Random formations
+-----------------
+``scenario`` may be a file with a ``[formation.random]`` table (docs/scenario-format.md,
+section "Random formations"): :func:`parallel_env` then returns a
+:class:`~cplx_marl.envs.random_formation.RandomFormationEnv`, which at every
+``reset(seed=s)`` draws formation s with :func:`cplx_marl.sampler.sample_scenario` and runs
+this env on it (same seed, same formation and trajectory), and
+:func:`cplx_marl.envs.vector.make_sb3_vec_env` a vector env whose formations are redrawn at
+each episode end. Follower agents need ``observation_layout="general"``; with
+``follower_speed_per_size`` in the file, ``max_follower_speed`` is that times the draw's
+nominal size R; ``possible_agents`` are the largest draw's, ``agents`` the drawn subset.
+Every rule is in :mod:`cplx_marl.envs.random_formation`. ``raw_env`` and ``env`` take fixed
+scenarios only (one draw is ``scenario="file.toml#seed=S"``).
+
 Version history
 ---------------
 * v0: initial release (tasks track and passage, velocity and maneuver leader actions, ff1/ff3
@@ -270,6 +284,7 @@ from typing import Any
 
 from .config import FormationManeuverConfig, RewardWeights
 from .formation_maneuver import ActionError, FormationManeuverEnv
+from .random_formation import RandomFormationEnv, random_formations_of
 from .wrappers import checked_aec
 
 __all__ = [
@@ -288,9 +303,18 @@ def raw_env(**kwargs: Any) -> FormationManeuverEnv:
     return FormationManeuverEnv(**kwargs)
 
 
-def parallel_env(**kwargs: Any) -> FormationManeuverEnv:
-    """The ``ParallelEnv``; keyword arguments as in :class:`FormationManeuverConfig`."""
-    return raw_env(**kwargs)
+def parallel_env(**kwargs: Any) -> FormationManeuverEnv | RandomFormationEnv:
+    """The ``ParallelEnv``; keyword arguments as in :class:`FormationManeuverConfig`.
+
+    A ``scenario`` file with a ``[formation.random]`` table gives a
+    :class:`~cplx_marl.envs.random_formation.RandomFormationEnv`, which draws a new formation
+    at every reset (section "Random formations" of this module's docstring).
+    """
+    config = FormationManeuverConfig.from_kwargs(**kwargs)
+    rf = random_formations_of(config)
+    if rf is not None:
+        return RandomFormationEnv(config, rf)
+    return FormationManeuverEnv(config=config)
 
 
 def env(**kwargs: Any):

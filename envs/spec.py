@@ -29,7 +29,8 @@ from typing import Any
 import numpy as np
 
 from cplx_marl.formation3d import Formation3D
-from cplx_marl.scenario import Scenario, load_scenario
+from cplx_marl.sampler import load_scenario_or_draw
+from cplx_marl.scenario import Scenario
 
 from .config import (
     MAGNITUDE,
@@ -253,7 +254,7 @@ def resolve(config: FormationManeuverConfig) -> ResolvedConfig:
             f"got {type(config).__name__}"
         )
     cfg = config
-    sc = load_scenario(cfg.scenario)  # ScenarioError names the file and key
+    sc = load_scenario_or_draw(cfg.scenario)  # ScenarioError names the file and key
     ch = Channels(sc.formation)
     nominal = centred_shape(sc.formation)
     S = float(np.max(np.sqrt(np.einsum("ik,ik->i", nominal, nominal))))

@@ -59,10 +59,8 @@ from .config import (
     check_seed,
 )
 from .formation_maneuver import ActionError, real_action
-
-#: ``infos="full"``: every sub-env's info holds its reward terms and the diagnostics each step;
-#: ``"episode"``: only the end-of-episode entries (cheaper at large B).
-INFO_MODES = ("full", "episode")
+from .random_formation import random_formations_of, random_vec_env
+from .step_infos import INFO_MODES, step_infos
 
 
 def group_config(group: str, **env_kwargs: Any) -> FormationManeuverConfig:
@@ -268,21 +266,7 @@ class FormationVecEnv(VecEnv):
         return (self._flat(obs[self.group]), rewards.reshape(-1).astype(np.float32), dones, infos)
 
     def _infos(self, res: StepResult) -> list[dict[str, Any]]:
-        if not self.full_infos:
-            return [{} for _ in range(self.num_envs)]
-        k = self.k
-        keys = list(res.terms[self.group])
-        cols = [v.reshape(-1).tolist() for v in res.terms[self.group].values()]
-        diag = {
-            "t": res.t,
-            "min_pairwise_distance": res.min_pairwise_distance,
-            "collision": res.collision,
-        }
-        if res.success is not None:
-            diag["success"] = res.success
-        keys += list(diag)
-        cols += [np.repeat(v, k).tolist() for v in diag.values()]
-        return [dict(zip(keys, vals, strict=True)) for vals in zip(*cols, strict=True)]
+        return step_infos(res, self.group, self.k, self.full_infos)
 
     # ------------------------------------------------------------ VecEnv plumbing
     def close(self) -> None:
@@ -343,11 +327,16 @@ def make_sb3_vec_env(
     infos : {"full", "episode"}
         Per-step infos with reward terms and diagnostics, or only the episode-end entries.
     **env_kwargs
-        Arguments of ``formation_maneuver_v0``; the group is made agents if not given.
+        Arguments of ``formation_maneuver_v0``; the group is made agents if not given. A
+        ``scenario`` file with a ``[formation.random]`` table gives a
+        :class:`~cplx_marl.envs.random_formation.RandomFormationVecEnv` (a new formation at
+        every episode; its rules in :mod:`cplx_marl.envs.random_formation`).
     """
-    venv = FormationVecEnv(
-        group_config(group, **env_kwargs), num_formations, group, other_policies, infos
-    )
+    config = group_config(group, **env_kwargs)
+    rf = random_formations_of(config)
+    if rf is not None:  # a [formation.random] file: a new formation at every reset
+        return random_vec_env(config, rf, num_formations, group, seed, other_policies, infos)
+    venv = FormationVecEnv(config, num_formations, group, other_policies, infos)
     if seed is not None:
         venv.seed(seed)
     return venv
