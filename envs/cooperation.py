@@ -603,6 +603,7 @@ class CooperativeBatch(FormationBatch):
                     if clear is not None:
                         new["reward_clearance"] = shaped
             res.terms[kind] = new
+        res.joint = None  # the kinds' rewards and terms were rewritten: the joint block is stale
         return res
 
     # ------------------------------------------------------------ centralised critic
