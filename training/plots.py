@@ -2,13 +2,13 @@ r"""PNG figures of the comparison report (matplotlib, Agg backend)."""
 
 from __future__ import annotations
 
-import csv
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from .evaluate import EpisodeMetrics
+from .seed_groups import band, read_csv
 
 
 def _plt():
@@ -82,19 +82,6 @@ def passage_trajectories(
     return path
 
 
-def read_csv(path: Path) -> dict[str, np.ndarray]:
-    """Columns of a CSV file (SB3 ``monitor.csv`` has a ``#`` comment line first)."""
-    with open(path) as fh:
-        lines = [ln for ln in fh if not ln.startswith("#")]
-    rows = list(csv.DictReader(lines))
-    if not rows:
-        return {}
-    return {
-        k: np.array([float(r[k]) if r[k] not in ("", "nan") else np.nan for r in rows])
-        for k in rows[0]
-    }
-
-
 def learning_curves(
     runs: Mapping[str, Path], path: Path, title: str, metric: str = "success_rate"
 ) -> Path:
@@ -148,6 +135,76 @@ def sensitivity(
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def seed_learning_curves(curves: Mapping[str, Sequence], path: Path, title: str) -> Path:
+    """Success on the training-eval seeds against timesteps and against wall time, one line
+    per row: the mean over its training seeds with the min-max band
+    (:func:`~cplx_marl.training.seed_groups.band`; a row of one seed is its curve).
+    ``curves``: ``{row: [Curve, ...]}``."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    for name, cs in curves.items():
+        label = f"{name} ({len(cs)} seed{'s' if len(cs) > 1 else ''})"
+        for ax, xs, scale in (
+            (axes[0], [c.timesteps for c in cs], 1e6),
+            (axes[1], [c.wall_time for c in cs], 60.0),
+        ):
+            grid, mean, lo, hi = band(xs, [c.success for c in cs])
+            (line,) = ax.plot(grid / scale, 100 * mean, marker=".", label=label)
+            if len(cs) > 1:
+                ax.fill_between(grid / scale, 100 * lo, 100 * hi, alpha=0.2, color=line.get_color())
+    axes[0].set_xlabel("timesteps (millions)")
+    axes[1].set_xlabel("wall time (min, cumulative over resumed legs)")
+    axes[0].set_ylabel("success (%)")
+    for ax in axes:
+        for level in (90, 95):  # the thresholds of the time-to-success table
+            ax.axhline(level, color="grey", lw=0.6, ls=":")
+        ax.set_ylim(-3, 103)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def failure_trajectory(
+    ep: EpisodeMetrics, geometry, m: int, what: Mapping, path: Path, caption: str
+) -> Path:
+    """One failed passage episode: every agent's path (leaders solid, followers dotted),
+    walls, goal, the formation at the failure step and the collision point (a red cross);
+    ``what`` is :func:`~cplx_marl.training.compare.describe_failure`'s result."""
+    import textwrap
+
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 5.2))
+    for x0, x1, y0, y1 in geometry.rectangles():
+        ax.fill([x0, x1, x1, x0], [y0, y0, y1, y1], color="k", alpha=0.8)
+    ax.add_patch(plt.Circle(tuple(geometry.goal[:2]), geometry.goal_radius, color="g", alpha=0.3))
+    xs = ep.positions
+    k = min(int(round(what["t"] / (ep.t[1] - ep.t[0]))), len(xs) - 1) if len(ep.t) > 1 else 0
+    for i in range(xs.shape[1]):
+        style = dict(color="tab:blue", lw=1.2) if i < m else dict(color="tab:red", lw=0.8, ls=":")
+        ax.plot(xs[: k + 1, i, 0], xs[: k + 1, i, 1], **style)
+        ax.annotate(str(i), xs[k, i, :2], fontsize=7, xytext=(3, 3), textcoords="offset points")
+    ax.plot(xs[0, :, 0], xs[0, :, 1], "o", color="grey", ms=3, label="start")
+    ax.plot(xs[k, :, 0], xs[k, :, 1], "s", color="k", ms=3, label=f"t = {what['t']:.1f} s")
+    if what.get("point") is not None:
+        p = what["point"]
+        ax.plot(p[0], p[1], "x", color="red", ms=12, mew=2.5, label="collision")
+    ax.set_aspect("equal")
+    lim = geometry.wall_extent
+    ax.set_ylim(geometry.gap_y - 0.6 * lim, geometry.gap_y + 0.6 * lim)
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title("\n".join(textwrap.wrap(caption, 95)), fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
