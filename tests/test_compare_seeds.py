@@ -300,3 +300,13 @@ def test_seed_group_row_is_the_mean_of_the_live_shipped_seed_and_the_summaries(t
     ]
     assert "| 1.5 ± 0.707M (2/3 seeds) | 1.5 ± 0.707 min (2/3 seeds) |" in ttg[0]
     assert (tmp_path / "study1_curves_leaders.png").stat().st_size > 1000
+
+
+def test_scripted_rows_run_on_v0_even_beside_a_v1_model():
+    kw = compare._env(
+        {"task": "passage", "dt": 0.1, "reward_sharing": "team", "max_leader_speed": 4},
+        "commander",
+        "ff1",
+    )
+    assert "reward_sharing" not in kw
+    assert kw["follower_law"] == "ff1" and kw["leader_action"] == "maneuver" and kw["dt"] == 0.1

@@ -105,11 +105,19 @@ def _load(models: Path, name: str, notes: list[str]) -> LoadedRun | None:
 
 
 def _run(
-    rows: list[Row], episodes: int, seed: int
+    rows: list[Row], episodes: int, seed: int, notes: list[str] | None = None
 ) -> tuple[dict[str, dict], dict[str, list[EpisodeMetrics]]]:
+    """Evaluate every row on the same seeds. With ``notes``, a trained row whose evaluation
+    fails (a model of a layout this evaluator does not know) is left out with a note;
+    baselines always raise."""
     table, eps = {}, {}
     for r in rows:
-        table[r.label], eps[r.label] = evaluate_source(r.source, r.env, episodes, seed)
+        try:
+            table[r.label], eps[r.label] = evaluate_source(r.source, r.env, episodes, seed)
+        except Exception as exc:
+            if notes is None or not isinstance(r.source, LoadedRun):
+                raise
+            notes.append(f"{r.label}: evaluation failed ({type(exc).__name__}: {exc}), skipped.")
     return table, eps
 
 
@@ -158,13 +166,16 @@ def study1(models: Path, out: Path, episodes: int, seed: int) -> list[str]:
             Row("scripted commander", "scripted", _env(base_env, "commander", law)),
         ]
         rows += [Row(label, run, _learned_env(run, law)) for label, run in learned.items()]
-        table, eps = _run(rows, episodes, seed)
+        failed: list[str] = []
+        table, eps = _run(rows, episodes, seed, failed)
         tables[law], all_eps[law] = table, eps
         md += [
             f"### Followers analytical {law}, {episodes} episodes (seeds {seed}.."
             f"{seed + episodes - 1}), shipped models",
             "",
             to_markdown(table, STUDY1_COLUMNS),
+            "",
+            *(f"_{n}_" for n in failed),
             "",
         ]
         (out / f"study1_{law}.json").write_text(
@@ -224,7 +235,7 @@ def _seed_section(learned, folders, groups, tables, episodes, seed) -> list[str]
         held = None
         for label, run in learned.items():
             g = groups.get(folders[label])
-            if g is None:
+            if g is None or label not in tables[law]:
                 continue
             held = (g.episodes, g.seed)
             per_seed, seeds = [], []
@@ -319,7 +330,7 @@ def _failure(learned: dict[str, LoadedRun], eps: dict[str, list[EpisodeMetrics]]
     label = next(lab for lab, name, _ in STUDY1_ROWS if name == FAILURE_ROW)
     if label not in learned:
         return [f"_failure figure: `{FAILURE_ROW}` not found, skipped._", ""]
-    failed = next((e for e in eps[label] if not e.success), None)
+    failed = next((e for e in eps.get(label, []) if not e.success), None)
     if failed is None:
         return [f"_failure figure: every episode of {label} succeeded._", ""]
     env = _geometry(_learned_env(learned[label], "ff3"), failed.seed)
@@ -410,10 +421,10 @@ def study1_3d(
     rows = [
         Row("scripted leaders (vi2 on plan)", "scripted", _env(env3, "leader", "ff3")),
         Row("scripted commander", "scripted", _env(env3, "commander", "ff3")),
-    ]
+    ]  # _env drops the v1 arguments of a v1 model's env: the scripted rows run on v0
     rows += [Row(label, run, _learned_env(run, "ff3")) for label, run in learned.items()]
     try:
-        table, _ = _run(rows, episodes, seed)
+        table, _ = _run(rows, episodes, seed, notes)
     except FormationError as exc:
         return [*md, f"_3-D section skipped: {exc}_", ""]
     (out / "study1_3d_ff3.json").write_text(
@@ -432,9 +443,13 @@ def study1_3d(
 
 
 def _env(base: dict[str, Any], group: str, law: str) -> dict[str, Any]:
+    """A scripted row's env: ``base`` without v1 arguments (the scripted rows run on
+    ``formation_maneuver_v0``), the group's modes, follower law ``law``."""
+    from cplx_marl.envs.cooperation import split_v1_kwargs
+
     from .config import GROUP_ENV
 
-    return {**base, **GROUP_ENV[group], "follower_law": law}
+    return {**split_v1_kwargs(base)[0], **GROUP_ENV[group], "follower_law": law}
 
 
 def _geometry(env_kwargs: dict[str, Any], seed: int):
