@@ -49,7 +49,7 @@ STUDY1_ROWS = (
     ("IPPO leaders, v0 obs (PPO, shared)", "passage_leader", "leaders"),
     ("IPPO leaders, v1 obs + team reward (PPO, shared)", "passage_leader_v1", "leaders"),
     ("MAPPO leaders", "passage_leaders_mappo", "leaders"),
-    ("MAPPO leaders + learned followers", "passage_leaders_followers", "leaders"),
+    ("MAPPO leaders + learned followers", "passage_leaders_mappo_joint", "leaders"),
 )
 #: The 3-D rows (``paper_3d``; the window height comes from the model's env).
 STUDY1_3D_ROWS = (("MAPPO leaders (3-D)", "passage3d_leaders_mappo"),)
@@ -411,13 +411,23 @@ def study1_3d(
         run = _try_load(models, name, notes)
         if run is not None:
             learned[label] = run
-    env3 = (
-        next(iter(learned.values())).config.env_kwargs()
-        if learned
-        else {**base_env, "scenario": "paper_3d"}
-    )
-    if not learned:
-        notes.append("scripted rows only, on `paper_3d` with the 2-D walls (no window height).")
+    if learned:
+        env3 = next(iter(learned.values())).config.env_kwargs()
+    else:
+        # the window (an opening bounded in z too) where the env has it, else the 2-D walls
+        # extruded along z
+        env3 = {**base_env, "scenario": "paper_3d", "window_height": "auto"}
+        try:
+            make_env(_env(env3, "leader", "ff3")).close()
+            notes.append("no 3-D model: scripted rows only, through the window.")
+        except FormationError as exc:
+            if "window_height" not in str(exc):
+                raise
+            env3.pop("window_height")
+            notes.append(
+                "no 3-D model, and this env has no `window_height`: scripted rows only, on "
+                "`paper_3d` with the 2-D walls extruded along z."
+            )
     rows = [
         Row("scripted leaders (vi2 on plan)", "scripted", _env(env3, "leader", "ff3")),
         Row("scripted commander", "scripted", _env(env3, "commander", "ff3")),
