@@ -175,8 +175,7 @@ def study1(models: Path, out: Path, episodes: int, seed: int) -> list[str]:
             "",
             to_markdown(table, STUDY1_COLUMNS),
             "",
-            *(f"_{n}_" for n in failed),
-            "",
+            *(f"_{n}_\n" for n in failed),
         ]
         (out / f"study1_{law}.json").write_text(
             to_json(table, episodes=episodes, seed=seed, follower_law=law) + "\n"
@@ -294,8 +293,7 @@ def _seed_section(learned, folders, groups, tables, episodes, seed) -> list[str]
                 "",
                 *lines,
                 "",
-                *[f"_{n}_" for n in notes],
-                "",
+                *[f"_{n}_\n" for n in notes],
             ]
     return md
 
