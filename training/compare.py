@@ -52,7 +52,7 @@ STUDY1_ROWS = (
     ("MAPPO leaders + learned followers", "passage_leaders_mappo_joint", "leaders"),
 )
 #: The 3-D rows (``paper_3d``; the window height comes from the model's env).
-STUDY1_3D_ROWS = (("MAPPO leaders (3-D)", "passage3d_leaders_mappo"),)
+STUDY1_3D_ROWS = (("MAPPO leaders (3-D)", "passage_leaders_mappo_3d"),)
 #: First episode seed of study 1: held out from training, whose evaluations use seeds
 #: 100000.. (``TrainConfig.eval_seed``) and whose episodes draw from the training seed.
 HELDOUT_SEED = 1000
