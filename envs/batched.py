@@ -66,6 +66,18 @@ class StepResult:
     #: engine that rewrites ``rewards`` or ``terms`` must reset it to None.
     joint: tuple[np.ndarray, dict[str, np.ndarray]] | None = None
 
+    def diagnostics(self) -> dict[str, np.ndarray]:
+        """The per-formation diagnostics every step's infos carry, ``name -> (B,)``: ``t``,
+        ``min_pairwise_distance``, ``collision`` and, in ``passage``, ``success``."""
+        diag = {
+            "t": self.t,
+            "min_pairwise_distance": self.min_pairwise_distance,
+            "collision": self.collision,
+        }
+        if self.success is not None:
+            diag["success"] = self.success
+        return diag
+
 
 class _PairDistances:
     """:class:`~cplx_marl.envs.tasks.Proximity` of a small formation in fewer, larger calls.

@@ -220,13 +220,7 @@ class JointFormationVecEnv(FormationVecEnv):
     def _infos(self, res) -> list[dict[str, Any]]:
         if not self.full_infos:
             return [{} for _ in range(self.num_envs)]
-        diag = {
-            "t": res.t,
-            "min_pairwise_distance": res.min_pairwise_distance,
-            "collision": res.collision,
-        }
-        if res.success is not None:
-            diag["success"] = res.success
+        diag = res.diagnostics()
         out = []
         for b in range(self.engine.B):
             common = {name: v[b].item() for name, v in diag.items()}

@@ -26,13 +26,7 @@ def step_infos(res: StepResult, group: str, k: int, full: bool) -> list[dict[str
         return [{} for _ in range(res.t.shape[0] * k)]
     keys = list(res.terms[group])
     cols = [v.reshape(-1).tolist() for v in res.terms[group].values()]
-    diag = {
-        "t": res.t,
-        "min_pairwise_distance": res.min_pairwise_distance,
-        "collision": res.collision,
-    }
-    if res.success is not None:
-        diag["success"] = res.success
+    diag = res.diagnostics()
     keys += list(diag)
     cols += [np.repeat(v, k).tolist() for v in diag.values()]
     return [dict(zip(keys, vals, strict=True)) for vals in zip(*cols, strict=True)]

@@ -343,13 +343,7 @@ class FormationTorchRLEnv(EnvBase):
             self._state = eng.state()
         self._terminated = np.asarray(res.terminated, dtype=bool)
         self._truncated = np.asarray(res.truncated, dtype=bool)
-        diag = {
-            "t": res.t,
-            "min_pairwise_distance": res.min_pairwise_distance,
-            "collision": res.collision,
-        }
-        if res.success is not None:
-            diag["success"] = res.success
+        diag = res.diagnostics()
         return self._output(res.terms, res.rewards, diag)
 
     def __repr__(self) -> str:
