@@ -12,8 +12,10 @@ the others, so that several leaders can agree on a maneuver from local views:
   ``sensing_radius``, nearest first: ``p_j - p_i``, ``v_j - v_i`` and a mask (padded slots 0),
   so that a leader sees the followers it pulls along;
 * ``wall_geometry`` (``passage``) -- the nearest point of the upper and of the lower wall and
-  the two corners of the gap's mouth (entry side), each minus the leader's position (x-y; 0
-  along z in 3-D, where the walls are infinite in z).
+  the two corners of the gap's mouth (entry side), each minus the leader's position
+  (:func:`~cplx_marl.envs.tasks.wall_features`; in 3-D without a window the walls are
+  infinite in z and every z entry is 0; with a ``window_height`` the nearest points are those
+  of the wall's upper and lower half in 3-D and the corners carry the window's z edges).
 
 Velocities are the last step's ``(x(t) - x(t - dt)) / dt``. The new blocks are not noised by
 ``observation_noise`` (the v0 blocks are, as in v0), so the v0 part of a v1 observation
@@ -37,12 +39,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 
 from .batched import FormationBatch, StepResult
 from .config import ConfigError, FormationManeuverConfig
+from .tasks import wall_features
 
 #: The arguments that ``formation_maneuver_v1`` adds to v0's.
 V1_ARGUMENTS = ("reward_sharing", "sensing_radius", "k_nearest", "comm_graph")
@@ -244,12 +248,14 @@ def leader_blocks(
     k: int,
     radius: float,
     rects: np.ndarray | None,
+    window_z: np.ndarray | None = None,
 ) -> np.ndarray:
     """``other_leaders | nearest_agents [| wall_geometry]`` of every leader, ``(B, m, size)``.
 
     Equal to concatenating :func:`other_leaders_block`, :func:`nearest_agents_block` and
-    :func:`wall_block` (``rects`` None: no walls), with the relative positions and velocities
-    formed once (what the engine calls every step).
+    :func:`~cplx_marl.envs.tasks.wall_features` (``rects`` None: no walls; ``window_z``
+    ``(B, 2)`` the window's z edges, None: no window, which is :func:`wall_block` exactly),
+    with the relative positions and velocities formed once (what the engine calls every step).
     """
     B, n, d = x.shape
     rel = np.concatenate(
@@ -275,7 +281,10 @@ def leader_blocks(
         if kk < k:
             parts.append(np.zeros((B, m, (k - kk) * (2 * d + 1))))
     if rects is not None:
-        parts.append(wall_block(x[:, :m], rects))
+        if window_z is None:
+            window_z = np.tile([-np.inf, np.inf], (B, 1))
+        walls = SimpleNamespace(rects=rects, window_z=window_z)
+        parts.append(wall_features(x[:, :m], walls))
     return np.concatenate(parts, axis=-1) if parts else np.zeros((B, m, 0))
 
 
@@ -352,9 +361,17 @@ class CooperativeBatch(FormationBatch):
         if self.coop is None or "leader" not in obs:
             return obs
         sl = slice(None) if idx is None else idx
-        rects = None if self.missions is None else self.missions.rects[sl]
+        M = self.missions
+        rects, wz = (None, None) if M is None else (M.rects[sl], M.window_z[sl])
         extra = leader_blocks(
-            self.x[sl], self.v[sl], self.m, self.comm, self.k_nearest, self.sensing_radius, rects
+            self.x[sl],
+            self.v[sl],
+            self.m,
+            self.comm,
+            self.k_nearest,
+            self.sensing_radius,
+            rects,
+            wz,
         )
         obs["leader"] = np.concatenate([obs["leader"], extra.astype(np.float32)], axis=-1)
         return obs
