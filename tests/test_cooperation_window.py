@@ -93,6 +93,7 @@ def test_with_window_leader_walls_are_the_3d_wall():
             z_bot, z_top = geo.window_z()
             z_seen.append(geo.gap_z)
             got = o[:, cols].astype(float)
+            assert np.isfinite(o).all()
             np.testing.assert_allclose(got, wall_features(xl, eng.missions)[0], atol=1e-5)
             pts = got.reshape(-1, 4, 3) + xl[0][:, None, :]  # absolute points
             (x0, _, top, _), (_, _, _, bot) = geo.rectangles()
