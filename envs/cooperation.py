@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -248,14 +247,12 @@ def leader_blocks(
     k: int,
     radius: float,
     rects: np.ndarray | None,
-    window_z: np.ndarray | None = None,
 ) -> np.ndarray:
     """``other_leaders | nearest_agents [| wall_geometry]`` of every leader, ``(B, m, size)``.
 
     Equal to concatenating :func:`other_leaders_block`, :func:`nearest_agents_block` and
-    :func:`~cplx_marl.envs.tasks.wall_features` (``rects`` None: no walls; ``window_z``
-    ``(B, 2)`` the window's z edges, None: no window, which is :func:`wall_block` exactly),
-    with the relative positions and velocities formed once (what the engine calls every step).
+    :func:`wall_block` (``rects`` None: no walls), with the relative positions and velocities
+    formed once (what the engine calls every step).
     """
     B, n, d = x.shape
     rel = np.concatenate(
@@ -281,10 +278,7 @@ def leader_blocks(
         if kk < k:
             parts.append(np.zeros((B, m, (k - kk) * (2 * d + 1))))
     if rects is not None:
-        if window_z is None:
-            window_z = np.tile([-np.inf, np.inf], (B, 1))
-        walls = SimpleNamespace(rects=rects, window_z=window_z)
-        parts.append(wall_features(x[:, :m], walls))
+        parts.append(wall_block(x[:, :m], rects))
     return np.concatenate(parts, axis=-1) if parts else np.zeros((B, m, 0))
 
 
@@ -362,17 +356,14 @@ class CooperativeBatch(FormationBatch):
             return obs
         sl = slice(None) if idx is None else idx
         M = self.missions
-        rects, wz = (None, None) if M is None else (M.rects[sl], M.window_z[sl])
+        rects = None if M is None else M.rects[sl]
         extra = leader_blocks(
-            self.x[sl],
-            self.v[sl],
-            self.m,
-            self.comm,
-            self.k_nearest,
-            self.sensing_radius,
-            rects,
-            wz,
+            self.x[sl], self.v[sl], self.m, self.comm, self.k_nearest, self.sensing_radius, rects
         )
+        if M is not None and M.has_window:
+            # the wall is 3-D (lintel and sill): wall_geometry, the last block, is the whole
+            # wall's (wall_features); without a window it is wall_block's exactly
+            extra[..., -4 * self.dim :] = wall_features(self.x[sl][:, : self.m], M, sl)
         obs["leader"] = np.concatenate([obs["leader"], extra.astype(np.float32)], axis=-1)
         return obs
 

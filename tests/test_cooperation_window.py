@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from cplx_marl.envs import formation_maneuver_v1
-from cplx_marl.envs.cooperation import leader_blocks, wall_block
+from cplx_marl.envs.cooperation import CooperativeBatch, wall_block
 from cplx_marl.envs.tasks import wall_features
 
 LEADERS_3D = dict(
@@ -70,15 +70,29 @@ def test_without_window_leader_walls_are_wall_block(scenario):
     env.close()
 
 
-def test_leader_blocks_without_window_z_equal_with_infinite_edges():
-    rng = np.random.default_rng(3)
-    x, v = rng.normal(size=(4, 6, 3)) * 3, rng.normal(size=(4, 6, 3))
-    rects = np.sort(rng.normal(size=(4, 2, 4)), axis=-1)
-    A = np.ones((3, 3), dtype=bool) & ~np.eye(3, dtype=bool)
-    inf = np.tile([-np.inf, np.inf], (4, 1))
-    base = leader_blocks(x, v, 3, A, 2, 4.0, rects)
-    np.testing.assert_array_equal(base, leader_blocks(x, v, 3, A, 2, 4.0, rects, inf))
-    np.testing.assert_array_equal(base[..., -12:], wall_block(x[:, :3], rects))
+def test_batched_engine_rows_carry_their_own_window():
+    env = _env(window_height="auto", leader_action="velocity")
+    B = 4
+    eng = CooperativeBatch(env.unwrapped.config, B, env.unwrapped.coop)
+    eng.reset(None, list(range(B)))
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        eng.step(
+            {k: rng.uniform(-1, 1, (B, eng.counts[k], eng.action_sizes[k])) for k in eng.kinds}
+        )
+    cols = _wall_slice(env)
+    xl = eng.x[:, : eng.m]
+    whole = eng.observe()["leader"][..., cols]
+    np.testing.assert_allclose(whole, wall_features(xl, eng.missions), atol=1e-5)
+    rows = np.array([3, 1])  # the engine's reset path: a subset of formations, out of order
+    sub = eng.observe(rows)["leader"][..., cols]
+    np.testing.assert_array_equal(sub, whole[rows])
+    corner_z = whole.reshape(B, eng.m, 4, 3)[:, :, 2:, 2] + xl[..., 2:3]
+    np.testing.assert_allclose(
+        corner_z, np.broadcast_to(eng.missions.window_z[:, None, ::-1], corner_z.shape), atol=1e-4
+    )
+    assert len({round(t.geometry.gap_z, 6) for t in eng.tasks}) == B
+    env.close()
 
 
 def test_with_window_leader_walls_are_the_3d_wall():
