@@ -12,8 +12,10 @@ the others, so that several leaders can agree on a maneuver from local views:
   ``sensing_radius``, nearest first: ``p_j - p_i``, ``v_j - v_i`` and a mask (padded slots 0),
   so that a leader sees the followers it pulls along;
 * ``wall_geometry`` (``passage``) -- the nearest point of the upper and of the lower wall and
-  the two corners of the gap's mouth (entry side), each minus the leader's position (x-y; 0
-  along z in 3-D, where the walls are infinite in z).
+  the two corners of the gap's mouth (entry side), each minus the leader's position
+  (:func:`~cplx_marl.envs.tasks.wall_features`; in 3-D without a window the walls are
+  infinite in z and every z entry is 0; with a ``window_height`` the nearest points are those
+  of the wall's upper and lower half in 3-D and the corners carry the window's z edges).
 
 Velocities are the last step's ``(x(t) - x(t - dt)) / dt``. The new blocks are not noised by
 ``observation_noise`` (the v0 blocks are, as in v0), so the v0 part of a v1 observation
@@ -66,6 +68,7 @@ import numpy as np
 
 from .batched import FormationBatch, StepResult
 from .config import ConfigError, FormationManeuverConfig
+from .tasks import wall_features
 
 #: The arguments that ``formation_maneuver_v1`` adds to v0's.
 V1_ARGUMENTS = (
@@ -544,10 +547,15 @@ class CooperativeBatch(FormationBatch):
         if self.coop is None or "leader" not in obs:
             return obs
         sl = slice(None) if idx is None else idx
-        rects = None if self.missions is None else self.missions.rects[sl]
+        M = self.missions
+        rects = None if M is None else M.rects[sl]
         parts = _leader_parts(
             self.x[sl], self.v[sl], self.m, self.comm, self.k_nearest, self.sensing_radius, rects
         )
+        if M is not None and M.has_window:
+            # the wall is 3-D (lintel and sill): wall_geometry, the last block, is the whole
+            # wall's (wall_features); without a window it is wall_block's exactly
+            parts[-1] = wall_features(self.x[sl][:, : self.m], M, sl)
         # one concatenation, cast to float32 on the way (as astype would round)
         obs["leader"] = np.concatenate([obs["leader"], *parts], axis=-1, dtype=np.float32)
         return obs
