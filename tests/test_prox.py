@@ -20,11 +20,19 @@ from cplx_marl.generators import ring_formation
 
 
 def random_D(rng, n: int, complex_: bool, density: float = 0.4) -> np.ndarray:
-    """A well-conditioned D = W^H W with a sparse W (diagonal plus a few entries)."""
-    W = np.eye(n) * (1.0 + rng.uniform(size=n))
+    """A well-conditioned D = W^H W with a sparse W (diagonal plus a few entries).
+
+    W is made strictly diagonally dominant (each diagonal entry exceeds its row's off-diagonal
+    sum by 1 + U(0, 1)), so ||W^-1||_inf <= 1 and cond(D) stays bounded. Without it, a rare
+    draw (seed 2286 of the sparse test: cond(D) = 5.5e4) is ill-conditioned enough that the
+    independent optimality check through a dense inverse of D loses 1e-8 to rounding, while
+    the solver's own residual (in its y = D^-1 z coordinates) is 4e-12.
+    """
     mask = rng.uniform(size=(n, n)) < density
     off = rng.normal(size=(n, n)) + (1j * rng.normal(size=(n, n)) if complex_ else 0)
-    W = W + 0.5 * mask * off
+    off = 0.5 * mask * off
+    np.fill_diagonal(off, 0)
+    W = np.diag(1.0 + rng.uniform(size=n) + np.abs(off).sum(axis=1)) + off
     return W.conj().T @ W
 
 
