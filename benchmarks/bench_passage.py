@@ -21,27 +21,17 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
 
 from cplx_marl.baselines.vector import make_sb3_vec_env  # noqa: E402
 from cplx_marl.envs.batched import FormationBatch  # noqa: E402
 from cplx_marl.envs.config import FormationManeuverConfig  # noqa: E402
 from cplx_marl.training.bench import cpu_rate as rate  # noqa: E402
-from cplx_marl.training.bench import engine_stepper  # noqa: E402
+from cplx_marl.training.bench import engine_stepper, vec_env_stepper  # noqa: E402
 
 
 def vec_env_rate(task: str, leaders: str, B: int, seconds: float) -> float:
     venv = make_sb3_vec_env("follower", B, seed=0, task=task, leaders=leaders, infos="episode")
-    venv.reset()
-    rng = np.random.default_rng(0)
-    pool = [rng.uniform(-1, 1, (venv.num_envs, venv.action_space.shape[0])) for _ in range(8)]
-    k = [0]
-
-    def step():
-        venv.step(pool[k[0] % 8])
-        k[0] += 1
-
-    return rate(step, seconds) * venv.num_envs
+    return rate(vec_env_stepper(venv), seconds) * venv.num_envs
 
 
 def engine_times(task: str, B: int, seconds: float) -> tuple[float, float]:

@@ -25,10 +25,10 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
 
 from cplx_marl.baselines.vector import make_sb3_vec_env  # noqa: E402
 from cplx_marl.training.bench import cpu_rate as rate  # noqa: E402
+from cplx_marl.training.bench import vec_env_stepper as stepper  # noqa: E402
 from cplx_marl.training.mappo import make_mappo_vec_env, make_v1_vec_env  # noqa: E402
 
 ENV = {"task": "passage", "dt": 0.1, "max_leader_speed": 4.0, "terminate_on_collision": True}
@@ -42,19 +42,6 @@ def make(kind: str, B: int):
     if kind == "v1":
         return make_v1_vec_env("leader", B, seed=0, infos="episode", **ENV, **V1)
     return make_mappo_vec_env("leader", B, seed=0, infos="episode", **ENV, **MAPPO)
-
-
-def stepper(venv):
-    venv.reset()
-    rng = np.random.default_rng(0)
-    pool = [rng.uniform(-1, 1, (venv.num_envs, venv.action_space.shape[0])) for _ in range(8)]
-    k = [0]
-
-    def step():
-        venv.step(pool[k[0] % 8])
-        k[0] += 1
-
-    return step
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -240,6 +240,23 @@ def engine_stepper(eng) -> Callable[[], None]:
     return step
 
 
+def vec_env_stepper(venv) -> Callable[[], None]:
+    """One SB3 ``VecEnv`` step on a pool of pre-drawn random actions (policy time left out;
+    the VecEnv auto-resets): the loop the VecEnv benchmarks time."""
+    import numpy as np
+
+    venv.reset()
+    rng = np.random.default_rng(0)
+    pool = [rng.uniform(-1, 1, (venv.num_envs, venv.action_space.shape[0])) for _ in range(8)]
+    k = [0]
+
+    def step() -> None:
+        venv.step(pool[k[0] % 8])
+        k[0] += 1
+
+    return step
+
+
 class _RandomPolicy:
     """A vectorised stand-in policy: ``predict(obs)`` returns uniform actions for the batch."""
 
