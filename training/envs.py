@@ -77,9 +77,15 @@ def make_train_env(
 
     ``vecnormalize`` loads saved normalisation statistics (``--resume``).
     """
-    venv = VecMonitor(
-        make_vec_env(cfg, cfg.num_envs, cfg.seed), filename=str(run_dir / "monitor.csv")
-    )
+    return wrap_train_env(make_vec_env(cfg, cfg.num_envs, cfg.seed), cfg, run_dir, vecnormalize)
+
+
+def wrap_train_env(
+    raw: VecEnv, cfg: TrainConfig, run_dir: Path, vecnormalize: str | Path | None = None
+) -> VecEnv:
+    """``raw`` in ``VecMonitor`` (``run_dir/monitor.csv``) and ``VecNormalize`` (loaded from
+    ``vecnormalize`` on ``--resume``): the wrappers of every training env."""
+    venv = VecMonitor(raw, filename=str(Path(run_dir) / "monitor.csv"))
     if vecnormalize is not None:
         venv = VecNormalize.load(str(vecnormalize), venv)
         venv.training = True

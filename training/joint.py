@@ -143,20 +143,12 @@ def make_joint_train_env(cfg: TrainConfig, run_dir: Path, vecnormalize: str | Pa
     """The training env of a joint run: the joint VecEnv in ``VecMonitor`` (``monitor.csv``)
     and ``VecNormalize`` (loaded from ``vecnormalize`` on ``--resume``), as
     :func:`cplx_marl.training.envs.make_train_env` does for one group."""
-    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
-
     from cplx_marl.envs.joint_vector import make_joint_vec_env
 
+    from .envs import wrap_train_env
+
     raw = make_joint_vec_env(cfg.num_envs, seed=cfg.seed, infos="episode", **cfg.env_kwargs())
-    venv = VecMonitor(raw, filename=str(Path(run_dir) / "monitor.csv"))
-    if vecnormalize is not None:
-        venv = VecNormalize.load(str(vecnormalize), venv)
-        venv.training = True
-    elif cfg.normalize_obs or cfg.normalize_reward:
-        venv = VecNormalize(
-            venv, norm_obs=cfg.normalize_obs, norm_reward=cfg.normalize_reward, gamma=cfg.gamma
-        )
-    return venv
+    return wrap_train_env(raw, cfg, run_dir, vecnormalize)
 
 
 def joint_vec_env(venv):
