@@ -440,9 +440,9 @@ def leader_blocks(
 
     Equal to concatenating :func:`other_leaders_block`, :func:`nearest_agents_block` and
     :func:`wall_block` (``rects`` None: no walls), entry by entry (a test checks it), with
-    the relative positions and velocities formed once and few array operations: this is
-    what the engine calls every step, and at its sizes (B x 3 leaders x 6 agents) numpy's
-    cost per call, not the arithmetic, is what a step pays.
+    the relative positions and velocities formed once and few array operations (the engine
+    calls :func:`_leader_parts`, these blocks before the one concatenation): at its sizes
+    (B x 3 leaders x 6 agents) numpy's cost per call, not the arithmetic, is what a step pays.
     """
     parts = _leader_parts(x, v, m, adjacency, k, radius, rects)
     if not parts:
@@ -548,14 +548,16 @@ class CooperativeBatch(FormationBatch):
             return obs
         sl = slice(None) if idx is None else idx
         M = self.missions
-        rects = None if M is None else M.rects[sl]
+        window = M is not None and M.has_window
+        # with a window the wall is 3-D (lintel and sill): wall_geometry, the last block, is
+        # the whole wall's (wall_features; without a window it equals wall_block's exactly),
+        # so the planar wall points are not formed at all
+        rects = None if M is None or window else M.rects[sl]
         parts = _leader_parts(
             self.x[sl], self.v[sl], self.m, self.comm, self.k_nearest, self.sensing_radius, rects
         )
-        if M is not None and M.has_window:
-            # the wall is 3-D (lintel and sill): wall_geometry, the last block, is the whole
-            # wall's (wall_features); without a window it is wall_block's exactly
-            parts[-1] = wall_features(self.x[sl][:, : self.m], M, sl)
+        if window:
+            parts.append(wall_features(self.x[sl][:, : self.m], M, sl))
         # one concatenation, cast to float32 on the way (as astype would round)
         obs["leader"] = np.concatenate([obs["leader"], *parts], axis=-1, dtype=np.float32)
         return obs
