@@ -6,6 +6,7 @@ Budgets are a few hundred timesteps on short episodes (``max_cycles``), one torc
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -126,15 +127,35 @@ def test_baseline_evaluation_repeats_on_the_same_seeds():
         ("learning_rate", float("nan"), "TrainConfig.learning_rate: must be a finite"),
         ("num_envs", 2.5, "TrainConfig.num_envs: must be an integer"),
         ("net_arch", [64, -1], "TrainConfig.net_arch"),
+        ("gae_lambda", 1.5, "TrainConfig.gae_lambda: must be a number in [0, 1]"),
+        ("gae_lambda", True, "TrainConfig.gae_lambda: must be a number in [0, 1]"),
+        ("lr_schedule", "cosine", "TrainConfig.lr_schedule: must be one of"),
         ("resume", "/no/such/checkpoint.zip", "TrainConfig.resume: checkpoint"),
         ("env", {"dt": -1}, "TrainConfig.env: formation_maneuver_v0: argument 'dt'"),
         ("env", {"leaders": "scripted"}, "TrainConfig.env: 'leaders' is set by TrainConfig.group"),
     ],
 )
 def test_bad_config_values_name_the_field(field, value, words):
-    with pytest.raises(TrainConfigError, match="^" + words.replace("(", r"\(")):
+    with pytest.raises(TrainConfigError, match="^" + re.escape(words)):
         TrainConfig(**{field: value})
     assert issubclass(TrainConfigError, ValueError)
+
+
+def test_linear_schedule_decays_the_optimizer_step_size(tmp_path):
+    from cplx_marl.training.train import learning_rate
+
+    assert learning_rate(TrainConfig(learning_rate=1e-3)) == 1e-3
+    sched = learning_rate(TrainConfig(learning_rate=1e-3, lr_schedule="linear"))
+    assert sched(1.0) == pytest.approx(1e-3) and sched(0.25) == pytest.approx(2.5e-4)
+    # a run: the optimizer's step size after training is below the initial one, and GAE
+    # lambda reaches the algorithm
+    from stable_baselines3 import PPO
+
+    res = main(tiny(tmp_path, lr_schedule="linear", learning_rate=1e-3, gae_lambda=0.8))
+    model = PPO.load(res.model_path, device="cpu")
+    assert model.gae_lambda == 0.8
+    lr = model.policy.optimizer.param_groups[0]["lr"]
+    assert 0 <= lr < 0.5e-3  # progress_remaining is 0 at the last update
 
 
 def test_joint_followers_and_bad_batch_size_are_rejected(tmp_path):

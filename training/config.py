@@ -35,6 +35,7 @@ from cplx_marl.errors import FormationError
 
 ALGOS = ("ppo", "sac", "td3", "mappo")
 SHARINGS = ("shared", "joint")
+LR_SCHEDULES = ("constant", "linear")
 
 
 # TASKS, GROUPS and GROUP_ENV (the env arguments that ``group`` sets; giving them in ``env``
@@ -97,7 +98,10 @@ class TrainConfig:
     """Extra ``formation_maneuver_v0`` arguments (e.g. ``dt``, ``follower_law``,
     ``reward_weights``, ``observation_noise``); validated by the env's config."""
     learning_rate: float = 3e-4
-    """Adam step size."""
+    """Adam step size (the initial one with ``lr_schedule="linear"``)."""
+    lr_schedule: str = "constant"
+    """``"constant"``, or ``"linear"``: the step size decays linearly from ``learning_rate``
+    to 0 over the run (SB3's progress_remaining; the PPO/MAPPO papers' default)."""
     gamma: float = 0.99
     """Discount factor, in (0, 1]."""
     n_steps: int = 256
@@ -106,6 +110,8 @@ class TrainConfig:
     """Minibatch size (PPO: must divide the rollout size; SAC/TD3: replay minibatch)."""
     n_epochs: int = 10
     """PPO: optimisation epochs per rollout."""
+    gae_lambda: float = 0.95
+    """PPO: the GAE(lambda) parameter, in [0, 1]."""
     ent_coef: float = 0.0
     """PPO: entropy bonus coefficient."""
     buffer_size: int = 200_000
@@ -218,6 +224,18 @@ class TrainConfig:
                 raise _err(name, f"must be in ({low:g}, {high:g}], got {value!r}")
         if self.ent_coef < 0:
             raise _err("ent_coef", f"must be >= 0, got {self.ent_coef!r}")
+        lam = self.gae_lambda
+        if (
+            isinstance(lam, bool)
+            or not isinstance(lam, int | float)
+            or not (math.isfinite(lam) and 0.0 <= lam <= 1.0)
+        ):
+            raise _err("gae_lambda", f"must be a number in [0, 1], got {lam!r}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise _err(
+                "lr_schedule",
+                f"must be one of {', '.join(map(repr, LR_SCHEDULES))}, got {self.lr_schedule!r}",
+            )
         if (
             not isinstance(self.net_arch, list | tuple)
             or not self.net_arch

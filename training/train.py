@@ -92,10 +92,20 @@ def checkpoint_vecnormalize(checkpoint: str | Path) -> Path | None:
     return next((c for c in cands if c.is_file()), None)
 
 
+def learning_rate(cfg: TrainConfig):
+    """SB3's ``learning_rate``: the number, or with ``lr_schedule="linear"`` the schedule
+    ``progress_remaining -> learning_rate * progress_remaining`` (1 at the start, 0 at the
+    end of ``total_timesteps``)."""
+    if cfg.lr_schedule == "constant":
+        return cfg.learning_rate
+    lr0 = cfg.learning_rate
+    return lambda progress_remaining: lr0 * progress_remaining
+
+
 def build_model(cfg: TrainConfig, venv, run_dir: Path):
     """A new SB3 model for ``cfg`` on ``venv``."""
     common = dict(
-        learning_rate=cfg.learning_rate,
+        learning_rate=learning_rate(cfg),
         gamma=cfg.gamma,
         seed=cfg.seed,
         device=cfg.device,
@@ -117,6 +127,7 @@ def build_model(cfg: TrainConfig, venv, run_dir: Path):
             batch_size=cfg.batch_size,
             n_epochs=cfg.n_epochs,
             ent_coef=cfg.ent_coef,
+            gae_lambda=cfg.gae_lambda,
             **common,
         )
     if cfg.algo == "ppo":
@@ -127,6 +138,7 @@ def build_model(cfg: TrainConfig, venv, run_dir: Path):
             batch_size=cfg.batch_size,
             n_epochs=cfg.n_epochs,
             ent_coef=cfg.ent_coef,
+            gae_lambda=cfg.gae_lambda,
             **common,
         )
     off = dict(
