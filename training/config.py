@@ -34,6 +34,8 @@ from typing import Any
 from cplx_marl.errors import FormationError
 
 ALGOS = ("ppo", "sac", "td3", "mappo")
+POLICY_ARCHS = ("mlp", "ff1_gains")
+GAIN_INITS = ("ff1", "zero")
 SHARINGS = ("shared", "joint")
 LR_SCHEDULES = ("constant", "linear")
 
@@ -120,6 +122,16 @@ class TrainConfig:
     """SAC/TD3: random steps before the first gradient step."""
     net_arch: list[int] = field(default_factory=lambda: [64, 64])
     """Hidden layer sizes of the policy and value (or Q) networks."""
+    policy_arch: str = "mlp"
+    """PPO's policy: ``"mlp"`` (SB3's MlpPolicy), or ``"ff1_gains"`` for followers with the
+    general observation layout: learned complex gains on the two terms of eq. (ff1)
+    (:mod:`cplx_marl.training.gain_policy`; ``net_arch`` is then its critic; needs
+    ``normalize_obs = false``)."""
+    gain_init: str = "zero"
+    """``policy_arch="ff1_gains"``: start the gains at 0 (``"zero"``) or at per-agent eq.
+    (ff1)'s (``"ff1"``: a residual policy on the law)."""
+    log_std_init: float = 0.0
+    """PPO: initial log standard deviation of the Gaussian actions."""
     normalize_obs: bool = True
     """Running mean/std observation normalisation (SB3 ``VecNormalize``, saved with the
     model as ``vecnormalize.pkl`` and applied again at evaluation)."""
@@ -152,6 +164,36 @@ class TrainConfig:
         self.validate()
 
     # ------------------------------------------------------------------ validation
+    def _validate_policy_arch(self) -> None:
+        for name, allowed in (("policy_arch", POLICY_ARCHS), ("gain_init", GAIN_INITS)):
+            if getattr(self, name) not in allowed:
+                raise _err(
+                    name,
+                    f"must be one of {', '.join(map(repr, allowed))}, got {getattr(self, name)!r}",
+                )
+        lsi = self.log_std_init
+        if isinstance(lsi, bool) or not isinstance(lsi, int | float) or not -10 <= lsi <= 2:
+            raise _err("log_std_init", f"must be a number in [-10, 2], got {lsi!r}")
+        if self.policy_arch == "mlp":
+            return
+        if self.algo != "ppo" or self.group != "follower":
+            raise _err(
+                "policy_arch",
+                f"'ff1_gains' is a follower policy for algo 'ppo', got algo {self.algo!r} "
+                f"and group {self.group!r}",
+            )
+        if self.env.get("observation_layout") != "general":
+            raise _err(
+                "policy_arch",
+                "'ff1_gains' reads the general follower observation: it needs env "
+                "observation_layout = 'general'",
+            )
+        if self.normalize_obs:
+            raise _err(
+                "policy_arch",
+                "'ff1_gains' needs the raw observation; set normalize_obs = false",
+            )
+
     def validate(self) -> None:
         """Check every field; raise :class:`TrainConfigError` naming the first bad one."""
         tasks, groups, _ = _env_lists()
@@ -231,6 +273,7 @@ class TrainConfig:
             or not (math.isfinite(lam) and 0.0 <= lam <= 1.0)
         ):
             raise _err("gae_lambda", f"must be a number in [0, 1], got {lam!r}")
+        self._validate_policy_arch()
         if self.lr_schedule not in LR_SCHEDULES:
             raise _err(
                 "lr_schedule",

@@ -102,6 +102,26 @@ def learning_rate(cfg: TrainConfig):
     return lambda progress_remaining: lr0 * progress_remaining
 
 
+def gain_policy_kwargs(cfg: TrainConfig, venv) -> dict:
+    """``policy_kwargs`` of :class:`~cplx_marl.training.gain_policy.FF1GainPolicy`; with
+    ``gain_init="ff1"`` its gains start at eq. (ff1)'s for the train env's first formation
+    (alpha_1, dt, max_follower_speed / R are the same for every draw of a random family
+    that sets ``follower_speed_per_size``)."""
+    from cplx_marl.baselines.evaluate import complex_gain
+
+    from .gain_policy import ff1_gains
+
+    g0 = (0.0, 0.0)
+    if cfg.gain_init == "ff1":
+        inner = venv
+        while not hasattr(inner, "engine") and not hasattr(inner, "engines"):
+            inner = inner.venv
+        eng = inner.engine if hasattr(inner, "engine") else inner.engines[0]
+        rc = eng.resolved
+        g0 = ff1_gains(complex_gain(rc, "ff1"), rc.dt, rc.max_follower_speed, rc.length_scale)
+    return {"net_arch": list(cfg.net_arch), "g0": g0, "log_std_init": cfg.log_std_init}
+
+
 def build_model(cfg: TrainConfig, venv, run_dir: Path):
     """A new SB3 model for ``cfg`` on ``venv``."""
     common = dict(
@@ -130,7 +150,22 @@ def build_model(cfg: TrainConfig, venv, run_dir: Path):
             gae_lambda=cfg.gae_lambda,
             **common,
         )
+    if cfg.algo == "ppo" and cfg.policy_arch == "ff1_gains":
+        from .gain_policy import FF1GainPolicy
+
+        common["policy_kwargs"] = gain_policy_kwargs(cfg, venv)
+        return PPO(
+            FF1GainPolicy,
+            venv,
+            n_steps=cfg.n_steps,
+            batch_size=cfg.batch_size,
+            n_epochs=cfg.n_epochs,
+            ent_coef=cfg.ent_coef,
+            gae_lambda=cfg.gae_lambda,
+            **common,
+        )
     if cfg.algo == "ppo":
+        common["policy_kwargs"]["log_std_init"] = cfg.log_std_init
         return PPO(
             "MlpPolicy",
             venv,

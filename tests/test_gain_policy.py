@@ -1,0 +1,123 @@
+"""The structured follower policy (training.gain_policy): eq. (ff1)'s terms with learned gains."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+torch = pytest.importorskip("torch")
+
+from stable_baselines3 import PPO  # noqa: E402
+
+from cplx_marl.baselines.evaluate import make_baseline_policies  # noqa: E402
+from cplx_marl.envs import formation_maneuver_v0  # noqa: E402
+from cplx_marl.envs.follower_general import GeneralFollowerObservation  # noqa: E402
+from cplx_marl.sampler import RandomSpec, sample_scenario  # noqa: E402
+from cplx_marl.training.config import TrainConfig, TrainConfigError  # noqa: E402
+from cplx_marl.training.gain_policy import FF1GainPolicy, GainExtractor, ff1_gains  # noqa: E402
+from cplx_marl.training.train import main  # noqa: E402
+
+torch.set_num_threads(1)
+
+ENV = {"dt": 0.05, "observation_layout": "general", "max_readers": 8, "max_cycles": 20}
+
+
+def _obs_rows(n: int, seed: int, rot: complex = 1.0) -> np.ndarray:
+    """General observations of a perturbed random formation, rotated by ``rot``."""
+    F = sample_scenario(RandomSpec(n_range=(n, n)), seed).scenario.formation
+    rng = np.random.default_rng(seed)
+    p = (F.r + 0.3 * (rng.normal(size=F.n) + 1j * rng.normal(size=F.n))) * rot
+    v = (rng.normal(size=F.n) + 1j * rng.normal(size=F.n)) * rot
+    o = GeneralFollowerObservation(F, max_readers=8)
+
+    def world(z):
+        return np.stack([z.real, z.imag], axis=-1)[None]
+
+    return o(world(p), world(v))[0]
+
+
+def _extractor(seed: int = 0) -> GainExtractor:
+    torch.manual_seed(seed)
+    ex = GainExtractor(16 + 3 * 8, [16], g0=(0.3, 0.6), feature_scale=10.0)
+    for prm in ex.gain_net.parameters():  # a non-trivial learned correction
+        torch.nn.init.normal_(prm, std=0.5)
+    return ex
+
+
+def test_action_rotates_with_the_formation_and_vanishes_at_the_targets() -> None:
+    ex = _extractor()
+    rot = np.exp(0.7j)
+    a = ex.forward_actor(torch.as_tensor(_obs_rows(12, 3))).detach().numpy()
+    b = ex.forward_actor(torch.as_tensor(_obs_rows(12, 3, rot))).detach().numpy()
+    za, zb = a[:, 0] + 1j * a[:, 1], b[:, 0] + 1j * b[:, 1]
+    np.testing.assert_allclose(zb, rot * za, atol=1e-5)
+    assert np.abs(za).max() > 1e-2  # the check is not on zeros
+    # every follower at its target, everything at rest: both terms are 0, so is the action
+    F = sample_scenario(RandomSpec(n_range=(12, 12)), 3).scenario.formation
+    zero = GeneralFollowerObservation(F, max_readers=8)(
+        np.stack([F.r.real, F.r.imag], -1)[None], np.zeros((1, F.n, 2))
+    )[0]
+    out = ex.forward_actor(torch.as_tensor(zero)).detach().numpy()
+    assert np.abs(out).max() < 1e-6
+
+
+def test_ff1_initialised_policy_is_the_per_agent_law(tmp_path) -> None:
+    """gain_init='ff1': before any update, the deterministic action is FollowerFF1Policy's."""
+    cfg = TrainConfig(
+        task="track",
+        group="follower",
+        total_timesteps=64,
+        num_envs=1,
+        n_steps=64,
+        batch_size=64,
+        n_epochs=1,
+        eval_freq=0,
+        checkpoint_freq=0,
+        progress_bar=False,
+        output_dir=str(tmp_path),
+        run_name="g",
+        env=dict(ENV),
+        policy_arch="ff1_gains",
+        gain_init="ff1",
+        normalize_obs=False,
+        learning_rate=1e-12,  # one update that moves nothing measurable
+    )
+    res = main(cfg)
+    model = PPO.load(res.model_path, device="cpu")
+    assert isinstance(model.policy, FF1GainPolicy)
+    env = formation_maneuver_v0.parallel_env(
+        task="track", leaders="scripted", followers="agents", **ENV
+    )
+    obs, _ = env.reset(seed=4)
+    for _ in range(5):  # states off the targets, with neighbour velocities
+        obs, *_ = env.step({a: env.action_space(a).sample() * 0.3 for a in env.agents})
+    base = make_baseline_policies(env, follower_law="ff1")
+    agents = [a for a in env.agents if a.startswith("follower")]
+    rows = np.stack([obs[a] for a in agents])
+    want = np.stack([base[a].predict(obs[a])[0] for a in agents])
+    got = model.predict(rows, deterministic=True)[0]
+    np.testing.assert_allclose(got, want, atol=2e-5)
+    assert np.abs(want).max() > 1e-2
+    rc = env.unwrapped.resolved
+    g_v, g_p = ff1_gains(rc.scenario.alpha_1, rc.dt, rc.max_follower_speed, rc.length_scale)
+    np.testing.assert_allclose(model.policy.mlp_extractor.g0.detach().numpy()[[0, 2]], [g_v, g_p])
+
+
+@pytest.mark.parametrize(
+    "kw, words",
+    [
+        ({"policy_arch": "gnn"}, "TrainConfig.policy_arch: must be one of"),
+        ({"policy_arch": "ff1_gains", "gain_init": "one"}, "TrainConfig.gain_init: must be one"),
+        ({"policy_arch": "ff1_gains", "normalize_obs": False}, "it needs env observation_layout"),
+        ({"policy_arch": "ff1_gains", "env": {"observation_layout": "general"}}, "normalize_obs"),
+        ({"policy_arch": "ff1_gains", "group": "leader", "normalize_obs": False}, "follower"),
+        ({"log_std_init": float("nan")}, "TrainConfig.log_std_init: must be a number"),
+    ],
+)
+def test_bad_policy_arch_settings_name_the_field(kw, words) -> None:
+    base = {"task": "track", "group": "follower", **kw}
+    if base.get("policy_arch") == "ff1_gains" and "env" not in kw and "layout" not in words:
+        base["env"] = {"observation_layout": "general"}
+    with pytest.raises(TrainConfigError, match=words):
+        TrainConfig(**base)

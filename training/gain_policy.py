@@ -1,0 +1,167 @@
+r"""A follower policy with the structure of eq. (ff1): learned complex gains on its two terms.
+
+Why a structured policy
+-----------------------
+Across formations, eq. (ff1) multiplies the constant complex weights w_ij, w_ik by the
+neighbours' relative positions and velocities. An MLP on the general follower observation
+(:mod:`cplx_marl.envs.follower_general`) has to learn that bilinear map from samples, and in
+the random-formation study it did not (models/README.md, study 2). This policy computes the
+two complex terms of eq. (ff1) from the observation exactly, the way the law's structure
+says, and learns only how to combine them:
+
+* ``z_p = [w_ij (p_j - p_i) + w_ik (p_k - p_i)] / (w_ij + w_ik) / R`` (the layout's
+  ``ff1_term`` block, the follower's constraint residual);
+* ``z_v = (w_ij v_j + w_ik v_k) / (w_ij + w_ik) / R`` (from the ``weights`` and
+  ``neighbor_*_velocity`` blocks);
+* the action mean is ``g_v z_v + g_p z_p`` (complex products; the action's x and y are its
+  real and imaginary parts), with ``g = g0 + dg(q)``: learned constants ``g0`` plus a
+  correction from a small MLP on rotation-invariant features
+  ``q = (|z_p|, |z_v|, Re(z_p conj z_v), Im(z_p conj z_v))`` (scaled by ``feature_scale``).
+
+Per-agent eq. (ff1) is ``g_v = 1 / sigma``, ``g_p = a / sigma``, ``a = (1 - exp(-alpha_1
+dt)) / dt`` and ``sigma = max_follower_speed / R`` (the action is the velocity over
+``max_follower_speed``). ``init="ff1"`` starts the constants there (the policy starts as the
+law and learns a correction: a residual policy, reported as such); ``init="zero"`` starts
+them at 0 (it must find the law from the reward). The last MLP layer starts at 0 in both, so
+``dg = 0`` at the start.
+
+Properties that follow from the structure, whatever was learned (tests check them):
+rotating the formation rotates the action (equivariance), and the action is 0 when both terms
+are 0 (a formation at rest at its targets is a fixed point), so the steady-state error has
+no floor from an offset, which an MLP's bias gives it.
+
+The critic is SB3's MLP on the whole observation. The policy needs the raw (un-normalised)
+observation, so train it with ``normalize_obs = false`` (the general layout is already scaled
+by R); reward normalisation is unaffected.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch as th
+from stable_baselines3.common.policies import ActorCriticPolicy
+from torch import nn
+
+#: Offsets of the blocks this policy reads in the general follower layout
+#: (cplx_marl.envs.follower_general.general_follower_layout).
+W_J, W_K, V_J, V_K, Z_P = 4, 6, 8, 10, 12
+INITS = ("ff1", "zero")
+
+
+def _cmul(ar, ai, br, bi):
+    return ar * br - ai * bi, ar * bi + ai * br
+
+
+class GainExtractor(nn.Module):
+    """Actor: the structured action mean (module docstring); critic: an MLP on the obs."""
+
+    def __init__(
+        self,
+        obs_dim: int,
+        net_arch: list[int],
+        g0: tuple[float, float],
+        feature_scale: float,
+        gain_hidden: int = 32,
+    ) -> None:
+        super().__init__()
+        self.latent_dim_pi = 2
+        self.feature_scale = float(feature_scale)
+        # g0 = (g_v, g_p), each complex: (re, im) pairs
+        self.g0 = nn.Parameter(th.tensor([g0[0], 0.0, g0[1], 0.0], dtype=th.float32))
+        self.gain_net = nn.Sequential(
+            nn.Linear(4, gain_hidden), nn.Tanh(), nn.Linear(gain_hidden, 4)
+        )
+        nn.init.zeros_(self.gain_net[-1].weight)
+        nn.init.zeros_(self.gain_net[-1].bias)
+        layers: list[nn.Module] = []
+        last = obs_dim
+        for h in net_arch:
+            layers += [nn.Linear(last, h), nn.Tanh()]
+            last = h
+        self.value_net = nn.Sequential(*layers)
+        self.latent_dim_vf = last
+
+    def terms(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        """``(Re z_v, Im z_v, Re z_p, Im z_p)`` of the observation rows."""
+        wjr, wji, wkr, wki = (obs[:, i] for i in (W_J, W_J + 1, W_K, W_K + 1))
+        nr, ni = _cmul(wjr, wji, obs[:, V_J], obs[:, V_J + 1])
+        mr, mi = _cmul(wkr, wki, obs[:, V_K], obs[:, V_K + 1])
+        nr, ni = nr + mr, ni + mi
+        dr, di = wjr + wkr, wji + wki
+        den = dr * dr + di * di  # |w_ij + w_ik|^2 > 0 for a localizable formation
+        zvr, zvi = _cmul(nr, ni, dr / den, -di / den)
+        return zvr, zvi, obs[:, Z_P], obs[:, Z_P + 1]
+
+    def forward_actor(self, obs: th.Tensor) -> th.Tensor:
+        zvr, zvi, zpr, zpi = self.terms(obs)
+        s = self.feature_scale
+        q = th.stack(
+            [
+                th.hypot(zpr, zpi) * s,
+                th.hypot(zvr, zvi) * s,
+                (zpr * zvr + zpi * zvi) * s * s,
+                (zpi * zvr - zpr * zvi) * s * s,
+            ],
+            dim=1,
+        )
+        g = self.g0 + self.gain_net(th.tanh(q))
+        ar, ai = _cmul(g[:, 0], g[:, 1], zvr, zvi)
+        br, bi = _cmul(g[:, 2], g[:, 3], zpr, zpi)
+        return th.stack([ar + br, ai + bi], dim=1)
+
+    def forward_critic(self, obs: th.Tensor) -> th.Tensor:
+        return self.value_net(obs)
+
+    def forward(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        return self.forward_actor(obs), self.forward_critic(obs)
+
+
+class FF1GainPolicy(ActorCriticPolicy):
+    """SB3 ``ActorCriticPolicy`` whose action mean is :class:`GainExtractor`'s structured one.
+
+    Extra keyword arguments (``policy_kwargs``): ``g0`` (the initial ``(g_v, g_p)``, real),
+    ``feature_scale``, ``gain_hidden``.
+    """
+
+    def __init__(
+        self,
+        *args: Any,
+        g0: tuple[float, float] = (0.0, 0.0),
+        feature_scale: float = 10.0,
+        gain_hidden: int = 32,
+        **kwargs: Any,
+    ) -> None:
+        self._g0 = (float(g0[0]), float(g0[1]))
+        self._feature_scale = float(feature_scale)
+        self._gain_hidden = int(gain_hidden)
+        kwargs.setdefault("ortho_init", False)  # GainExtractor initialises itself
+        super().__init__(*args, **kwargs)
+
+    def _build_mlp_extractor(self) -> None:
+        arch = self.net_arch
+        vf = arch.get("vf", [64, 64]) if isinstance(arch, dict) else list(arch)
+        self.mlp_extractor = GainExtractor(
+            self.features_dim, vf, self._g0, self._feature_scale, self._gain_hidden
+        )
+
+    def _build(self, lr_schedule) -> None:
+        super()._build(lr_schedule)
+        # the extractor's actor output is already the action mean
+        self.action_net = nn.Identity()
+        self.optimizer = self.optimizer_class(
+            self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
+        )
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(g0=self._g0, feature_scale=self._feature_scale, gain_hidden=self._gain_hidden)
+        return data
+
+
+def ff1_gains(alpha_1: float, dt: float, max_follower_speed: float, size: float) -> tuple:
+    """``(g_v, g_p)`` of per-agent eq. (ff1) in this policy's units (module docstring)."""
+    a = -math.expm1(-alpha_1 * dt) / dt
+    sigma = max_follower_speed / size
+    return 1.0 / sigma, a / sigma
