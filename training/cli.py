@@ -340,7 +340,30 @@ def add_compare_parser(sub) -> argparse.ArgumentParser:
         default=30,
         help="episodes per table row (default 30; the README tables use 100)",
     )
-    p.add_argument("--seed", type=int, default=0, help="first seed")
+    p.add_argument("--seed", type=int, default=0, help="first seed (study 2)")
+    p.add_argument(
+        "--study1-seed",
+        type=int,
+        default=None,
+        help="first held-out seed of study 1 (default 1000, seeds no run trained on)",
+    )
+    p.add_argument(
+        "--studies",
+        nargs="+",
+        default=["1", "2"],
+        choices=["1", "2", "formations"],
+        help="studies to run: 1 (leaders on passage), 2 (followers on track), formations "
+        "(study 2 across unseen formations, seed rows of models/seeds.toml [followers]); "
+        "default 1 2",
+    )
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="formations study: an env argument for every row (a perturbation level), repeatable",
+    )
     p.set_defaults(func=_compare)
     return p
 
@@ -350,8 +373,20 @@ def _compare(args: argparse.Namespace) -> int:
 
     if args.episodes < 1:
         raise ArgumentError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.study1_seed is not None and args.study1_seed < 0:
+        raise ArgumentError(f"--study1-seed must be >= 0, got {args.study1_seed}")
+    overrides = _parse_sets(args.overrides)
     output_dir(args.out, "--out")
-    path = compare_main(args.models, args.out, episodes=args.episodes, seed=args.seed)
+    extra = {} if args.study1_seed is None else {"study1_seed": args.study1_seed}
+    path = compare_main(
+        args.models,
+        args.out,
+        episodes=args.episodes,
+        seed=args.seed,
+        studies=tuple(dict.fromkeys(args.studies)),
+        overrides=overrides,
+        **extra,
+    )
     print(f"wrote {path}")
     return 0
 

@@ -573,6 +573,10 @@ def study2(models: Path, out: Path, episodes: int, seed: int, sweep_episodes: in
 
 
 # ---------------------------------------------------------------------- report
+#: Study keys of :func:`main`.
+STUDIES = ("1", "2", "formations")
+
+
 def main(
     models: str | Path = "models",
     out: str | Path = "out/compare",
@@ -581,15 +585,18 @@ def main(
     sweep_episodes: int | None = None,
     study1_seed: int = HELDOUT_SEED,
     studies: tuple[str, ...] = ("1", "2"),
+    overrides: dict[str, Any] | None = None,
 ) -> Path:
     """Run the studies and write ``out/report.md`` (+ PNG and JSON files); returns its path.
 
     Study 2 runs seeds ``seed ..``; study 1 the held-out seeds ``study1_seed ..`` (for the
     learned rows these were never seen in training; the scripted rows run them too, so every
-    row of a table shares its episodes). ``studies`` selects ``"1"`` and / or ``"2"``."""
-    bad = set(studies) - {"1", "2"}
+    row of a table shares its episodes). ``studies`` selects ``"1"``, ``"2"`` and / or
+    ``"formations"`` (:mod:`~cplx_marl.training.study2_formations`, ``episodes`` per
+    formation, 10 at n = 50; ``overrides`` are env arguments for its every row)."""
+    bad = set(studies) - set(STUDIES)
     if bad or not studies:
-        raise ValueError(f"studies: expected a non-empty subset of ('1', '2'), got {studies!r}")
+        raise ValueError(f"studies: expected a non-empty subset of {STUDIES}, got {studies!r}")
     if episodes < 1:
         raise ValueError(f"episodes: must be >= 1, got {episodes}")
     if study1_seed < 0:
@@ -614,6 +621,12 @@ def main(
         md += study1(models, out, episodes, study1_seed)
     if "2" in studies:
         md += study2(models, out, episodes, seed, sweep)
+    if "formations" in studies:
+        from . import study2_formations
+
+        per = {label: episodes for label, _ in study2_formations.FORMATIONS}
+        per["unseen n = 50"] = min(episodes, 10)
+        md += study2_formations.section(models, out, per, seed, overrides)
     md += [
         f"_Generated in {time.time() - t0:.0f} s; columns: "
         + ", ".join(f"{v} = `{k}`" for k, v in COLUMNS.items())

@@ -1,0 +1,66 @@
+"""Study 2 across formations (training.study2_formations): manifest, envs, table."""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from cplx_marl.scenario import load_scenario  # noqa: E402
+from cplx_marl.training.config import TrainConfig  # noqa: E402
+from cplx_marl.training.seed_groups import SeedManifestError  # noqa: E402
+from cplx_marl.training.study2_formations import (  # noqa: E402
+    evaluate_rows,
+    formation_env,
+    load_rows,
+    markdown,
+)
+from cplx_marl.training.train import main  # noqa: E402
+
+MODELS = "models"
+
+
+def test_formation_env_keeps_the_training_action_scale() -> None:
+    base = {"task": "track", "scenario": f"{MODELS}/random_formations.toml", "dt": 0.05}
+    kw = formation_env(base, "unseen_random_n12.toml", __import__("pathlib").Path(MODELS))
+    F = load_scenario(kw["scenario"]).formation
+    R = abs(F.r - F.r.mean()).max()
+    assert kw["max_follower_speed"] == pytest.approx(10 / 3 * R)
+    assert kw["dt"] == 0.05 and kw["scenario"].endswith("unseen_random_n12.toml")
+    # a run trained on one formation keeps its own speed setting
+    assert "max_follower_speed" not in formation_env({"task": "track"}, "paper_2d", MODELS)
+
+
+def test_manifest_rows_are_checked(tmp_path) -> None:
+    assert load_rows(tmp_path) == []
+    (tmp_path / "seeds.toml").write_text('[followers.f]\nruns = ["nope"]\n')
+    with pytest.raises(SeedManifestError, match=r"\[followers.f\]: .*nope is not a run folder"):
+        load_rows(tmp_path)
+    (tmp_path / "seeds.toml").write_text("[followers.f]\nlabel = 'x'\n")
+    with pytest.raises(SeedManifestError, match="needs runs"):
+        load_rows(tmp_path)
+
+
+def test_rows_evaluate_every_seed_beside_the_baselines(tmp_path) -> None:
+    env = {"dt": 0.05, "observation_layout": "general", "max_readers": 8, "max_cycles": 30}
+    for s in (0, 1):
+        main(
+            TrainConfig(
+                task="track", group="follower", total_timesteps=64, num_envs=1, n_steps=64,
+                batch_size=64, n_epochs=1, eval_freq=0, checkpoint_freq=0, seed=s,
+                progress_bar=False, output_dir=str(tmp_path), run_name=f"s{s}", env=env,
+                policy_arch="ff1_gains", gain_init="ff1", normalize_obs=False,
+                learning_rate=1e-12,  # the update moves nothing: both seeds are ff1
+            )
+        )  # fmt: skip
+    (tmp_path / "seeds.toml").write_text('[followers.s0]\nlabel = "gains"\nruns = ["s0", "s1"]\n')
+    rows = load_rows(tmp_path)
+    res = evaluate_rows(tmp_path, rows, {"paper_2d": 2}, 0, formations=[("paper_2d", "paper_2d")])
+    cell = res["paper_2d"]["rows"]
+    assert set(cell) == {"ff1 (per agent)", "ff3 + boundary layer (per agent)", "gains"}
+    assert len(cell["gains"]["seeds"]) == 2 and res["paper_2d"]["episodes"] == 2
+    table = "\n".join(markdown(res, 0))
+    assert table.count("| paper_2d (2 ep.) |") == 3
+    # the ff1-initialised, unmoved gains are ff1: the ratio column is 1
+    line = next(x for x in table.splitlines() if "| gains |" in x)
+    assert abs(float(line.split("|")[4]) - 1.0) < 1e-3
