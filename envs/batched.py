@@ -34,6 +34,7 @@ from .spec import (  # noqa: F401 - MEASURED, RESOLVED_ATTRIBUTES: public here t
 )
 from .tasks import (
     FollowerErrors,
+    FollowerResiduals,
     LeaderShapeResidual,
     MissionArrays,
     PassageTask,
@@ -481,6 +482,8 @@ class FormationBatch:
     def reward_keys(self) -> tuple[str, ...]:
         """The ``reward_<term>`` info keys of every agent, in the order ``_score`` fills them."""
         if self.config.task == "track":
+            if self.config.reward_weights.residual > 0:
+                return ("reward_tracking", "reward_residual", "reward_collision", "reward_effort")
             return ("reward_tracking", "reward_collision", "reward_effort")
         return (
             "reward_progress",
@@ -540,6 +543,14 @@ class FormationBatch:
                 np.add.reduce(eF, axis=1) / eF.shape[1] + self.shape_residual(self.x)
             )[:, None]
             shared["reward_success"] = np.where(success, w.success, 0.0)[:, None]
+        # track, reward_weights.residual > 0: each follower's constraint residual, a
+        # (B, agents) row of the joint axis (0 for leaders) like the other per-agent terms
+        resid = None
+        if track and w.residual > 0:
+            resid = np.zeros((B, sum(self.counts.values())))
+            if "follower" in self.counts:
+                lo, hi = fast.rows["follower"]
+                resid[:, lo:hi] = self._follower_residuals(x) * (-w.residual)
         joint = getattr(acts, "joint", None)
         flat = None
         if joint is not None and fast.joint:
@@ -551,10 +562,10 @@ class FormationBatch:
                     else np.concatenate([err[k] for k in kinds], axis=1)
                 )
             rewards, terms, flat = self._score_joint(
-                joint, shared, err_joint, collide, acts.kind_views
+                joint, shared, err_joint, collide, acts.kind_views, resid
             )
         else:
-            rewards, terms = self._score_kinds(acts, shared, err if track else None, collide)
+            rewards, terms = self._score_kinds(acts, shared, err if track else None, collide, resid)
         any_collision = collide.any(axis=1)
         if success is None:
             done = any_collision if cfg.terminate_on_collision else np.zeros(B, dtype=bool)
@@ -566,7 +577,16 @@ class FormationBatch:
         t = self.steps * fast.dt
         return StepResult(rewards, terms, done, trunc, t, dmin, any_collision, success, flat)
 
-    def _score_joint(self, a, shared, err, collide, kind_views=True):
+    def _follower_residuals(self, x: np.ndarray) -> np.ndarray:
+        """:class:`~cplx_marl.envs.tasks.FollowerResiduals` of ``x``, ``(B, n_f)``."""
+        if self._residuals_of is not self.resolved:
+            self._residuals = FollowerResiduals(self.resolved.ch)
+            self._residuals_of = self.resolved
+        return self._residuals(x)
+
+    _residuals_of: Any = None
+
+    def _score_joint(self, a, shared, err, collide, kind_views=True, resid=None):
         """``_score``'s reward terms on the joint agent axis (no commander), one array per
         term whose kinds' blocks are views: the same arithmetic as :meth:`_score_kinds`."""
         w, fast = self.config.reward_weights, self._fast
@@ -574,6 +594,8 @@ class FormationBatch:
         weighted = {k: v.repeat(count, axis=1) if count > 1 else v for k, v in shared.items()}
         if err is not None:  # track: the tracking errors (B, agents)
             weighted["reward_tracking"] = err * (-w.tracking)
+        if resid is not None:
+            weighted["reward_residual"] = resid
         rows = collide[:, fast.world] if fast.world_part else collide
         weighted["reward_collision"] = np.where(rows, -w.collision, 0.0)
         weighted["reward_effort"] = np.einsum("bij,bij->bi", a, a) * (-w.effort) + 0.0
@@ -589,7 +611,7 @@ class FormationBatch:
             terms[kind] = {k: v[:, lo:hi] for k, v in weighted.items()}
         return rewards, terms, (total, weighted)
 
-    def _score_kinds(self, acts, shared, err, collide):
+    def _score_kinds(self, acts, shared, err, collide, resid=None):
         """``_score``'s reward terms kind by kind (the commander's differ from the others)."""
         w, m = self.config.reward_weights, self.m
         rewards, terms = {}, {}
@@ -598,6 +620,9 @@ class FormationBatch:
             weighted = {k: v.repeat(count, axis=1) if count > 1 else v for k, v in shared.items()}
             if err is not None:
                 weighted["reward_tracking"] = err[kind] * (-w.tracking)
+            if resid is not None:
+                lo, hi = self._settings().rows[kind]
+                weighted["reward_residual"] = resid[:, lo:hi]
             if kind == "commander":
                 weighted["reward_collision"] = (
                     collide.mean(axis=1, keepdims=True) * (-w.collision) + 0.0

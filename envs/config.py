@@ -167,6 +167,11 @@ class RewardWeights:
 
     tracking: float = 1.0
     """track: distance of a leader to its target p_i*(t) (eq. pro); of a follower, e_F,i (eff1)."""
+    residual: float = 0.0
+    """track, followers: the follower's constraint residual ``|w_ij (p_j - p_i) + w_ik (p_k -
+    p_i)| / |w_ij + w_ik|`` (eq. ff1's position term; zero for every follower exactly when
+    e_F = 0), a local signal for decentralised learning. 0 (default): off, and the key
+    ``reward_residual`` is not in the infos."""
     progress: float = 1.0
     """passage: decrease of the centroid's path distance to the goal (through the gap)."""
     formation: float = 0.2

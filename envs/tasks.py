@@ -716,6 +716,27 @@ def follower_errors(ch: Channels, x: np.ndarray) -> np.ndarray:
     return np.sqrt(sum(np.abs(e) ** 2 for e in parts))
 
 
+class FollowerResiduals:
+    """The followers' constraint residuals ``|w_ij (p_j - p_i) + w_ik (p_k - p_i)| / |w_ij +
+    w_ik|`` (world norm over the channels) of B formations, ``(B, n_f)``: each follower's
+    row of ``W_f p`` over its own weight, zero for all exactly when e_F = 0 (eq. eff1)."""
+
+    def __init__(self, ch: Channels) -> None:
+        self.ch = ch
+        self.tables = []
+        for F in ch.formations:
+            w = np.asarray(F.weights)
+            self.tables.append((F.m, F.neighbors[:, 0], F.neighbors[:, 1], w, w.sum(axis=1)))
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        total = 0.0
+        for (m, j, k, w, s), p in zip(self.tables, self.ch.split(x), strict=True):
+            pi = p[:, m:]
+            r = (w[:, 0] * (p[:, j] - pi) + w[:, 1] * (p[:, k] - pi)) / s
+            total = total + (r.real * r.real + r.imag * r.imag if np.iscomplexobj(r) else r * r)
+        return np.sqrt(total)
+
+
 def leader_shape_residual(ch: Channels, x: np.ndarray, shape: np.ndarray) -> float:
     """RMS distance of the leaders from the best similar copy ``a s_L + b`` of their shape.
 
