@@ -200,6 +200,9 @@ term        task      value per step (agent a)                                  
 tracking    track     leader: -|p_i - p_i*(t)| (eq. pro); follower: -|e_F,i|        1.0
                       (eq. eff1, objective obj2; real-Laplacian laws: against
                       X p_L); commander: mean over all agents
+residual    track     follower: -|w_ij (p_j - p_i) + w_ik (p_k - p_i)| / |w_ij +     0
+                      w_ik| (eq. ff1's position term, the agent's own constraint;
+                      0 for all exactly when e_F = 0); the key only with weight > 0
 progress    passage   Phi(c_t+1) - Phi(c_t), Phi = -path length of the centroid     1.0
                       to the goal via the gap centre (shared)
 formation   passage   -(mean |e_F| + RMS leader distance from a copy a s_L + b)     0.2
