@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cplx_marl.training import compare, seed_groups
+from cplx_marl.training import compare, seed_groups, study1
 from cplx_marl.training.evaluate import EpisodeMetrics
 from cplx_marl.training.seed_groups import Curve, SeedManifestError
 
@@ -211,7 +211,7 @@ def test_describe_failure_finds_the_first_close_pair():
     x = np.zeros((steps + 1, 3, 2))
     x[:, 1, 0] = np.linspace(3.0, 0.5, steps + 1)  # agent 1 approaches agent 0
     x[:, 2] = [0.0, 5.0]
-    what = compare.describe_failure(_episode(x), _Geo(), safety_radius=0.75, m=2, dt=0.1)
+    what = study1.describe_failure(_episode(x), _Geo(), safety_radius=0.75, m=2, dt=0.1)
     k = int(np.flatnonzero(x[:, 1, 0] < 0.75)[0])
     assert what["t"] == pytest.approx(k * 0.1)
     assert what["agents"] == (0, 1)
@@ -225,12 +225,12 @@ def test_describe_failure_finds_a_wall_hit_and_a_timeout():
     x[:, 0, 0] = [6.0, 7.0, 8.0, 9.0, 9.9, 10.5]
     x[:, 0, 1] = 3.0  # beside the gap: hits the upper wall
     x[:, 1] = [0.0, -3.0]
-    what = compare.describe_failure(_episode(x), _Geo(), safety_radius=0.4, m=1, dt=0.1)
+    what = study1.describe_failure(_episode(x), _Geo(), safety_radius=0.4, m=1, dt=0.1)
     assert what["agents"] == (0,) and what["t"] == pytest.approx(0.4)  # 9.9 is 0.1 < 0.2 away
     assert "agent 0 (leader) hit a wall" in what["text"]
     x[:, 0, 1] = 0.0  # through the gap, stops short of the goal
     x[:, 1] = [30.0, 0.0]  # the other agent waits far past the walls
-    what = compare.describe_failure(_episode(x), _Geo(), safety_radius=0.4, m=1, dt=0.1)
+    what = study1.describe_failure(_episode(x), _Geo(), safety_radius=0.4, m=1, dt=0.1)
     assert what["point"] is None and "no collision" in what["text"]
     assert what["t"] == pytest.approx(0.5)
     # centroid at x = (10.5 + 30) / 2 = 20.25, 0.25 from the goal centre (20, 0)
@@ -248,8 +248,8 @@ def test_main_checks_its_arguments(tmp_path):
 
 
 def test_study1_without_models_skips_learned_rows_with_notes(tmp_path):
-    md = "\n".join(compare.study1(tmp_path, tmp_path, episodes=1, seed=1000))
-    for _, name, _ in compare.STUDY1_ROWS:
+    md = "\n".join(study1.study1(tmp_path, tmp_path, episodes=1, seed=1000))
+    for _, name, _ in study1.STUDY1_ROWS:
         assert f"model `{name}` not found" in md
     assert "| scripted leaders (vi2 on plan) | 100 % |" in md
     assert "failure figure: `passage_leaders_mappo` not found" in md
@@ -282,7 +282,7 @@ def test_seed_group_row_is_the_mean_of_the_live_shipped_seed_and_the_summaries(t
         "[heldout]\nepisodes = 2\nseed = 1000\n[groups.passage_leader]\n"
         'runs = ["passage_leader", "passage_leader/seeds/s1", "passage_leader/seeds/s2"]\n'
     )
-    md = "\n".join(compare.study1(models, tmp_path, episodes=2, seed=1000))
+    md = "\n".join(study1.study1(models, tmp_path, episodes=2, seed=1000))
     live = json.loads((tmp_path / "study1_ff3.json").read_text())["rows"]
     live = live["IPPO leaders, v0 obs (PPO, shared)"]
     succ = [live["success_rate"], 0.5, 1.0]
@@ -304,7 +304,7 @@ def test_seed_group_row_is_the_mean_of_the_live_shipped_seed_and_the_summaries(t
 
 
 def test_scripted_rows_run_on_v0_even_beside_a_v1_model():
-    kw = compare._env(
+    kw = study1._env(
         {"task": "passage", "dt": 0.1, "reward_sharing": "team", "max_leader_speed": 4},
         "commander",
         "ff1",

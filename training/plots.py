@@ -179,7 +179,7 @@ def failure_trajectory(
 ) -> Path:
     """One failed passage episode: every agent's path (leaders solid, followers dotted),
     walls, goal, the formation at the failure step and the collision point (a red cross);
-    ``what`` is :func:`~cplx_marl.training.compare.describe_failure`'s result."""
+    ``what`` is :func:`~cplx_marl.training.study1.describe_failure`'s result."""
     import textwrap
 
     plt = _plt()
