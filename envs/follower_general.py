@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cplx_marl.dynamics import ff3_message_table, ff3_messages, ff3_own_term
+from cplx_marl.dynamics import ff3_message_table, ff3_messages
 from cplx_marl.formation import Formation
 
 from .config import ConfigError
@@ -111,15 +111,30 @@ class GeneralFollowerObservation:
     def __call__(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Observations ``(B, n_f, size)`` float32 from world positions and velocities
         ``(B, n, 2)``."""
-        F, R, K = self.formation, self.R, self.K
-        m = F.m
+        nb = self.formation.neighbors
         p = x[..., 0] + 1j * x[..., 1]
-        vc = v[..., 0] + 1j * v[..., 1]
-        j, k = F.neighbors[:, 0], F.neighbors[:, 1]
-        pi = p[:, m:]
-        dj, dk = p[:, j] - pi, p[:, k] - pi
+        return self.from_links(x[:, self.formation.m :], x[:, nb], v[:, nb], None, p)
+
+    def from_links(
+        self,
+        xf: np.ndarray,
+        pos: np.ndarray,
+        vel: np.ndarray,
+        messages: np.ndarray | None,
+        p: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Observations from what each follower holds: its own position ``xf`` ``(B, n_f, 2)``,
+        its neighbours' positions and velocities ``pos``, ``vel`` ``(B, n_f, 2, 2)`` (j, k)
+        and the messages gamma_gil ``(B, n_f, >= R_F)`` complex (slots past K are dropped;
+        None: computed from the positions ``p`` ``(B, n)`` complex, as the senders would).
+        Delayed or held packets enter here (:mod:`cplx_marl.envs.perturbations`)."""
+        F, R, K = self.formation, self.R, self.K
+        pi = xf[..., 0] + 1j * xf[..., 1]
+        pj = pos[:, :, 0, 0] + 1j * pos[:, :, 0, 1]
+        pk = pos[:, :, 1, 0] + 1j * pos[:, :, 1, 1]
+        dj, dk = pj - pi, pk - pi
         wj, wk = F.weights[:, 0], F.weights[:, 1]
-        B, n_f = p.shape[0], F.n_f
+        B, n_f = pi.shape[0], F.n_f
         out = np.zeros((B, n_f, self.size))
 
         def put(o: int, z: np.ndarray) -> int:
@@ -130,15 +145,18 @@ class GeneralFollowerObservation:
         o = put(o, dk / R)
         o = put(o, np.broadcast_to(R * wj, (B, n_f)))
         o = put(o, np.broadcast_to(R * wk, (B, n_f)))
-        o = put(o, vc[:, j] / R)
-        o = put(o, vc[:, k] / R)
+        o = put(o, (vel[:, :, 0, 0] + 1j * vel[:, :, 0, 1]) / R)
+        o = put(o, (vel[:, :, 1, 0] + 1j * vel[:, :, 1, 1]) / R)
         o = put(o, (wj * dj + wk * dk) / (wj + wk) / R)
-        msg = ff3_messages(F, p) * R  # (B, n_f, R_F)
+        g = ff3_messages(F, p) if messages is None else messages[..., : self.table.max_readers]
+        msg = g * R  # (B, n_f, R_F)
         r_f = msg.shape[-1]
         slots = out[..., o : o + 2 * K].reshape(B, n_f, K, 2)
         slots[..., :r_f, 0], slots[..., :r_f, 1] = msg.real, msg.imag
         o += 2 * K
         out[..., o : o + min(r_f, K)] = self.table.mask[:, :K]
         o += K
-        put(o, R * ff3_own_term(F, p) + msg.sum(axis=-1))
+        # gamma_ijk of eq. (disj) (ff3_own_term) from the held neighbour positions
+        own = np.conj(wj + wk) * (wj * dj + wk * dk)
+        put(o, R * own + msg.sum(axis=-1))
         return out.astype(np.float32)

@@ -22,11 +22,32 @@ float32 and finite.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from cplx_marl.dynamics import ff3_message_table, ff3_messages
 
 from .physics import Channels
+
+
+@dataclass
+class FollowerPackets:
+    """What each follower holds on each of its links, batch axis first.
+
+    ``positions`` and ``velocities`` ``(B, n_f, 2, d)``: of its neighbours j, k (one packet
+    per neighbour link); ``messages`` ``(B, n_f, R, per)``: the eq. (disj) messages
+    gamma_gil, one packet per reader slot (``per`` = 2 real entries of the complex plane,
+    plus the height channel's in 3-D; 0 in empty slots).
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    messages: np.ndarray
+
+    def __getitem__(self, idx) -> FollowerPackets:
+        """The packets of formations ``idx`` (a view for a slice)."""
+        return FollowerPackets(self.positions[idx], self.velocities[idx], self.messages[idx])
 
 
 class ObservationModel:
@@ -243,13 +264,49 @@ class ObservationModel:
             return self.follower_info.observe(x, v)
         if self.general is not None:
             return self.general(x, v).astype(float)
+        return self._from_links(x, self.follower_links(x, v))
+
+    # ------------------------------------------------------------ follower packets
+    def follower_links(self, x: np.ndarray, v: np.ndarray) -> FollowerPackets:
+        """The packets every follower receives on its links when the senders' state is
+        ``(x, v)`` (world ``(B, n, d)``): its neighbours' positions and velocities and the
+        eq. (disj) messages, as the senders compute them from ``x``.
+
+        Complex-Laplacian follower layouts only (the default and the general one).
+        """
         m, d, R = self.ch.m, self.d, self.max_readers
-        j, k = self.neighbors[:, 0], self.neighbors[:, 1]
+        B, n_f = x.shape[0], self.ch.n - m
+        nb = self.neighbors
+        per = 2 if d == 2 else 3
+        msg = np.zeros((B, n_f, R, per))
+        for c, (F, p) in enumerate(zip(self.ch.formations, self.ch.split(x), strict=True)):
+            g = ff3_messages(F, p)
+            r = min(g.shape[-1], R)  # the general layout may have more slots than readers
+            if np.iscomplexobj(g):
+                msg[..., :r, 0], msg[..., :r, 1] = g.real[..., :r], g.imag[..., :r]
+            else:
+                msg[..., :r, c + 1] = g.real[..., :r]
+        return FollowerPackets(x[:, nb], v[:, nb], msg)
+
+    def followers_from_links(self, x: np.ndarray, links: FollowerPackets) -> np.ndarray:
+        """Follower observations ``(B, n_f, size)`` float32 from the followers' own current
+        positions (``x``, world ``(B, n, d)``) and the packets they hold (``links``)."""
+        if self.general is not None:
+            g = links.messages
+            return self.general.from_links(
+                x[:, self.ch.m :], links.positions, links.velocities, g[..., 0] + 1j * g[..., 1]
+            )
+        return self._from_links(x, links).astype(np.float32)
+
+    def _from_links(self, x: np.ndarray, links: FollowerPackets) -> np.ndarray:
+        """The default follower layout from own positions and packets, in float64."""
+        m, d, R = self.ch.m, self.d, self.max_readers
         xf = x[:, m:]
         B, n_f = x.shape[0], xf.shape[1]
+        pos, vel = links.positions, links.velocities
         out = np.empty((B, n_f, self.size("follower")))
-        out[..., :d] = x[:, j] - xf
-        out[..., d : 2 * d] = x[:, k] - xf
+        out[..., :d] = pos[:, :, 0] - xf
+        out[..., d : 2 * d] = pos[:, :, 1] - xf
         o = 2 * d
         for W in self.weights:
             if np.iscomplexobj(W):
@@ -258,17 +315,11 @@ class ObservationModel:
                 w = W.astype(float)
             out[..., o : o + w.shape[1]] = w
             o += w.shape[1]
-        out[..., o : o + d] = v[:, j]
-        out[..., o + d : o + 2 * d] = v[:, k]
+        out[..., o : o + d] = vel[:, :, 0]
+        out[..., o + d : o + 2 * d] = vel[:, :, 1]
         o += 2 * d
         per = 2 if d == 2 else 3
-        msg = out[..., o : o + R * per].reshape(B, n_f, R, per)
-        for c, (F, p) in enumerate(zip(self.ch.formations, self.ch.split(x), strict=True)):
-            g = ff3_messages(F, p)
-            if np.iscomplexobj(g):
-                msg[..., 0], msg[..., 1] = g.real, g.imag
-            else:
-                msg[..., c + 1] = g.real
+        out[..., o : o + R * per] = links.messages.reshape(B, n_f, R * per)
         out[..., o + R * per :] = self.tables[0].mask
         return out
 
