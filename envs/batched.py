@@ -21,8 +21,10 @@ from typing import Any
 
 import numpy as np
 
+from .actuators import Actuators
 from .commander import CommanderParams
 from .config import FormationManeuverConfig, check_num_formations, check_seed
+from .perturbations import FollowerLinks
 from .physics import FormationPhysics
 from .references import PassageReference, TrackReference
 from .spec import (  # noqa: F401 - MEASURED, RESOLVED_ATTRIBUTES: public here too
@@ -192,6 +194,13 @@ class FormationBatch:
         self.steps = np.zeros(B, dtype=np.int64)
         self.potential = np.zeros(B)
         self.params: CommanderParams | None = None
+        P = rc.perturbations
+        #: Delayed / lossy follower packets (``delay_steps``, ``message_dropout``), else None.
+        self.link_state = (
+            FollowerLinks(rc.obs_model, P, B, self.n, d) if rc.perturbed_links else None
+        )
+        #: Actuators of the velocity-commanded agents (``max_accel``, ``dynamics``), else None.
+        self.actuators = Actuators(P, self.dt, B, self.n, d) if rc.perturbed_actuators else None
         self._version = 0  # bumped whenever a step or reset changes the state
         self._now: tuple[int, Any] = (-1, None)
         if self.commander:
@@ -259,8 +268,10 @@ class FormationBatch:
         """
         idx = np.arange(self.B) if idx is None else np.asarray(idx, dtype=np.intp)
         noise = self.config.initial_noise
+        checked: list[int | None] = []
         for k, b in enumerate(idx):
             seed = None if seeds is None else check_seed(seeds[k])
+            checked.append(seed)
             if seed is not None:
                 self.rngs[b] = np.random.default_rng(seed)
             self.x[b] = self.tasks[b if self.missions is not None else 0].reset(self.rngs[b], noise)
@@ -272,6 +283,10 @@ class FormationBatch:
                 self.params.reset(np.array([b]), beta0, h0, th0)
         self.v[idx] = 0.0
         self.steps[idx] = 0
+        if self.link_state is not None:
+            self.link_state.reset(idx, self.x[idx], self.v[idx], checked)
+        if self.actuators is not None:
+            self.actuators.reset(idx)
         self._version += 1
         self.resets += 1
         if self.missions is not None:
@@ -397,7 +412,10 @@ class FormationBatch:
         if fast.velocity:
             # every agent moves at its commanded velocity, held over the substeps
             # (FormationPhysics.step for leader and follower velocities, without its dicts)
-            hv = fast.h * (fast.speed * a)
+            cmd = fast.speed * a
+            if self.actuators is not None:
+                cmd = self.actuators.apply(cmd, slice(0, self.n))
+            hv = fast.h * cmd
             x_new = self.x + hv
             for _ in range(fast.substeps - 1):
                 x_new = x_new + hv
@@ -413,14 +431,20 @@ class FormationBatch:
                 params = self.params
                 kw["leader_targets"] = lambda k: [p for p, _ in params.leader_targets(k * h, rates)]
             else:
-                kw["leader_velocity"] = self.max_leader_speed * acts["leader"]
+                kw["leader_velocity"] = self._actuate(
+                    self.max_leader_speed * acts["leader"], slice(0, fast.m)
+                )
             if "follower" in acts:
-                kw["follower_velocity"] = self.max_follower_speed * acts["follower"]
+                kw["follower_velocity"] = self._actuate(
+                    self.max_follower_speed * acts["follower"], slice(fast.m, self.n)
+                )
             x_new = self.physics.step(self.x, dt, **kw)
         if not np.logical_and.reduce(np.isfinite(x_new), axis=None):  # .all() without its hop
             finite = np.isfinite(x_new)
             b, i = (int(q) for q in np.argwhere(~finite)[0][:2])
             where = f"formation {b}, " if B > 1 else ""
+            if self.actuators is not None:
+                self.actuators.discard()
             raise FloatingPointError(
                 f"formation_maneuver_v0: the state of {where}agent {i} became non-finite at "
                 f"t = {self.t[b] + dt:g} s; the step was not applied"
@@ -430,8 +454,16 @@ class FormationBatch:
         self.v = (x_new - self.x) / dt
         self.x = x_new
         self.steps += 1
+        if self.actuators is not None:
+            self.actuators.commit()
+        if self.link_state is not None:
+            self.link_state.push(self.x, self.v, self.steps)
         self._version += 1
         return self._score(acts)
+
+    def _actuate(self, cmd: np.ndarray, rows: slice) -> np.ndarray:
+        """The applied velocities of agents ``rows`` for commanded ones (:mod:`.actuators`)."""
+        return cmd if self.actuators is None else self.actuators.apply(cmd, rows)
 
     def _rates(self, a: np.ndarray) -> tuple:
         cfg, d, B = self.config, self.dim, a.shape[0]
@@ -660,7 +692,12 @@ class FormationBatch:
                 params, x, t, tw, self.reference.parameters(k) if track else None, missions
             )
         if "follower" in self.counts:
-            obs["follower"] = self.obs_model.followers(x, self.v if whole else self.v[idx])
+            if self.link_state is not None:  # what the followers hold (.perturbations)
+                obs["follower"] = self.obs_model.followers_from_links(
+                    x, self.link_state.packets[idx]
+                )
+            else:
+                obs["follower"] = self.obs_model.followers(x, self.v if whole else self.v[idx])
         noise = self.config.observation_noise
         if noise > 0:
             rows = np.arange(self.B)[idx]

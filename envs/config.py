@@ -19,6 +19,7 @@ from typing import Any
 
 from cplx_marl.dynamics import FOLLOWER_LAWS as COMPLEX_LAPLACIAN_LAWS
 from cplx_marl.errors import FormationError
+from cplx_marl.perturb import DYNAMICS, MAX_DELAY_STEPS
 
 TASKS = ("track", "passage")
 LEADER_MODES = ("scripted", "agents")
@@ -119,6 +120,14 @@ def _integer(
     if high is not None and value > high:
         raise _err(name, f"must be <= {high}, got {value}")
     return int(value)
+
+
+def _probability(name: str, value: Any) -> float:
+    """A probability in [0, 1) (1 would lose every packet: no information at all)."""
+    q = _number(name, value, low=0.0, strict=False)
+    if not q < 1.0:
+        raise _err(name, f"is a probability in [0, 1), got {q:g}")
+    return q
 
 
 def check_seed(seed: Any, name: str = "seed") -> int | None:
@@ -269,6 +278,34 @@ class FormationManeuverConfig:
     observation_noise: float = 0.0
     """Std of Gaussian noise on measured observation entries (positions, relative positions);
     at most :data:`MAGNITUDE` R."""
+    # -- perturbations of the information model and the actuators (docs/env-perturbations.md;
+    # the semantics of the core's per-agent simulator, cplx_marl.perturb)
+    delay_steps: int = 0
+    """Follower agents: their neighbour-derived observation entries are this many steps old
+    (neighbour relative positions ``p_j(t - k) - p_i(t)``, neighbour velocities ``v_j(t - k)``,
+    the eq. (disj) messages computed from the positions at ``t - k``; the own position is
+    current). Before k steps exist the initial state is used. 0..``MAX_DELAY_STEPS``;
+    needs ``followers="agents"`` and a complex-Laplacian ``follower_law``."""
+    message_dropout: float = 0.0
+    """Follower agents: each (follower, link) packet -- a neighbour's position and velocity,
+    or one eq. (disj) message -- is lost with this probability per step, independently (the
+    env's own seeded stream, apart from the observation noise); the follower then holds the
+    last packet of that link. In [0, 1); needs ``followers="agents"`` and a complex-Laplacian
+    ``follower_law``."""
+    max_accel: float = math.inf
+    """Bound on the acceleration of velocity-commanded agents (leader agents with
+    ``leader_action="velocity"``, follower agents): the applied velocity changes by at most
+    ``max_accel dt`` per step (single integrator) or ``|a| <= max_accel`` (double
+    integrator). > 0; inf (default) = no bound."""
+    dynamics: str = "single_integrator"
+    """Actuators of the velocity-commanded agents: ``"single_integrator"`` (eq. sys: the
+    applied velocity is the command) or ``"double_integrator"`` (``dv/dt = a``, ``a = k_v
+    (v_cmd - v)`` clipped to ``max_accel``, semi-implicit Euler at dt; the velocity state
+    starts at 0 at every reset)."""
+    velocity_gain: float | None = None
+    """k_v (1/s) of the double integrator's velocity loop; default 20 (the core's); > 0 with
+    ``velocity_gain * dt <= 2`` (the stable range of the explicit velocity loop). Only with
+    ``dynamics="double_integrator"``."""
     safety_radius: float | None = None
     """Agents closer than this collide; default 1/4 of the nominal minimum pairwise distance
     (track: at most half the closest approach along the maneuver); at most :data:`MAGNITUDE`
@@ -375,6 +412,7 @@ class FormationManeuverConfig:
             s(self, name, _number(name, getattr(self, name), low=0.0))
         for name in ("max_shape_rate", "initial_noise", "observation_noise"):
             s(self, name, _number(name, getattr(self, name), low=0.0, strict=False))
+        self._check_perturbations()
         try:
             lo, hi = self.scale_bounds
         except (TypeError, ValueError):
@@ -425,6 +463,57 @@ class FormationManeuverConfig:
             _choice("render_mode", self.render_mode, RENDER_MODES)
         _choice("observation_layout", self.observation_layout, OBSERVATION_LAYOUTS)
         s(self, "max_readers", _integer("max_readers", self.max_readers, low=1, high=1000))
+
+    def _check_perturbations(self) -> None:
+        """Range checks of the perturbation block (the core's ranges, cplx_marl.perturb)."""
+        s = object.__setattr__
+        s(
+            self,
+            "delay_steps",
+            _integer("delay_steps", self.delay_steps, low=0, high=MAX_DELAY_STEPS),
+        )
+        q = _probability("message_dropout", self.message_dropout)
+        s(self, "message_dropout", q)
+        a = self.max_accel
+        if not (isinstance(a, int | float) and not isinstance(a, bool) and a == math.inf):
+            a = _number("max_accel", a, low=0.0)  # a finite bound, > 0
+        s(self, "max_accel", float(a))
+        _choice("dynamics", self.dynamics, DYNAMICS)
+        s(
+            self,
+            "velocity_gain",
+            _number("velocity_gain", self.velocity_gain, low=0.0, optional=True),
+        )
+        if self.velocity_gain is not None and self.dynamics != "double_integrator":
+            raise _err(
+                "velocity_gain",
+                "is the double integrator's gain k_v; it needs dynamics='double_integrator' "
+                f"(got dynamics={self.dynamics!r}, velocity_gain={self.velocity_gain:g})",
+            )
+        links = {"delay_steps": self.delay_steps > 0, "message_dropout": q > 0}
+        for name, on in links.items():
+            if on and self.followers != "agents":
+                raise _err(
+                    name,
+                    "perturbs what follower agents observe; it needs followers='agents' "
+                    "(analytical followers step on the true state), got "
+                    f"followers={self.followers!r}",
+                )
+        actuated = self.followers == "agents" or (
+            self.leaders == "agents" and self.leader_action == "velocity"
+        )
+        for name, on in (
+            ("max_accel", math.isfinite(self.max_accel)),
+            ("dynamics", self.dynamics != "single_integrator"),
+        ):
+            if on and not actuated:
+                raise _err(
+                    name,
+                    "acts on velocity-commanded agents (leader agents with "
+                    "leader_action='velocity', follower agents); this config has none "
+                    f"(leaders={self.leaders!r}, leader_action={self.leader_action!r}, "
+                    f"followers={self.followers!r})",
+                )
 
     def replace(self, **changes: Any) -> FormationManeuverConfig:
         """A validated copy with some fields changed."""

@@ -254,6 +254,32 @@ entries on every planar formation, lengths scaled by the nominal size; eqs. ff1,
 ``max_readers`` (K = 4: message slots of the general layout; a follower with more readers
 is an error naming it).
 
+Perturbations (docs/env-perturbations.md; the semantics of the core's per-agent simulator,
+:mod:`cplx_marl.perturb`; every one at its default leaves the env identical, bit for bit):
+
+===================  =======================  ====================================================
+argument             default (level 0)        effect
+===================  =======================  ====================================================
+``delay_steps``      0                        follower agents' neighbour packets are k steps old:
+                                              ``p_j(t-k) - p_i(t)``, ``v_j(t-k)``, the eq. (disj)
+                                              messages of the positions at t-k; the initial state
+                                              until k steps exist (0..10000)
+``message_dropout``  0.0                      each (follower, link) packet lost with probability q
+                                              per step (own seeded stream); the follower holds the
+                                              last one ([0, 1))
+``max_accel``        inf                      velocity-commanded agents (leader agents with
+                                              ``leader_action="velocity"``, follower agents):
+                                              ``|dv| <= max_accel dt`` per step, or ``|a| <=
+                                              max_accel`` (double integrator)
+``dynamics``         ``"single_integrator"``  or ``"double_integrator"``: ``a = k_v (v_cmd - v)``,
+                                              semi-implicit Euler; velocity state 0 at reset
+``velocity_gain``    None (k_v = 20 1/s)      k_v of the double integrator; ``k_v dt <= 2``
+===================  =======================  ====================================================
+
+``delay_steps`` and ``message_dropout`` need follower agents under ff1/ff3 (the default or
+the general layout); a perturbation that cannot apply to a configuration is an error naming
+it.
+
 Rendering: leaders blue, followers red, targets faded, sensing edges grey, walls black,
 goal green; 3-D shows the x-y projection beside the x-z side view (with a window: the
 lintel and sill grey in x-y, the wall's section through the window in x-z). ``human`` opens a
@@ -281,7 +307,9 @@ Version history
   configurations only); ``observation_layout="general"`` and ``max_readers`` (the default
   layout and spaces are unchanged); ``window_height`` (3-D passage; default None keeps the
   walls infinite along z, and with a window the observation spaces keep their sizes: the
-  gap centre's z carries the window's centre height).
+  gap centre's z carries the window's centre height); the perturbation arguments
+  ``delay_steps``, ``message_dropout``, ``max_accel``, ``dynamics``, ``velocity_gain``
+  (defaults: the unperturbed env).
 * v1 (:mod:`cplx_marl.envs.formation_maneuver_v1`, a separate env; v0 is unchanged): leader
   observations for cooperation (the other leaders over a communication graph, the k nearest
   agents within a sensing radius with a mask, wall geometry relative to the leader) and the

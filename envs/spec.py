@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from cplx_marl.formation3d import Formation3D
+from cplx_marl.perturb import Perturbations
 from cplx_marl.sampler import load_scenario_or_draw
 from cplx_marl.scenario import Scenario
 
@@ -189,6 +190,22 @@ class ResolvedConfig:
     """Per kind, the observation entries that are measurements (:data:`MEASURED`)."""
     length_scale: float
     """R, the largest distance of a nominal position from the centroid (scenario units)."""
+    perturbations: Perturbations
+    """The perturbation levels (``delay_steps``, ``message_dropout``, ``max_accel``,
+    ``dynamics``, ``velocity_gain`` resolved to the core's default 20 1/s), as the core's
+    :class:`~cplx_marl.perturb.Perturbations` (docs/env-perturbations.md)."""
+
+    @property
+    def perturbed_links(self) -> bool:
+        """Follower agents see delayed or lossy packets (``delay_steps``, ``message_dropout``)."""
+        P = self.perturbations
+        return P.delay_steps > 0 or P.message_dropout > 0
+
+    @property
+    def perturbed_actuators(self) -> bool:
+        """Velocity-commanded agents go through actuator dynamics (``max_accel``, ``dynamics``)."""
+        P = self.perturbations
+        return math.isfinite(P.max_accel) or P.dynamics != "single_integrator"
 
     # ------------------------------------------------------------ derived facts
     @property
@@ -406,6 +423,36 @@ def resolve(config: FormationManeuverConfig) -> ResolvedConfig:
         follower_agents=tuple(follower_agents),
         noise_masks=noise_masks,
         length_scale=S,
+        perturbations=_perturbations(cfg, law if real_law is not None else None, dt),
+    )
+
+
+def _perturbations(cfg: FormationManeuverConfig, real: str | None, dt: float) -> Perturbations:
+    """The env's perturbation levels as the core's :class:`~cplx_marl.perturb.Perturbations`;
+    the checks that need the follower law's family and dt (the rest are the config's)."""
+    if real is not None:  # the real-Laplacian law's name
+        for name in ("delay_steps", "message_dropout"):
+            if getattr(cfg, name) > 0:
+                raise _err(
+                    name,
+                    f"is defined for the complex-Laplacian follower observation (neighbours "
+                    f"j, k and the eq. (disj) messages); follower_law={real!r} "
+                    f"observes its own neighbours, which have no delayed or lossy packets here",
+                )
+    k_v = cfg.velocity_gain if cfg.velocity_gain is not None else Perturbations().velocity_gain
+    if cfg.dynamics == "double_integrator" and k_v * dt > 2.0:
+        raise _err(
+            "velocity_gain",
+            f"k_v dt = {k_v:g} x {dt:g} = {k_v * dt:g} > 2 (default k_v = "
+            f"{Perturbations().velocity_gain:g}): the velocity loop v += dt k_v (v_cmd - v) "
+            f"is unstable; use velocity_gain <= {2.0 / dt:g} 1/s or a smaller dt",
+        )
+    return Perturbations(
+        delay_steps=cfg.delay_steps,
+        message_dropout=cfg.message_dropout,
+        max_accel=cfg.max_accel,
+        dynamics=cfg.dynamics,
+        velocity_gain=k_v,
     )
 
 

@@ -1,0 +1,118 @@
+r"""Delayed and lossy follower links: the packets follower agents hold (``delay_steps``,
+``message_dropout``).
+
+The information model is the core's (:mod:`cplx_marl.perturb`, module docstring): follower
+i receives one packet per link and step -- from each neighbour j, k its position and last
+applied velocity, and from every follower g that reads it the eq. (disj) message gamma_gil.
+Its own position is known at once.
+
+- ``delay_steps = k``: every packet is k steps old: ``p_j(t - k)``, ``v_j(t - k)`` and
+  gamma_gil computed by g from the positions at ``t - k``; i observes
+  ``p_j(t - k) - p_i(t)``. A ring buffer of the last k + 1 states serves them; it is filled
+  with the initial state at reset, so before k steps exist the packets carry the initial
+  state (positions at reset, velocities 0).
+- ``message_dropout = q``: after every step each (follower, link) packet is lost with
+  probability q, independently (the neighbour links carry position and velocity together;
+  each reader slot is one link); the follower then holds the last packet it got on that
+  link. The packets of the reset observation always arrive (as the core's first step).
+  The losses come from one generator per formation, seeded from the reset seed on a stream
+  of its own, so the observation noise and every other draw are those of the run without
+  dropout, and ``reset(seed=s)`` replays the same losses.
+
+:class:`FollowerLinks` keeps the ring buffer and the held packets of B formations; the
+engine (:class:`~cplx_marl.envs.batched.FormationBatch`) pushes each new state after a step
+and builds the follower observations from the held packets and the current own positions
+(:meth:`~cplx_marl.envs.observations.ObservationModel.followers_from_links`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cplx_marl.perturb import Perturbations
+
+from .observations import FollowerPackets, ObservationModel
+
+#: Second entropy word of the dropout generators' seeds (``[seed, DROPOUT_STREAM]``): a
+#: stream apart from the formation's own generator (initial state, observation noise).
+DROPOUT_STREAM = 0x70AC
+
+
+class FollowerLinks:
+    """Ring buffer and held packets of the follower links of B formations (module doc).
+
+    Parameters
+    ----------
+    obs_model : ObservationModel
+        Computes the packets a state sends (:meth:`ObservationModel.follower_links`).
+    perturbations : Perturbations
+        ``delay_steps`` and ``message_dropout`` are read.
+    batch, n, d : int
+        Formations, agents, dimension.
+    """
+
+    def __init__(
+        self, obs_model: ObservationModel, perturbations: Perturbations, batch: int, n: int, d: int
+    ) -> None:
+        self.obs_model = obs_model
+        self.k = int(perturbations.delay_steps)
+        self.q = float(perturbations.message_dropout)
+        size = self.k + 1
+        # slot s % size holds the state after step s of the episode
+        self.X = np.zeros((size, batch, n, d))
+        self.V = np.zeros((size, batch, n, d))
+        self.rngs = [np.random.default_rng() for _ in range(batch)]
+        self.packets: FollowerPackets | None = None
+        #: Packets lost so far in each formation's episode (neighbour links and used slots).
+        self.lost = np.zeros(batch, dtype=np.int64)
+        self._used = obs_model.tables[0].mask > 0  # (n_f, R_F): reader slots that carry one
+
+    def reset(self, idx: np.ndarray, x: np.ndarray, v: np.ndarray, seeds: list[int | None]) -> None:
+        """New episodes in formations ``idx`` from their initial state ``x``, ``v``
+        ``(len(idx), n, d)``; an int in ``seeds`` re-seeds that formation's loss stream."""
+        self.X[:, idx] = x[None]
+        self.V[:, idx] = v[None]
+        for b, seed in zip(idx.tolist(), seeds, strict=True):
+            if seed is not None:
+                self.rngs[b] = np.random.default_rng([seed, DROPOUT_STREAM])
+        self.lost[idx] = 0
+        fresh = self.obs_model.follower_links(x, v)
+        if self.packets is None:
+            B = self.X.shape[1]
+            self.packets = FollowerPackets(
+                *(np.zeros((B, *a.shape[1:])) for a in vars(fresh).values())
+            )
+        for name, a in vars(fresh).items():
+            getattr(self.packets, name)[idx] = a
+
+    def push(self, x: np.ndarray, v: np.ndarray, steps: np.ndarray) -> None:
+        """After a step of every formation: store the new state (``steps`` its step count
+        ``(B,)``) and update the held packets (delay, then losses)."""
+        size = self.k + 1
+        rows = np.arange(x.shape[0])
+        self.X[steps % size, rows] = x
+        self.V[steps % size, rows] = v
+        if self.k == 0:
+            xd, vd = x, v
+        else:  # the state after step s - k, or the initial one while s < k
+            src = (steps - self.k) % size
+            xd, vd = self.X[src, rows], self.V[src, rows]
+        fresh = self.obs_model.follower_links(xd, vd)
+        if self.q == 0.0:
+            self.packets = fresh
+            return
+        held = self.packets
+        n_f, R = fresh.messages.shape[1:3]
+        lose_n = np.empty((rows.size, n_f, 2), dtype=bool)
+        lose_s = np.empty((rows.size, n_f, R), dtype=bool)
+        for b, rng in enumerate(self.rngs):
+            lose_n[b] = rng.random((n_f, 2)) < self.q
+            lose_s[b] = rng.random((n_f, R)) < self.q
+        r_f = self._used.shape[1]
+        self.lost += lose_n.sum(axis=(1, 2)) + (lose_s[:, :, :r_f] & self._used).sum(axis=(1, 2))
+        keep_n = lose_n[..., None]
+        self.packets = FollowerPackets(
+            np.where(keep_n, held.positions, fresh.positions),
+            np.where(keep_n, held.velocities, fresh.velocities),
+            np.where(lose_s[..., None], held.messages, fresh.messages),
+        )
