@@ -431,3 +431,40 @@ def test_random_formation_env_passes_the_perturbations_through(tmp_path):
     # same draw, same start (to the float32 rounding of the tabulated map vs the gather)
     np.testing.assert_allclose(runs["base"][0], runs["pert"][0], atol=1e-6)
     assert not np.allclose(runs["base"][-1], runs["pert"][-1])
+
+
+def test_evaluate_cli_passes_perturbations_to_the_env(capsys):
+    pytest.importorskip("stable_baselines3")
+    from cplx_marl.studies.cli import main
+
+    argv = ["evaluate", "ff1", "--task", "track", "--group", "follower", "--episodes", "1"]
+    rows = {}
+    for k in (0, 2):
+        assert main([*argv, "--set", "max_cycles=500", "--set", f"delay_steps={k}"]) == 0
+        table = capsys.readouterr().out
+        header, _, row = table.strip().splitlines()[:3]
+        names = [c.strip() for c in header.strip("|").split("|")]
+        rows[k] = dict(zip(names, (c.strip() for c in row.strip("|").split("|")), strict=True))
+    assert float(rows[2]["mean e_F"]) > float(rows[0]["mean e_F"])  # the delay reached the env
+
+
+@pytest.mark.parametrize(
+    "setting, name",
+    [
+        ("delay_steps=-1", "delay_steps"),
+        ("delay_steps=1.5", "delay_steps"),
+        ("message_dropout=1", "message_dropout"),
+        ("max_accel=0", "max_accel"),
+        ("dynamics=quad", "dynamics"),
+        ("velocity_gain=5", "velocity_gain"),
+    ],
+)
+def test_evaluate_cli_bad_perturbation_is_one_line_with_exit_code_2(setting, name, capsys):
+    pytest.importorskip("stable_baselines3")
+    from cplx_marl.studies.cli import main
+
+    argv = ["evaluate", "ff1", "--task", "track", "--group", "follower", "--episodes", "1"]
+    assert main([*argv, "--set", setting]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("cplx-marl: error:") and "\n" not in err
+    assert f"argument {name!r}" in err
