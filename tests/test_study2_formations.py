@@ -64,3 +64,28 @@ def test_rows_evaluate_every_seed_beside_the_baselines(tmp_path) -> None:
     # the ff1-initialised, unmoved gains are ff1: the ratio column is 1
     line = next(x for x in table.splitlines() if "| gains |" in x)
     assert abs(float(line.split("|")[4]) - 1.0) < 1e-3
+
+
+def test_baselines_follow_each_draw_of_a_random_formation_env() -> None:
+    """On a random-formation env, 'ff1' is rebuilt for every drawn formation: its actions are
+    those of the baseline built on that draw alone."""
+    from cplx_marl.baselines.evaluate import make_baseline_policies
+    from cplx_marl.training.evaluate import make_env, policies_for
+
+    kw = {
+        "task": "track", "leaders": "scripted", "followers": "agents", "dt": 0.05,
+        "scenario": f"{MODELS}/random_formations.toml", "observation_layout": "general",
+        "max_readers": 8, "max_cycles": 5,
+    }  # fmt: skip
+    tap = make_env(kw)
+    pols = policies_for("ff1", tap)
+    sizes = set()
+    for seed in (3, 4):
+        obs, _ = tap.reset(seed=seed)
+        direct = make_baseline_policies(tap.unwrapped.inner, follower_law="ff1")
+        sizes.add(len(tap.agents))
+        for a in tap.agents:
+            got = pols[a].predict(obs[a])[0]
+            want = direct[a].predict(obs[a])[0]
+            assert got.tolist() == want.tolist()
+    assert len(sizes) == 2  # two draws with different n: the check covers a rebuild

@@ -321,11 +321,54 @@ def is_baseline(name: str) -> bool:
 
 
 def baseline_policies(name: str, tap: ObservationTap) -> dict[str, object]:
-    """``{agent: policy}`` of the baseline ``name`` for every agent of the env under ``tap``."""
+    """``{agent: policy}`` of the baseline ``name`` for every agent of the env under ``tap``.
+
+    On a random-formation env (a new formation at every reset) the baseline's gains, weights
+    and speeds belong to the drawn formation, so each agent's policy is rebuilt for every
+    draw (:class:`PerDrawBaseline`)."""
+    from cplx_marl.envs.spec import ResolvedConfig
+
+    env = tap.unwrapped
+    if not isinstance(env.resolved, ResolvedConfig) and hasattr(env, "inner"):
+        if name not in BASELINES:
+            raise ValueError(f"unknown baseline {name!r}; baselines are {', '.join(BASELINES)}")
+        draws = _DrawBaselines(name, env)
+        return {a: PerDrawBaseline(draws, a) for a in env.possible_agents}
+    return _baselines_of(name, env.resolved)
+
+
+class _DrawBaselines:
+    """The baseline policies of a random env's current draw, rebuilt when the draw changes."""
+
+    def __init__(self, name: str, env) -> None:
+        self.name, self.env = name, env
+        self._rc: Any = None
+        self._policies: dict[str, object] = {}
+
+    def policy(self, agent: str):
+        rc = self.env.inner.resolved
+        if rc is not self._rc:
+            self._policies, self._rc = _baselines_of(self.name, rc), rc
+        return self._policies[agent]
+
+
+class PerDrawBaseline:
+    """Agent ``agent``'s baseline on the current draw of a random-formation env."""
+
+    def __init__(self, draws: _DrawBaselines, agent: str) -> None:
+        self.draws, self.agent = draws, agent
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        return self.draws.policy(self.agent).predict(
+            observation, state, episode_start, deterministic
+        )
+
+
+def _baselines_of(name: str, rc) -> dict[str, object]:
+    """``{agent: policy}`` of the baseline ``name`` on the resolved config ``rc``."""
     from cplx_marl.baselines import make_baseline_policies
     from cplx_marl.baselines.evaluate import complex_gain
 
-    rc = tap.unwrapped.resolved  # every setting of the env, resolved once
     if name == "scripted":
         if rc.follower_agents:
             raise ValueError(
