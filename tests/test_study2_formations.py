@@ -14,6 +14,8 @@ from cplx_marl.training.study2_formations import (  # noqa: E402
     formation_env,
     load_rows,
     markdown,
+    sweep,
+    sweep_markdown,
 )
 from cplx_marl.training.train import main  # noqa: E402
 
@@ -64,6 +66,29 @@ def test_rows_evaluate_every_seed_beside_the_baselines(tmp_path) -> None:
     # the ff1-initialised, unmoved gains are ff1: the ratio column is 1
     line = next(x for x in table.splitlines() if "| gains |" in x)
     assert abs(float(line.split("|")[4]) - 1.0) < 1e-3
+
+
+def test_the_sweep_sets_each_level_and_tables_it(tmp_path) -> None:
+    env = {"dt": 0.05, "observation_layout": "general", "max_readers": 8, "max_cycles": 30}
+    main(
+        TrainConfig(
+            task="track", group="follower", total_timesteps=64, num_envs=1, n_steps=64,
+            batch_size=64, n_epochs=1, eval_freq=0, checkpoint_freq=0, seed=0,
+            progress_bar=False, output_dir=str(tmp_path), run_name="s0", env=env,
+            policy_arch="ff1_gains", gain_init="ff1", normalize_obs=False, learning_rate=1e-12,
+        )
+    )  # fmt: skip
+    (tmp_path / "seeds.toml").write_text('[followers.s0]\nlabel = "gains"\nruns = ["s0"]\n')
+    rows = load_rows(tmp_path)
+    levels = (("delay_steps", (0, 4)), ("max_accel", (None, 2.0)))
+    res = sweep(tmp_path, rows, 2, 0, levels, ("paper_2d", "paper_2d"))
+    assert list(res) == ["delay_steps", "max_accel"] and list(res["max_accel"]) == ["off", "2.0"]
+    # the levels are applied: a delay of 4 steps changes every row's error
+    for name in ("ff1 (per agent)", "gains"):
+        e = [res["delay_steps"][k][name]["seeds"][0]["tracking_error_mean"] for k in ("0", "4")]
+        assert e[0] != e[1]
+    table = "\n".join(sweep_markdown(res, 2, 0))
+    assert table.count("| off |") == 1 and "| 4 |" in table and "`max_accel`" in table
 
 
 def test_baselines_follow_each_draw_of_a_random_formation_env() -> None:

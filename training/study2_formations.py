@@ -48,6 +48,28 @@ FORMATIONS = (
     ("unseen n = 20", "unseen_random_n20.toml"),
     ("unseen n = 50", "unseen_random_n50.toml"),
 )
+#: Env arguments of a training run that are a perturbation level, not the formation's set-up:
+#: left out of the evaluation env (each cell sets its own level).
+PERTURBATION_ARGS = (
+    "observation_noise",
+    "delay_steps",
+    "message_dropout",
+    "max_accel",
+    "dynamics",
+    "velocity_gain",
+    "failures",
+    "failure_window",
+    "repair",
+)
+#: The perturbation sweeps on one unseen formation: (argument, levels); None = off.
+SWEEPS = (
+    ("delay_steps", (0, 2, 5)),
+    ("message_dropout", (0.0, 0.3, 0.6)),
+    ("max_accel", (None, 20.0, 5.0)),
+    ("dynamics", ("single_integrator", "double_integrator")),
+)
+#: The formation of the sweeps.
+SWEEP_FORMATION = ("unseen n = 12", "unseen_random_n12.toml")
 #: The analytical per-agent rows.
 BASELINE_ROWS = (("ff1 (per agent)", "ff1"), ("ff3 + boundary layer (per agent)", "ff3-bl"))
 
@@ -81,7 +103,8 @@ def load_rows(models: Path) -> list[FollowerRow]:
 
 
 def formation_env(base: dict[str, Any], scenario: str, models: Path) -> dict[str, Any]:
-    """``base`` (a learned run's env) on ``scenario`` with the training action scale."""
+    """``base`` (a learned run's env) on ``scenario`` with the training action scale and
+    without the run's perturbation levels (:data:`PERTURBATION_ARGS`)."""
     random_file = Path(str(base.get("scenario", "")))
     sps = None
     if random_file.is_file():
@@ -89,7 +112,8 @@ def formation_env(base: dict[str, Any], scenario: str, models: Path) -> dict[str
             "follower_speed_per_size"
         )
     path = scenario if scenario.startswith("paper") else str(models / scenario)
-    kw = {**base, "scenario": path}
+    kw = {k: v for k, v in base.items() if k not in PERTURBATION_ARGS}
+    kw["scenario"] = path
     if sps is not None:
         kw["max_follower_speed"] = float(sps) * nominal_size(load_scenario(path).formation)
     return kw
@@ -149,6 +173,92 @@ def markdown(results: dict[str, dict[str, Any]], seed: int) -> list[str]:
                 f"| {mean_std(me)[0]:.3g} |"
             )
     return md + ["", f"_Episode seeds {seed}.. in every cell._", ""]
+
+
+def sweep(
+    models: Path,
+    rows: Sequence[FollowerRow],
+    episodes: int,
+    seed: int,
+    sweeps: Sequence[tuple[str, Sequence[Any]]] = SWEEPS,
+    formation: tuple[str, str] = SWEEP_FORMATION,
+) -> dict[str, dict[str, Any]]:
+    """``{argument: {level: {row label: {"seeds": [...]}}}}``: every row at every level of
+    every perturbation, on one unseen formation (levels as strings, ``"off"`` for None)."""
+    out: dict[str, dict[str, Any]] = {}
+    for arg, levels in sweeps:
+        out[arg] = {}
+        for level in levels:
+            over = {} if level is None else {arg: level}
+            res = evaluate_rows(models, rows, {formation[0]: episodes}, seed, over, [formation])
+            out[arg]["off" if level is None else str(level)] = res[formation[0]]["rows"]
+    return out
+
+
+def sweep_markdown(results: dict[str, dict[str, Any]], episodes: int, seed: int) -> list[str]:
+    """One table per perturbation: mean and steady-state e_F and collision episodes."""
+    md: list[str] = []
+    for arg, levels in results.items():
+        names = list(next(iter(levels.values())))
+        md += [
+            f"`{arg}` ({SWEEP_FORMATION[0]}, {episodes} episodes per cell, seeds {seed}..; "
+            "mean e_F / steady-state e_F / episodes with a collision, mean over training seeds):",
+            "",
+            "| level | " + " | ".join(names) + " |",
+            "|---|" + "---|" * len(names),
+        ]
+        for level, cell in levels.items():
+            parts = []
+            for name in names:
+                me = _mean_of(cell[name], "tracking_error_mean")
+                ss = _mean_of(cell[name], "steady_state_error")
+                col = _mean_of(cell[name], "collision_episodes")
+                parts.append(f"{me:.3g} / {ss:.3g} / {100 * col:.0f} %")
+            md.append(f"| {level} | " + " | ".join(parts) + " |")
+        md.append("")
+    return md
+
+
+#: x-axis labels of sweeps whose level is not plotted as is.
+_SWEEP_XLABEL = {"max_accel": "1 / max_accel (0 = unlimited)"}
+
+
+def _sweep_x(arg: str, level: str) -> float:
+    """The plotted x of a sweep level: ``max_accel`` as its inverse (off = unlimited = 0)."""
+    if level == "off":
+        return 0.0
+    return 1.0 / float(level) if arg == "max_accel" else float(level)
+
+
+def _mean_of(cell: dict[str, Any], key: str) -> float:
+    """The mean over a row's training seeds of one per-seed summary value."""
+    return mean_std([s[key] for s in cell["seeds"]])[0]
+
+
+def sweep_figures(results: dict[str, dict[str, Any]], out: Path) -> list[Path]:
+    """Mean e_F against the level, one figure per numeric perturbation."""
+    from .plots import sensitivity
+
+    paths = []
+    for arg, levels in results.items():
+        keys = list(levels)
+        try:
+            xs = [_sweep_x(arg, k) for k in keys]
+        except ValueError:
+            continue  # a categorical argument (dynamics): the table says it
+        names = list(levels[keys[0]])
+        series = {n: [_mean_of(levels[k][n], "tracking_error_mean") for k in keys] for n in names}
+        paths.append(
+            sensitivity(
+                xs,
+                series,
+                out / f"study2_sweep_{arg}.png",
+                _SWEEP_XLABEL.get(arg, arg + (" (0 = off)" if "off" in keys else "")),
+                "mean e_F",
+                f"Study 2: followers under {arg}, {SWEEP_FORMATION[0]}",
+            )
+        )
+    return paths
 
 
 def section(
