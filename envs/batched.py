@@ -23,7 +23,8 @@ import numpy as np
 
 from .actuators import Actuators
 from .commander import CommanderParams
-from .config import FormationManeuverConfig, check_num_formations, check_seed
+from .config import ConfigError, FormationManeuverConfig, check_num_formations, check_seed
+from .failures import FollowerFailures
 from .perturbations import FollowerLinks
 from .physics import FormationPhysics
 from .references import PassageReference, TrackReference
@@ -68,6 +69,10 @@ class StepResult:
     #: axis (agent order) that ``rewards`` and ``terms`` are views of; else None. A subclass
     #: engine that rewrites ``rewards`` or ``terms`` must reset it to None.
     joint: tuple[np.ndarray, dict[str, np.ndarray]] | None = None
+    #: ``failures > 0``: the followers that failed in this step ``(B, n_f)`` bool, else None.
+    failed: np.ndarray | None = None
+    #: ``repair=True``: the formations whose repair failed in this step (truncated) ``(B,)``.
+    repair_failed: np.ndarray | None = None
 
     def diagnostics(self) -> dict[str, np.ndarray]:
         """The per-formation diagnostics every step's infos carry, ``name -> (B,)``: ``t``,
@@ -145,16 +150,31 @@ class FormationBatch:
     config : FormationManeuverConfig
     num_formations : int
         B >= 1.
+    allow_failures : bool
+        ``failures > 0`` ends one follower's episode while the others go on
+        (:mod:`.failures`); only a caller that handles that (the PettingZoo env) sets this,
+        any other gets a :class:`ConfigError` naming ``failures``.
     """
 
     #: Number of :meth:`reset` calls so far (0: no episode has started, the state is unset).
     resets = 0
 
     def __init__(
-        self, config: FormationManeuverConfig | ResolvedConfig, num_formations: int = 1
+        self,
+        config: FormationManeuverConfig | ResolvedConfig,
+        num_formations: int = 1,
+        *,
+        allow_failures: bool = False,
     ) -> None:
         B = check_num_formations(num_formations)
         rc = config if isinstance(config, ResolvedConfig) else resolve(config)
+        if rc.perturbations.failures and not allow_failures:
+            raise ConfigError(
+                "formation_maneuver_v0: argument 'failures': a failure ends one follower's "
+                "episode while the others go on; only the PettingZoo env (parallel_env) "
+                "handles that, not the vector envs and batched wrappers (got failures="
+                f"{rc.perturbations.failures})"
+            )
         #: Every setting, resolved once (:mod:`cplx_marl.envs.spec`); the properties of this
         #: class named in :data:`~cplx_marl.envs.spec.RESOLVED_ATTRIBUTES` read it.
         self.resolved = rc
@@ -202,6 +222,10 @@ class FormationBatch:
         )
         #: Actuators of the velocity-commanded agents (``max_accel``, ``dynamics``), else None.
         self.actuators = Actuators(P, self.dt, B, self.n, d) if rc.perturbed_actuators else None
+        #: Follower failures and graph repair (``failures > 0``, :mod:`.failures`), else None.
+        self.failures = FollowerFailures(rc, B) if P.failures else None
+        if self.failures is not None:
+            self.link_state.failures = self.failures
         self._version = 0  # bumped whenever a step or reset changes the state
         self._now: tuple[int, Any] = (-1, None)
         if self.commander:
@@ -284,6 +308,8 @@ class FormationBatch:
                 self.params.reset(np.array([b]), beta0, h0, th0)
         self.v[idx] = 0.0
         self.steps[idx] = 0
+        if self.failures is not None:
+            self.failures.reset(idx, checked, self._settings().max_cycles)
         if self.link_state is not None:
             self.link_state.reset(idx, self.x[idx], self.v[idx], checked)
         if self.actuators is not None:
@@ -346,7 +372,8 @@ class FormationBatch:
                 fused=cfg.task == "track"
                 and dense
                 and self._pairs is not None
-                and type(self).diagnostics is FormationBatch.diagnostics,
+                and type(self).diagnostics is FormationBatch.diagnostics
+                and self.failures is None,  # failures: repaired e_F per formation
                 dt=rc.dt,
                 substeps=rc.substeps,
                 h=rc.dt / rc.substeps,
@@ -440,6 +467,8 @@ class FormationBatch:
                     self.max_follower_speed * acts["follower"], slice(fast.m, self.n)
                 )
             x_new = self.physics.step(self.x, dt, **kw)
+        if self.failures is not None:  # failed followers stay where they are
+            x_new = np.where(self.failures.frozen(self.steps)[..., None], self.x, x_new)
         if not np.logical_and.reduce(np.isfinite(x_new), axis=None):  # .all() without its hop
             finite = np.isfinite(x_new)
             b, i = (int(q) for q in np.argwhere(~finite)[0][:2])
@@ -457,10 +486,16 @@ class FormationBatch:
         self.steps += 1
         if self.actuators is not None:
             self.actuators.commit()
+        new = None if self.failures is None else self.failures.commit(self.steps)
         if self.link_state is not None:
             self.link_state.push(self.x, self.v, self.steps)
         self._version += 1
-        return self._score(acts)
+        res = self._score(acts)
+        if new is not None:
+            res.failed = new
+            if self.failures.repair:
+                res.repair_failed = self.failures.truncated()
+        return res
 
     def _actuate(self, cmd: np.ndarray, rows: slice) -> np.ndarray:
         """The applied velocities of agents ``rows`` for commanded ones (:mod:`.actuators`)."""
@@ -561,6 +596,8 @@ class FormationBatch:
         else:
             dmin, collide, success = self.diagnostics()
             eF = self.follower_errors(x)  # (B, n_f)
+            if self.failures is not None:
+                eF = self.failures.errors(x, eF)
         if track and err_joint is None:
             targets, _ = self._leader_targets_now()
             dL = x[:, :m] - targets
@@ -582,7 +619,10 @@ class FormationBatch:
             resid = np.zeros((B, sum(self.counts.values())))
             if "follower" in self.counts:
                 lo, hi = fast.rows["follower"]
-                resid[:, lo:hi] = self._follower_residuals(x) * (-w.residual)
+                r = self._follower_residuals(x)
+                if self.failures is not None:
+                    r = self.failures.residuals(x, r)
+                resid[:, lo:hi] = r * (-w.residual)
         joint = getattr(acts, "joint", None)
         flat = None
         if joint is not None and fast.joint:
@@ -604,6 +644,8 @@ class FormationBatch:
         else:
             done = success | any_collision if cfg.terminate_on_collision else success.copy()
         trunc = self.steps >= fast.max_cycles
+        if self.failures is not None and self.failures.repair:
+            trunc |= self.failures.truncated()  # no repair exists: the episode ends
         if cfg.terminate_on_collision or success is not None:  # else done is all False
             trunc &= ~done
         t = self.steps * fast.dt
@@ -721,6 +763,8 @@ class FormationBatch:
                 obs["follower"] = self.obs_model.followers_from_links(
                     x, self.link_state.packets[idx]
                 )
+                if self.failures is not None and self.failures.repair:
+                    self.failures.patch_observation(obs["follower"], idx)
             else:
                 obs["follower"] = self.obs_model.followers(x, self.v if whole else self.v[idx])
         noise = self.config.observation_noise

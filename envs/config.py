@@ -311,6 +311,23 @@ class FormationManeuverConfig:
     """k_v (1/s) of the double integrator's velocity loop; default 20 (the core's); > 0 with
     ``velocity_gain * dt <= 2`` (the stable range of the explicit velocity loop). Only with
     ``dynamics="double_integrator"``."""
+    # -- agent failures (docs/env-perturbations.md; the semantics of cplx_marl.perturb's
+    # failures and the core's graph repair, cplx_marl.repair)
+    failures: int = 0
+    """Follower agents that fail per episode, drawn at reset (without replacement) from a
+    stream of their own; 0 (default) = off. From its failure step on a failed follower does
+    not move and sends nothing (its readers hold its last packet); it is terminated at that
+    step and leaves ``env.agents``. At most the number of followers; needs
+    ``followers="agents"`` and a complex-Laplacian ``follower_law``."""
+    failure_window: tuple[float, float] = (0.2, 0.6)
+    """``(lo, hi)``, 0 <= lo <= hi <= 1: each failure time is drawn uniformly in
+    ``[lo, hi] x max_cycles`` steps (then kept in 1..max_cycles). Only with ``failures > 0``."""
+    repair: bool = False
+    """At each failure, re-wire the followers that read a failed agent among the live ones
+    (:func:`cplx_marl.repair.repair`: new neighbours and weights of eq. (weight), targets
+    ``-W_ff^-1 W_fl p_L`` of the repaired graph); if no repair exists the episode is
+    truncated with ``infos["repair_failed"]``. Only with ``failures > 0``, planar scenarios
+    and the default ``observation_layout``."""
     safety_radius: float | None = None
     """Agents closer than this collide; default 1/4 of the nominal minimum pairwise distance
     (track: at most half the closest approach along the maneuver); at most :data:`MAGNITUDE`
@@ -418,6 +435,7 @@ class FormationManeuverConfig:
         for name in ("max_shape_rate", "initial_noise", "observation_noise"):
             s(self, name, _number(name, getattr(self, name), low=0.0, strict=False))
         self._check_perturbations()
+        self._check_failures()
         try:
             lo, hi = self.scale_bounds
         except (TypeError, ValueError):
@@ -519,6 +537,45 @@ class FormationManeuverConfig:
                     f"(leaders={self.leaders!r}, leader_action={self.leader_action!r}, "
                     f"followers={self.followers!r})",
                 )
+
+    def _check_failures(self) -> None:
+        """Range checks of the failure block (the core's ranges, cplx_marl.perturb); the
+        bound by the number of followers needs the scenario (cplx_marl.envs.spec)."""
+        s = object.__setattr__
+        s(self, "failures", _integer("failures", self.failures, low=0))
+        try:
+            lo, hi = self.failure_window
+        except (TypeError, ValueError):
+            raise _err(
+                "failure_window", f"must be a pair (lo, hi), got {self.failure_window!r}"
+            ) from None
+        lo = _number("failure_window[0]", lo, low=0.0, strict=False)
+        hi = _number("failure_window[1]", hi, low=0.0, strict=False)
+        if not 0.0 <= lo <= hi <= 1.0:
+            raise _err(
+                "failure_window",
+                f"needs 0 <= lo <= hi <= 1 (fractions of max_cycles), got ({lo:g}, {hi:g})",
+            )
+        s(self, "failure_window", (lo, hi))
+        if not isinstance(self.repair, bool):
+            raise _err("repair", f"must be a bool, got {self.repair!r}")
+        if self.failures == 0:
+            for name, off in (
+                ("failure_window", self.failure_window == (0.2, 0.6)),
+                ("repair", not self.repair),
+            ):
+                if not off:
+                    raise _err(
+                        name,
+                        f"sets up agent failures; it needs failures >= 1 (got failures=0, "
+                        f"{name}={getattr(self, name)!r})",
+                    )
+        elif self.followers != "agents":
+            raise _err(
+                "failures",
+                "fails follower agents; it needs followers='agents' (analytical followers "
+                f"are the core's stepper), got followers={self.followers!r}",
+            )
 
     def replace(self, **changes: Any) -> FormationManeuverConfig:
         """A validated copy with some fields changed."""

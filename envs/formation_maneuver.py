@@ -92,7 +92,7 @@ class FormationManeuverEnv(ParallelEnv):
     # ------------------------------------------------------------------ construction
     def _make_engine(self, resolved) -> FormationBatch:
         """The B = 1 engine this env views (a subclass may use a subclass of the engine)."""
-        return FormationBatch(resolved, 1)
+        return FormationBatch(resolved, 1, allow_failures=True)
 
     def _build(self) -> None:
         eng = self.engine = self._make_engine(resolve(self.config))
@@ -101,6 +101,9 @@ class FormationManeuverEnv(ParallelEnv):
         self.follower_agents: list[str] = list(rc.follower_agents)
         self.possible_agents = rc.possible_agents
         self.agents: list[str] = []
+        #: failures: the zero action slots of the failed followers that left ``agents``
+        #: (the engine steps every agent; a failed one does not move whatever its action)
+        self._dead: dict[str, np.ndarray] = {}
         #: (kind, agents of that kind) in agent order, as the engine's arrays are laid out
         self._groups = [
             (kind, self.leader_agents if kind != "follower" else self.follower_agents)
@@ -193,6 +196,7 @@ class FormationManeuverEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict | None = None):
         obs = self.engine.reset(None, [check_seed(seed)])
         self.agents = self.possible_agents[:]
+        self._dead = {}
         dmin, collide, success = self.engine.diagnostics()
         diag = {
             "t": self.t,
@@ -201,6 +205,7 @@ class FormationManeuverEnv(ParallelEnv):
         }
         if success is not None:
             diag["success"] = bool(success[0])
+        diag.update(self._failure_info(None))
         # The same keys as step() infos (reward terms 0 at reset): wrappers such as TorchRL's
         # PettingZooWrapper build their info spec from the reset infos.
         info = {**dict.fromkeys(self.engine.reward_keys, 0.0), **diag}
@@ -246,9 +251,41 @@ class FormationManeuverEnv(ParallelEnv):
         terminations = dict.fromkeys(self.agents, done)
         truncations = dict.fromkeys(self.agents, trunc)
         obs = self._obs_dict(self.engine.observe())
+        if res.failed is not None:
+            return self._with_failures(res, obs, rewards, terminations, truncations, infos)
         if done or trunc:
             self.agents = []
         return obs, rewards, terminations, truncations, infos
+
+    def _failure_info(self, res) -> dict[str, bool]:
+        """``failures > 0``: the info keys of every agent, ``failed`` (the agent failed in
+        this step) and, with ``repair``, ``repair_failed`` (no repair exists: truncated)."""
+        if self.engine.failures is None:
+            return {}
+        out = {"failed": False}
+        if self.engine.failures.repair:
+            out["repair_failed"] = bool(res is not None and res.repair_failed[0])
+        return out
+
+    def _with_failures(self, res, obs, rewards, terminations, truncations, infos):
+        """``step``'s dicts under ``failures > 0``: a follower failing in this step is
+        terminated with its last obs, reward and info, and leaves ``agents``; the followers
+        that failed before have no entries (PettingZoo's convention for done agents)."""
+        live = self.agents
+        extra = self._failure_info(res)
+        out = [{a: d[a] for a in live} for d in (obs, rewards, infos)]
+        for a in live:
+            out[2][a].update(extra)
+        for g in np.flatnonzero(res.failed[0]).tolist():
+            a = self.follower_agents[g]
+            terminations[a] = True
+            out[2][a]["failed"] = True
+            self._dead[a] = np.zeros(self.action_spaces[a].shape)
+        if res.terminated[0] or res.truncated[0]:
+            self.agents = []
+        else:
+            self.agents = [a for a in live if not terminations[a]]
+        return out[0], out[1], terminations, truncations, out[2]
 
     def _obs_dict(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         out: dict[str, np.ndarray] = {}
@@ -262,12 +299,21 @@ class FormationManeuverEnv(ParallelEnv):
             raise ActionError(
                 f"actions must be a dict agent -> action, got {type(actions).__name__}"
             )
-        if self._block is not None and len(actions) == len(self._block[0]) == len(self.agents):
+        if self._dead:  # failed followers: no action of theirs; the engine gets zeros
+            for a in actions:
+                if a in self._dead:
+                    raise ActionError(
+                        f"agent {a!r} got an action but is not live (it failed; done agents "
+                        "take no actions)"
+                    )
+            actions = {**self._dead, **actions}
+        n_live = len(self.agents) + len(self._dead)
+        if self._block is not None and len(actions) == len(self._block[0]) == n_live:
             block = self._one_block(actions)  # all agents' keys present: no unknown ones
             if block is not None:
                 return block
-        if len(actions) != len(self.agents) or any(a not in self.action_spaces for a in actions):
-            live = set(self.agents)
+        if len(actions) != n_live or any(a not in self.action_spaces for a in actions):
+            live = set(self.agents).union(self._dead)
             for a in actions:
                 if a not in self.action_spaces:
                     raise self._unknown(a)

@@ -38,6 +38,11 @@ from .observations import FollowerPackets, ObservationModel
 DROPOUT_STREAM = 0x70AC
 
 
+#: Second entropy word of the failure generators' seeds (``[seed, FAILURE_STREAM]``): which
+#: followers fail and when, apart from every other draw (``failures = 0`` changes none).
+FAILURE_STREAM = 0xFA11
+
+
 class FollowerLinks:
     """Ring buffer and held packets of the follower links of B formations (module doc).
 
@@ -66,6 +71,9 @@ class FollowerLinks:
         #: Packets lost so far in each formation's episode (neighbour links and used slots).
         self.lost = np.zeros(batch, dtype=np.int64)
         self._used = obs_model.tables[0].mask > 0  # (n_f, R_F): reader slots that carry one
+        #: The formations' agent failures (:class:`~.failures.FollowerFailures`), set by the
+        #: engine when ``failures > 0``: failed senders' links hold, repaired ones re-wire.
+        self.failures = None
 
     def reset(self, idx: np.ndarray, x: np.ndarray, v: np.ndarray, seeds: list[int | None]) -> None:
         """New episodes in formations ``idx`` from their initial state ``x``, ``v``
@@ -97,19 +105,31 @@ class FollowerLinks:
         else:  # the state after step s - k, or the initial one while s < k
             src = (steps - self.k) % size
             xd, vd = self.X[src, rows], self.V[src, rows]
-        fresh = self.obs_model.follower_links(xd, vd)
-        if self.q == 0.0:
+        fl = self.failures
+        fresh = (
+            self.obs_model.follower_links(xd, vd)
+            if fl is None
+            else fl.packets(self.obs_model, xd, vd)
+        )
+        if self.q == 0.0 and fl is None:
             self.packets = fresh
             return
         held = self.packets
         n_f, R = fresh.messages.shape[1:3]
-        lose_n = np.empty((rows.size, n_f, 2), dtype=bool)
-        lose_s = np.empty((rows.size, n_f, R), dtype=bool)
-        for b, rng in enumerate(self.rngs):
-            lose_n[b] = rng.random((n_f, 2)) < self.q
-            lose_s[b] = rng.random((n_f, R)) < self.q
-        r_f = self._used.shape[1]
-        self.lost += lose_n.sum(axis=(1, 2)) + (lose_s[:, :, :r_f] & self._used).sum(axis=(1, 2))
+        lose_n = np.zeros((rows.size, n_f, 2), dtype=bool)
+        lose_s = np.zeros((rows.size, n_f, R), dtype=bool)
+        if self.q > 0.0:
+            for b, rng in enumerate(self.rngs):
+                lose_n[b] = rng.random((n_f, 2)) < self.q
+                lose_s[b] = rng.random((n_f, R)) < self.q
+            r_f = self._used.shape[1]
+            self.lost += lose_n.sum(axis=(1, 2)) + (lose_s[:, :, :r_f] & self._used).sum(
+                axis=(1, 2)
+            )
+        if fl is not None:  # a failed sender sends nothing: its readers hold its last packet
+            silent_n, silent_s, rewired = fl.silent_links(steps - self.k)
+            lose_n = (lose_n | silent_n) & ~rewired[..., None]
+            lose_s = (lose_s | silent_s) & ~rewired[..., None]
         keep_n = lose_n[..., None]
         self.packets = FollowerPackets(
             np.where(keep_n, held.positions, fresh.positions),

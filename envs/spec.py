@@ -192,14 +192,16 @@ class ResolvedConfig:
     """R, the largest distance of a nominal position from the centroid (scenario units)."""
     perturbations: Perturbations
     """The perturbation levels (``delay_steps``, ``message_dropout``, ``max_accel``,
-    ``dynamics``, ``velocity_gain`` resolved to the core's default 20 1/s), as the core's
+    ``dynamics``, ``velocity_gain`` resolved to the core's default 20 1/s, ``failures``,
+    ``failure_window``, ``repair``), as the core's
     :class:`~cplx_marl.perturb.Perturbations` (docs/env-perturbations.md)."""
 
     @property
     def perturbed_links(self) -> bool:
         """Follower agents see delayed or lossy packets (``delay_steps``, ``message_dropout``)."""
         P = self.perturbations
-        return P.delay_steps > 0 or P.message_dropout > 0
+        # failures: a failed follower's readers hold its last packet, the held-packet model
+        return P.delay_steps > 0 or P.message_dropout > 0 or P.failures > 0
 
     @property
     def perturbed_actuators(self) -> bool:
@@ -395,6 +397,7 @@ def resolve(config: FormationManeuverConfig) -> ResolvedConfig:
         kind: np.concatenate([np.full(s, name in MEASURED) for name, s in obs_model.layout(kind)])
         for kind in ("leader", "follower", "commander")
     }
+    _check_failures(cfg, ch.dim, n_f)
     return ResolvedConfig(
         config=cfg,
         scenario=sc,
@@ -431,7 +434,7 @@ def _perturbations(cfg: FormationManeuverConfig, real: str | None, dt: float) ->
     """The env's perturbation levels as the core's :class:`~cplx_marl.perturb.Perturbations`;
     the checks that need the follower law's family and dt (the rest are the config's)."""
     if real is not None:  # the real-Laplacian law's name
-        for name in ("delay_steps", "message_dropout"):
+        for name in ("delay_steps", "message_dropout", "failures"):
             if getattr(cfg, name) > 0:
                 raise _err(
                     name,
@@ -453,7 +456,25 @@ def _perturbations(cfg: FormationManeuverConfig, real: str | None, dt: float) ->
         max_accel=cfg.max_accel,
         dynamics=cfg.dynamics,
         velocity_gain=k_v,
+        failures=cfg.failures,
+        failure_window=cfg.failure_window,
+        repair=cfg.repair,
     )
+
+
+def _check_failures(cfg: FormationManeuverConfig, dim: int, n_f: int) -> None:
+    """The failure checks that need the scenario: at most n_f failures; repair is planar
+    (:func:`cplx_marl.repair.repair`) and re-wires the default follower layout only."""
+    if cfg.failures > n_f:
+        raise _err("failures", f"{cfg.failures} exceeds the {n_f} followers of the scenario")
+    if cfg.repair and dim != 2:
+        raise _err("repair", f"the core's graph repair is planar; this scenario is {dim}-D")
+    if cfg.repair and cfg.observation_layout != "default":
+        raise _err(
+            "repair",
+            "re-wires the neighbours and weights of the default follower layout; got "
+            f"observation_layout={cfg.observation_layout!r}",
+        )
 
 
 def _check_steps(dt: float, horizon: float) -> None:
