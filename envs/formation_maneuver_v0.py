@@ -277,7 +277,24 @@ argument             default (level 0)        effect
 ``dynamics``         ``"single_integrator"``  or ``"double_integrator"``: ``a = k_v (v_cmd - v)``,
                                               semi-implicit Euler; velocity state 0 at reset
 ``velocity_gain``    None (k_v = 20 1/s)      k_v of the double integrator; ``k_v dt <= 2``
+``failures``         0                        follower agents that fail per episode (0..n_f),
+                                              drawn at reset on a seeded stream of their own
+``failure_window``   (0.2, 0.6)               failure steps drawn in [lo, hi] x max_cycles
+``repair``           False                    re-wire the failed agents' readers (core's repair)
 ===================  =======================  ====================================================
+
+Failures (``failures > 0``): from its failure step on, a failed follower does not move
+(velocity 0, its action ignored) and sends nothing: its readers hold its last packet (its
+frozen position, its last velocity). It is terminated at that step (with its last
+observation, reward and info, ``infos["failed"] = True``) and leaves ``env.agents``; an
+action for it afterwards is an error naming it. The episode goes on for the others. With
+``repair=True`` the core's :func:`cplx_marl.repair.repair` re-wires, at the failure step,
+the followers that read it among the live agents: they observe their new neighbours and
+weights (eq. weight), and e_F in the rewards is measured against the repaired targets
+``-W_ff^-1 W_fl p_L`` on the live agents; if no repair exists the episode is truncated with
+``infos["repair_failed"] = True``. PettingZoo env only (the vector envs refuse
+``failures > 0``); details in docs/env-perturbations.md and
+:mod:`cplx_marl.envs.failures`.
 
 ``delay_steps`` and ``message_dropout`` need follower agents under ff1/ff3 (the default or
 the general layout); a perturbation that cannot apply to a configuration is an error naming
@@ -312,7 +329,8 @@ Version history
   walls infinite along z, and with a window the observation spaces keep their sizes: the
   gap centre's z carries the window's centre height); the perturbation arguments
   ``delay_steps``, ``message_dropout``, ``max_accel``, ``dynamics``, ``velocity_gain``
-  (defaults: the unperturbed env).
+  (defaults: the unperturbed env); the failure arguments ``failures``, ``failure_window``,
+  ``repair`` (default: no failures, the env unchanged).
 * v1 (:mod:`cplx_marl.envs.formation_maneuver_v1`, a separate env; v0 is unchanged): leader
   observations for cooperation (the other leaders over a communication graph, the k nearest
   agents within a sensing radius with a mask, wall geometry relative to the leader) and the
