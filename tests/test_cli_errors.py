@@ -65,6 +65,7 @@ def _cases(f: dict[str, Path]) -> list[tuple[list[str], str]]:
         (["train", "--output-dir", str(f["file"]), "--total-timesteps", "64"], "--output-dir"),
         (["compare", "--out", str(f["file"])], "--out"),
         (["compare", "--study1-seed", "-1", "--out", str(f["tmp"] / "c")], "--study1-seed"),
+        (["compare", "--sweep-episodes", "0", "--out", str(f["tmp"] / "c")], "--sweep-episodes"),
         (["compare", "--set", "novalue", "--out", str(f["tmp"] / "c")], "--set"),
         (["bench", "--json", str(f["file"] / "x.json")], "--json"),
     ]

@@ -342,6 +342,13 @@ def add_compare_parser(sub) -> argparse.ArgumentParser:
     )
     p.add_argument("--seed", type=int, default=0, help="first seed (study 2)")
     p.add_argument(
+        "--sweep-episodes",
+        type=int,
+        default=None,
+        help="episodes per level of study 2's noise and perturbation sweeps "
+        "(default max(5, episodes / 3))",
+    )
+    p.add_argument(
         "--study1-seed",
         type=int,
         default=None,
@@ -351,9 +358,10 @@ def add_compare_parser(sub) -> argparse.ArgumentParser:
         "--studies",
         nargs="+",
         default=["1", "2"],
-        choices=["1", "2", "formations"],
+        choices=["1", "2", "formations", "sweep"],
         help="studies to run: 1 (leaders on passage), 2 (followers on track), formations "
-        "(study 2 across unseen formations, seed rows of models/seeds.toml [followers]); "
+        "(study 2 across unseen formations, seed rows of models/seeds.toml [followers]), "
+        "sweep (those rows under delays, dropout, acceleration limits, double integrator); "
         "default 1 2",
     )
     p.add_argument(
@@ -375,6 +383,8 @@ def _compare(args: argparse.Namespace) -> int:
         raise ArgumentError(f"--episodes must be >= 1, got {args.episodes}")
     if args.study1_seed is not None and args.study1_seed < 0:
         raise ArgumentError(f"--study1-seed must be >= 0, got {args.study1_seed}")
+    if args.sweep_episodes is not None and args.sweep_episodes < 1:
+        raise ArgumentError(f"--sweep-episodes must be >= 1, got {args.sweep_episodes}")
     overrides = _parse_sets(args.overrides)
     output_dir(args.out, "--out")
     extra = {} if args.study1_seed is None else {"study1_seed": args.study1_seed}
@@ -383,6 +393,7 @@ def _compare(args: argparse.Namespace) -> int:
         args.out,
         episodes=args.episodes,
         seed=args.seed,
+        sweep_episodes=args.sweep_episodes,
         studies=tuple(dict.fromkeys(args.studies)),
         overrides=overrides,
         **extra,

@@ -133,7 +133,7 @@ def study2(models: Path, out: Path, episodes: int, seed: int, sweep_episodes: in
 
 # ---------------------------------------------------------------------- report
 #: Study keys of :func:`main`.
-STUDIES = ("1", "2", "formations")
+STUDIES = ("1", "2", "formations", "sweep")
 
 
 def main(
@@ -152,7 +152,8 @@ def main(
     learned rows these were never seen in training; the scripted rows run them too, so every
     row of a table shares its episodes). ``studies`` selects ``"1"``, ``"2"`` and / or
     ``"formations"`` (:mod:`~cplx_marl.training.study2_formations`, ``episodes`` per
-    formation, 10 at n = 50; ``overrides`` are env arguments for its every row)."""
+    formation, 10 at n = 50; ``overrides`` are env arguments for its every row) and
+    ``"sweep"`` (its perturbation sweeps, ``sweep_episodes`` per level)."""
     bad = set(studies) - set(STUDIES)
     if bad or not studies:
         raise ValueError(f"studies: expected a non-empty subset of {STUDIES}, got {studies!r}")
@@ -186,6 +187,10 @@ def main(
         per = {label: episodes for label, _ in study2_formations.FORMATIONS}
         per["unseen n = 50"] = min(episodes, 10)
         md += study2_formations.section(models, out, per, seed, overrides)
+    if "sweep" in studies:
+        from . import study2_formations
+
+        md += study2_formations.sweep_section(models, out, sweep, seed)
     md += [
         f"_Generated in {time.time() - t0:.0f} s; columns: "
         + ", ".join(f"{v} = `{k}`" for k, v in COLUMNS.items())

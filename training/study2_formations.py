@@ -277,3 +277,16 @@ def section(
     suffix = "" if not overrides else "_" + "_".join(f"{k}{v}" for k, v in overrides.items())
     (out / f"study2_formations{suffix}.json").write_text(json.dumps(res, indent=1) + "\n")
     return [*head, *markdown(res, seed)]
+
+
+def sweep_section(models: Path, out: Path, episodes: int, seed: int = 0) -> list[str]:
+    """Markdown lines of the perturbation sweeps (:func:`sweep`); writes
+    ``study2_sweep.json`` and the figures into ``out``."""
+    rows = load_rows(models)
+    head = [f"## Study 2 under perturbations: followers on {SWEEP_FORMATION[0]}", ""]
+    if not rows:
+        return [*head, f"_no `[followers]` table in `{models / MANIFEST}`: skipped._", ""]
+    res = sweep(models, rows, episodes, seed)
+    (out / "study2_sweep.json").write_text(json.dumps(res, indent=1) + "\n")
+    figs = [f"![{p.stem}]({p.name})" for p in sweep_figures(res, out)]
+    return [*head, *sweep_markdown(res, episodes, seed), *figs, ""]
