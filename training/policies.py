@@ -119,6 +119,43 @@ class JointMember:
         return self._cache[2][lo:hi], None
 
 
+class SharedStep:
+    """One shared policy's actions for every agent of its group in one ``predict`` call.
+
+    ``cplx-marl evaluate`` asks each agent's policy in turn; a 50-agent formation is then 47
+    forward passes per step. The first call of a step whose observation is the tap's stacks
+    the group's observations of the step into one batch; the others read their rows (the
+    same actions: the policy acts on each row alone). Any other call is computed on its own.
+    """
+
+    def __init__(self, policy: TrainedPolicy, tap: ObservationTap, group: list[str]) -> None:
+        self.policy, self.tap, self.group = policy, tap, group
+        self._key: tuple | None = None
+        self._actions: dict[str, np.ndarray] = {}
+
+    def action(self, agent: str, observation, deterministic: bool):
+        obs = self.tap.last_obs
+        if agent not in obs or not np.array_equal(np.asarray(observation), obs[agent]):
+            return self.policy.predict(observation, deterministic=deterministic)[0]
+        key = (id(obs), self.tap.steps, deterministic)
+        if key != self._key:
+            live = [a for a in self.group if a in obs]
+            batch = np.stack([np.asarray(obs[a], dtype=np.float32) for a in live])
+            acts = self.policy.predict(batch, deterministic=deterministic)[0]
+            self._actions, self._key = dict(zip(live, acts, strict=True)), key
+        return self._actions[agent]
+
+
+class SharedMember:
+    """Agent ``name``'s view of a :class:`SharedStep`: SB3-style ``predict(obs)``."""
+
+    def __init__(self, step: SharedStep, name: str) -> None:
+        self.step, self.name = step, name
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        return self.step.action(self.name, observation, deterministic), None
+
+
 @dataclass
 class LoadedRun:
     """A trained policy on disk: the model, its normalisation and the training config."""
@@ -149,6 +186,9 @@ class LoadedRun:
         if self.config.sharing == "joint" and len(group) > 1:
             sizes = [env.action_space(a).shape[0] for a in group]
             return {a: JointMember(self.policy, tap, group, sizes, i) for i, a in enumerate(group)}
+        if len(group) > 1:
+            step = SharedStep(self.policy, tap, group)
+            return {a: SharedMember(step, a) for a in group}
         return dict.fromkeys(group, self.policy)
 
 
