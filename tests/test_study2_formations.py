@@ -114,3 +114,41 @@ def test_baselines_follow_each_draw_of_a_random_formation_env() -> None:
             want = direct[a].predict(obs[a])[0]
             assert got.tolist() == want.tolist()
     assert len(sizes) == 2  # two draws with different n: the check covers a rebuild
+
+
+def test_evaluate_keeps_a_random_formation_runs_action_scale_on_a_fixed_formation() -> None:
+    from cplx_marl.training.evaluate import keep_action_scale
+
+    trained = {"task": "track", "scenario": f"{MODELS}/random_formations.toml"}
+    on = {"scenario": f"{MODELS}/unseen_random_n12.toml"}
+    kw = keep_action_scale(trained, {**trained, **on}, on)
+    F = load_scenario(on["scenario"]).formation
+    assert kw["max_follower_speed"] == pytest.approx(10 / 3 * abs(F.r - F.r.mean()).max())
+    # an explicit bound wins, and nothing changes without a new scenario
+    given = {**on, "max_follower_speed": 7.0}
+    assert keep_action_scale(trained, {**trained, **given}, given)["max_follower_speed"] == 7.0
+    assert "max_follower_speed" not in keep_action_scale(trained, dict(trained), {})
+    # a run trained on one formation keeps the env's default
+    fixed = {"task": "track", "scenario": "paper_2d"}
+    assert "max_follower_speed" not in keep_action_scale(fixed, {**fixed, **on}, on)
+
+
+def test_evaluate_with_the_runs_task_and_group_uses_the_runs_env(tmp_path) -> None:
+    """``cplx-marl evaluate RUN ff1 --task track --group follower``: the flags repeat the
+    run's own task and group, so the env is the run's (here the general layout, whose
+    observation the default env would not match)."""
+    from cplx_marl.training.config import GROUP_ENV
+    from cplx_marl.training.evaluate import evaluate_many
+
+    env = {"dt": 0.05, "observation_layout": "general", "max_readers": 8, "max_cycles": 10}
+    main(
+        TrainConfig(
+            task="track", group="follower", total_timesteps=64, num_envs=1, n_steps=64,
+            batch_size=64, n_epochs=1, eval_freq=0, checkpoint_freq=0, seed=0,
+            progress_bar=False, output_dir=str(tmp_path), run_name="g", env=env,
+            policy_arch="ff1_gains", gain_init="ff1", normalize_obs=False,
+        )
+    )  # fmt: skip
+    flags = {"task": "track", **GROUP_ENV["follower"]}
+    rows = evaluate_many([str(tmp_path / "g"), "ff1"], flags, 1, 0)
+    assert len(rows) == 2

@@ -195,6 +195,45 @@ def resolve_sources(names: Sequence[str], best: bool = True) -> dict[str, str | 
     return {n: load(n) for n in names}
 
 
+def per_size_speed(env_kwargs: dict[str, Any]) -> float | None:
+    """``follower_speed_per_size`` of the env's scenario when it is a random-formation file
+    (``[formation.random]``), else None."""
+    import tomllib
+    from pathlib import Path
+
+    path = Path(str(env_kwargs.get("scenario", "")))
+    if path.suffix != ".toml" or not path.is_file():
+        return None
+    table = tomllib.loads(path.read_text()).get("formation", {}).get("random")
+    sps = table.get("follower_speed_per_size") if isinstance(table, dict) else None
+    return None if sps is None else float(sps)
+
+
+def keep_action_scale(
+    trained: dict[str, Any], kw: dict[str, Any], overrides: dict[str, Any]
+) -> dict[str, Any]:
+    """``kw`` with the action scale a run trained across random formations had on every draw.
+
+    Such a run's velocity bound was ``follower_speed_per_size * R`` of each drawn formation
+    (R its nominal size, :func:`cplx_marl.envs.follower_general.nominal_size`): its actions
+    are that fraction of the bound. Evaluated on one fixed formation (``scenario`` overridden)
+    without an explicit ``max_follower_speed``, it gets the bound of that formation, not the
+    env's default, so that an action means what it meant in training."""
+    sps = per_size_speed(trained)
+    if (
+        sps is None
+        or "scenario" not in overrides
+        or "max_follower_speed" in overrides
+        or per_size_speed(kw) is not None
+    ):
+        return kw
+    from cplx_marl.envs.follower_general import nominal_size
+    from cplx_marl.scenario import load_scenario
+
+    speed = sps * nominal_size(load_scenario(str(kw["scenario"])).formation)
+    return {**kw, "max_follower_speed": speed}
+
+
 def evaluate_many(
     names: Sequence[str],
     env_kwargs: dict[str, Any] | None = None,
@@ -205,17 +244,27 @@ def evaluate_many(
 ) -> dict[str, dict[str, float]]:
     """Evaluate several runs / baselines on the same env and seeds; ``{label: row}``.
 
-    The env comes from ``env_kwargs``, else from the first trained run's config; then
-    ``env_overrides`` are applied (e.g. ``observation_noise``).
+    The env comes from ``env_kwargs``, else from the first trained run's config (also when
+    ``env_kwargs`` only repeats that run's task and group: they name its env); then
+    ``env_overrides`` are applied (e.g. ``observation_noise``). A run trained across random
+    formations keeps its action scale on a fixed ``scenario`` (:func:`keep_action_scale`).
     """
     sources = resolve_sources(names, best)
+    run = next((s for s in sources.values() if isinstance(s, LoadedRun)), None)
+    if env_kwargs is not None and run is not None:
+        trained = run.config.env_kwargs()
+        if all(trained.get(k) == v for k, v in env_kwargs.items()):
+            env_kwargs = None  # task and group are the run's: evaluate on its env
     if env_kwargs is None:
-        run = next((s for s in sources.values() if isinstance(s, LoadedRun)), None)
         if run is None:
             raise ValueError(
                 "evaluating only baselines: give the env (task, group, env arguments) as well"
             )
-        env_kwargs = run.config.env_kwargs()
+        env_kwargs = keep_action_scale(
+            run.config.env_kwargs(),
+            {**run.config.env_kwargs(), **(env_overrides or {})},
+            env_overrides or {},
+        )
     kw = {**env_kwargs, **(env_overrides or {})}
     return {label: evaluate_source(src, kw, episodes, seed)[0] for label, src in sources.items()}
 

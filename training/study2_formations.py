@@ -36,7 +36,7 @@ from typing import Any
 from cplx_marl.envs.follower_general import nominal_size
 from cplx_marl.scenario import load_scenario
 
-from .evaluate import evaluate_source
+from .evaluate import evaluate_source, per_size_speed
 from .policies import load_run
 from .seed_groups import MANIFEST, SeedManifestError, fmt_pm, mean_std
 
@@ -105,12 +105,7 @@ def load_rows(models: Path) -> list[FollowerRow]:
 def formation_env(base: dict[str, Any], scenario: str, models: Path) -> dict[str, Any]:
     """``base`` (a learned run's env) on ``scenario`` with the training action scale and
     without the run's perturbation levels (:data:`PERTURBATION_ARGS`)."""
-    random_file = Path(str(base.get("scenario", "")))
-    sps = None
-    if random_file.is_file():
-        sps = tomllib.loads(random_file.read_text())["formation"]["random"].get(
-            "follower_speed_per_size"
-        )
+    sps = per_size_speed(base)
     path = scenario if scenario.startswith("paper") else str(models / scenario)
     kw = {k: v for k, v in base.items() if k not in PERTURBATION_ARGS}
     kw["scenario"] = path
