@@ -59,10 +59,13 @@ def test_rows_evaluate_every_seed_beside_the_baselines(tmp_path) -> None:
     rows = load_rows(tmp_path)
     res = evaluate_rows(tmp_path, rows, {"paper_2d": 2}, 0, formations=[("paper_2d", "paper_2d")])
     cell = res["paper_2d"]["rows"]
-    assert set(cell) == {"ff1 (per agent)", "ff3 + boundary layer (per agent)", "gains"}
+    assert set(cell) == {
+        "ff1 (per agent)", "ff3 + boundary layer (per agent)", "gains",
+        "ff1 (core, exact step)", "ff3 (core, implicit step)",
+    }  # fmt: skip
     assert len(cell["gains"]["seeds"]) == 2 and res["paper_2d"]["episodes"] == 2
     table = "\n".join(markdown(res, 0))
-    assert table.count("| paper_2d (2 ep.) |") == 3
+    assert table.count("| paper_2d (2 ep.) |") == 5
     # the ff1-initialised, unmoved gains are ff1: the ratio column is 1
     line = next(x for x in table.splitlines() if "| gains |" in x)
     assert abs(float(line.split("|")[4]) - 1.0) < 1e-3

@@ -5,7 +5,8 @@ neighbours, whatever n). This section of ``cplx-marl compare`` evaluates each le
 the seed manifest's ``[followers]`` table on ``paper_2d`` and on the unseen random formations
 ``models/unseen_random_n{6,12,20,50}.toml`` (drawn by the sampler from a seed outside the
 training chain), beside the per-agent analytical laws ``ff1`` and ``ff3-bl`` (eq. ff3 with a
-boundary layer), all on the same episode seeds and the same env:
+boundary layer) and the core's exact ff1 and implicit ff3 steps (references that read the
+true state), all on the same episode seeds and the same env:
 
 * the learned run's own env arguments (general observation layout, ``dt``, ``max_readers``)
   with ``scenario`` set to the formation;
@@ -72,6 +73,21 @@ SWEEPS = (
 SWEEP_FORMATION = ("unseen n = 12", "unseen_random_n12.toml")
 #: The analytical per-agent rows.
 BASELINE_ROWS = (("ff1 (per agent)", "ff1"), ("ff3 + boundary layer (per agent)", "ff3-bl"))
+#: The core's exact follower steps (references: they read the true state), ``(label, law)``.
+EXACT_ROWS = (("ff1 (core, exact step)", "ff1"), ("ff3 (core, implicit step)", "ff3"))
+
+
+def exact_env(kw: dict[str, Any], law: str) -> dict[str, Any]:
+    """The env of a core row: the formation, dt and leaders of ``kw``, analytical followers
+    under ``law`` (their scripted leaders are the leader agents' eq. vi2 baseline)."""
+    keep = {k: kw[k] for k in ("task", "scenario", "dt", "max_cycles") if k in kw}
+    return {
+        **keep,
+        "leaders": "agents",
+        "leader_action": "velocity",
+        "followers": "analytical",
+        "follower_law": law,
+    }
 
 
 @dataclass(frozen=True)
@@ -121,9 +137,12 @@ def evaluate_rows(
     seed: int,
     overrides: dict[str, Any] | None = None,
     formations: Sequence[tuple[str, str]] = FORMATIONS,
+    with_exact: bool = True,
 ) -> dict[str, dict[str, Any]]:
     """``{formation: {"episodes": n, "rows": {row label: {"seeds": [per-seed summary]}}}}``
-    (module docstring); ``episodes`` per formation label (default 20)."""
+    (module docstring); ``episodes`` per formation label (default 20). ``with_exact`` adds
+    the core's exact steps (:data:`EXACT_ROWS`; not with ``overrides``, which perturb the
+    follower agents' links and actuators)."""
     if not rows:
         return {}
     base = load_run(rows[0].runs[0]).config.env_kwargs()
@@ -134,6 +153,10 @@ def evaluate_rows(
         cell: dict[str, Any] = {}
         for name, src in BASELINE_ROWS:
             cell[name] = {"seeds": [evaluate_source(src, kw, n_ep, seed)[0]]}
+        if with_exact and not overrides:
+            for name, law in EXACT_ROWS:
+                ex = exact_env(kw, law)
+                cell[name] = {"seeds": [evaluate_source("scripted", ex, n_ep, seed)[0]]}
         for row in rows:
             per = []
             for folder in row.runs:
@@ -185,7 +208,9 @@ def sweep(
         out[arg] = {}
         for level in levels:
             over = {} if level is None else {arg: level}
-            res = evaluate_rows(models, rows, {formation[0]: episodes}, seed, over, [formation])
+            res = evaluate_rows(
+                models, rows, {formation[0]: episodes}, seed, over, [formation], with_exact=False
+            )
             out[arg]["off" if level is None else str(level)] = res[formation[0]]["rows"]
     return out
 
