@@ -10,6 +10,7 @@ from cplx_marl.scenario import load_scenario  # noqa: E402
 from cplx_marl.training.config import TrainConfig  # noqa: E402
 from cplx_marl.training.seed_groups import SeedManifestError  # noqa: E402
 from cplx_marl.training.study2_formations import (  # noqa: E402
+    curves_figure,
     evaluate_rows,
     formation_env,
     load_rows,
@@ -79,10 +80,16 @@ def test_the_sweep_sets_each_level_and_tables_it(tmp_path) -> None:
             batch_size=64, n_epochs=1, eval_freq=0, checkpoint_freq=0, seed=0,
             progress_bar=False, output_dir=str(tmp_path), run_name="s0", env=env,
             policy_arch="ff1_gains", gain_init="ff1", normalize_obs=False, learning_rate=1e-12,
+            eval_episodes=2,
         )
     )  # fmt: skip
     (tmp_path / "seeds.toml").write_text('[followers.s0]\nlabel = "gains"\nruns = ["s0"]\n')
     rows = load_rows(tmp_path)
+    (tmp_path / "s0" / "eval.csv").write_text(
+        "timesteps,wall_time,success_rate,tracking_error_mean\n100,1,0,0.5\n200,2,1,0.2\n"
+    )
+    fig = curves_figure(tmp_path, rows, tmp_path)
+    assert fig is not None and fig.stat().st_size > 0
     levels = (("delay_steps", (0, 4)), ("max_accel", (None, 2.0)))
     res = sweep(tmp_path, rows, 2, 0, levels, ("paper_2d", "paper_2d"))
     assert list(res) == ["delay_steps", "max_accel"] and list(res["max_accel"]) == ["off", "2.0"]

@@ -174,6 +174,38 @@ def seed_learning_curves(curves: Mapping[str, Sequence], path: Path, title: str)
     return path
 
 
+def follower_learning_curves(
+    curves: Mapping[str, Sequence[tuple[np.ndarray, np.ndarray]]],
+    path: Path,
+    title: str,
+    references: Mapping[str, float] | None = None,
+) -> Path:
+    """Mean e_F on the training-eval episodes against timesteps (log y), one line per row:
+    the mean over its training seeds with the min-max band; ``curves``: ``{row: [(timesteps,
+    e_F), ...]}``; ``references``: horizontal lines (an analytical law on the same episodes)."""
+    from .seed_groups import band
+
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for name, cs in curves.items():
+        grid, mean, lo, hi = band([c[0] for c in cs], [c[1] for c in cs])
+        (line,) = ax.plot(grid / 1e6, mean, marker=".", label=f"{name} ({len(cs)} seeds)")
+        if len(cs) > 1:
+            ax.fill_between(grid / 1e6, lo, hi, alpha=0.2, color=line.get_color())
+    for k, (name, value) in enumerate((references or {}).items()):
+        ax.axhline(value, color="k", lw=0.8, ls=("--", ":", "-.")[k % 3], label=name)
+    ax.set_yscale("log")
+    ax.set_xlabel("timesteps (millions)")
+    ax.set_ylabel("mean e_F, training-eval episodes")
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def failure_trajectory(
     ep: EpisodeMetrics, geometry, m: int, what: Mapping, path: Path, caption: str
 ) -> Path:

@@ -281,6 +281,31 @@ def sweep_figures(results: dict[str, dict[str, Any]], out: Path) -> list[Path]:
     return paths
 
 
+def curves_figure(models: Path, rows: Sequence[FollowerRow], out: Path) -> Path | None:
+    """Learning curves of the rows (``eval.csv``: mean e_F on the training-eval episodes)
+    beside per-agent ff1 on the same episodes (the first run's env and eval seeds)."""
+    from .plots import follower_learning_curves
+    from .seed_groups import read_csv
+
+    curves = {}
+    for row in rows:
+        cs = []
+        for folder in row.runs:
+            if (folder / "eval.csv").is_file():
+                cols = read_csv(folder / "eval.csv")
+                cs.append((cols["timesteps"], cols["tracking_error_mean"]))
+        if cs:
+            curves[row.label] = cs
+    if not curves:
+        return None
+    cfg = load_run(rows[0].runs[0]).config
+    ff1 = evaluate_source("ff1", cfg.env_kwargs(), cfg.eval_episodes, cfg.eval_seed)[0]
+    refs = {"ff1 (per agent), same episodes": ff1["tracking_error_mean"]}
+    return follower_learning_curves(
+        curves, out / "study2_curves_followers.png", "Study 2: followers across formations", refs
+    )
+
+
 def section(
     models: Path,
     out: Path,
@@ -296,7 +321,8 @@ def section(
     res = evaluate_rows(models, rows, episodes or {}, seed, overrides)
     suffix = "" if not overrides else "_" + "_".join(f"{k}{v}" for k, v in overrides.items())
     (out / f"study2_formations{suffix}.json").write_text(json.dumps(res, indent=1) + "\n")
-    return [*head, *markdown(res, seed)]
+    fig = None if overrides else curves_figure(models, rows, out)
+    return [*head, *markdown(res, seed), *([f"![learning curves]({fig.name})", ""] if fig else [])]
 
 
 def sweep_section(models: Path, out: Path, episodes: int, seed: int = 0) -> list[str]:
