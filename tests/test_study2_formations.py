@@ -42,6 +42,9 @@ def test_manifest_rows_are_checked(tmp_path) -> None:
     (tmp_path / "seeds.toml").write_text("[followers.f]\nlabel = 'x'\n")
     with pytest.raises(SeedManifestError, match="needs runs"):
         load_rows(tmp_path)
+    (tmp_path / "seeds.toml").write_text("[followers.f]\nrun = ['x']\n")
+    with pytest.raises(SeedManifestError, match=r"takes label and runs, got \['run'\]"):
+        load_rows(tmp_path)
 
 
 def test_rows_evaluate_every_seed_beside_the_baselines(tmp_path) -> None:

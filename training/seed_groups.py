@@ -80,7 +80,8 @@ def load_manifest(models: Path) -> dict[str, SeedGroup]:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise SeedManifestError(f"{path}: not valid TOML ({exc})") from None
-    unknown = set(data) - {"heldout", "groups"}
+    # [followers] holds study 2's rows, read by cplx_marl.training.study2_formations
+    unknown = set(data) - {"heldout", "groups", "followers"}
     if unknown:
         raise SeedManifestError(f"{path}: unknown tables {sorted(unknown)}")
     held = {**DEFAULT_HELDOUT, **data.get("heldout", {})}

@@ -107,6 +107,9 @@ def load_rows(models: Path) -> list[FollowerRow]:
     data = tomllib.loads(path.read_text())
     rows = []
     for name, spec in data.get("followers", {}).items():
+        if isinstance(spec, dict) and set(spec) - {"label", "runs"}:
+            extra = sorted(set(spec) - {"label", "runs"})
+            raise SeedManifestError(f"{path}: [followers.{name}] takes label and runs, got {extra}")
         runs = spec.get("runs") if isinstance(spec, dict) else None
         if not runs or not all(isinstance(r, str) for r in runs):
             raise SeedManifestError(f"{path}: [followers.{name}] needs runs = [folder, ...]")

@@ -1,0 +1,31 @@
+"""The shipped learned follower (models/track_follower_general) on formations it never saw.
+
+It was trained across random formations (models/random_formations.toml) and evaluated during
+training on seeds 100000..; here it runs on the held-out formations models/unseen_random_n*.toml
+on other seeds, beside per-agent ff1 on the same episodes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from cplx_marl.training.config import GROUP_ENV  # noqa: E402
+from cplx_marl.training.evaluate import evaluate_many  # noqa: E402
+
+MODELS = Path(__file__).resolve().parents[1] / "models"
+RUN = MODELS / "track_follower_general"
+
+
+@pytest.mark.parametrize("formation", ["unseen_random_n6.toml", "unseen_random_n12.toml"])
+def test_the_shipped_follower_converges_on_an_unseen_formation(formation, monkeypatch) -> None:
+    monkeypatch.chdir(MODELS.parent)  # the run's config names its scenario from the repo root
+    flags = {"task": "track", **GROUP_ENV["follower"]}
+    over = {"scenario": str(MODELS / formation)}
+    rows = evaluate_many([str(RUN), "ff1"], flags, episodes=3, seed=500, env_overrides=over)
+    learned, ff1 = rows[str(RUN)], rows["ff1"]
+    assert learned["collision_episodes"] == 0
+    assert learned["steady_state_error"] <= 2 * ff1["steady_state_error"]
+    assert learned["success_rate"] == 1.0
