@@ -43,8 +43,16 @@ def test_manifest_rows_are_checked(tmp_path) -> None:
     with pytest.raises(SeedManifestError, match="needs runs"):
         load_rows(tmp_path)
     (tmp_path / "seeds.toml").write_text("[followers.f]\nrun = ['x']\n")
-    with pytest.raises(SeedManifestError, match=r"takes label and runs, got \['run'\]"):
+    with pytest.raises(SeedManifestError, match=r"takes label, runs and studies, got \['run'\]"):
         load_rows(tmp_path)
+    (tmp_path / "r").mkdir()
+    (tmp_path / "r" / "config.json").write_text("{}")
+    (tmp_path / "seeds.toml").write_text("[followers.f]\nruns = ['r']\nstudies = ['nope']\n")
+    with pytest.raises(SeedManifestError, match="studies must be a non-empty subset"):
+        load_rows(tmp_path)
+    (tmp_path / "seeds.toml").write_text("[followers.f]\nruns = ['r']\nstudies = ['sweep']\n")
+    assert [r.shipped for r in load_rows(tmp_path, "sweep")] == ["f"]
+    assert load_rows(tmp_path, "formations") == [] and len(load_rows(tmp_path)) == 1
 
 
 def test_rows_evaluate_every_seed_beside_the_baselines(tmp_path) -> None:

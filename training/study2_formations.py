@@ -23,6 +23,7 @@ Manifest (``models/seeds.toml``)::
     [followers.track_follower_general]   # the shipped folder, its label and its seeds
     label = "learned gains on eq. ff1's terms, from zero"
     runs = ["track_follower_general", "track_follower_general/seeds/seed1", ...]
+    studies = ["formations", "sweep"]    # optional: the sections the row appears in
 """
 
 from __future__ import annotations
@@ -99,25 +100,40 @@ class FollowerRow:
     runs: tuple[Path, ...]
 
 
-def load_rows(models: Path) -> list[FollowerRow]:
-    """The ``[followers.*]`` rows of ``models/seeds.toml`` (none without the table)."""
+#: The sections a ``[followers.*]`` row can appear in (its ``studies``, default both).
+SECTIONS = ("formations", "sweep")
+
+
+def load_rows(models: Path, section: str | None = None) -> list[FollowerRow]:
+    """The ``[followers.*]`` rows of ``models/seeds.toml`` (none without the table); with
+    ``section``, only the rows whose ``studies`` (default :data:`SECTIONS`) name it."""
     path = models / MANIFEST
     if not path.is_file():
         return []
     data = tomllib.loads(path.read_text())
     rows = []
     for name, spec in data.get("followers", {}).items():
-        if isinstance(spec, dict) and set(spec) - {"label", "runs"}:
-            extra = sorted(set(spec) - {"label", "runs"})
-            raise SeedManifestError(f"{path}: [followers.{name}] takes label and runs, got {extra}")
+        keys = {"label", "runs", "studies"}
+        if isinstance(spec, dict) and set(spec) - keys:
+            extra = sorted(set(spec) - keys)
+            raise SeedManifestError(
+                f"{path}: [followers.{name}] takes label, runs and studies, got {extra}"
+            )
         runs = spec.get("runs") if isinstance(spec, dict) else None
         if not runs or not all(isinstance(r, str) for r in runs):
             raise SeedManifestError(f"{path}: [followers.{name}] needs runs = [folder, ...]")
+        studies = spec.get("studies", list(SECTIONS))
+        if not isinstance(studies, list) or not studies or set(studies) - set(SECTIONS):
+            raise SeedManifestError(
+                f"{path}: [followers.{name}] studies must be a non-empty subset of "
+                f"{list(SECTIONS)}, got {studies!r}"
+            )
         folders = tuple(models / r for r in runs)
         for f in folders:
             if not (f / "config.json").is_file():
                 raise SeedManifestError(f"{path}: [followers.{name}]: {f} is not a run folder")
-        rows.append(FollowerRow(name, str(spec.get("label", name)), folders))
+        if section is None or section in studies:
+            rows.append(FollowerRow(name, str(spec.get("label", name)), folders))
     return rows
 
 
@@ -317,7 +333,7 @@ def section(
     overrides: dict[str, Any] | None = None,
 ) -> list[str]:
     """Markdown lines of the section; writes ``study2_formations.json`` into ``out``."""
-    rows = load_rows(models)
+    rows = load_rows(models, "formations")
     head = ["## Study 2 across formations: one follower law on unseen formations", ""]
     if not rows:
         return [*head, f"_no `[followers]` table in `{models / MANIFEST}`: skipped._", ""]
@@ -331,7 +347,7 @@ def section(
 def sweep_section(models: Path, out: Path, episodes: int, seed: int = 0) -> list[str]:
     """Markdown lines of the perturbation sweeps (:func:`sweep`); writes
     ``study2_sweep.json`` and the figures into ``out``."""
-    rows = load_rows(models)
+    rows = load_rows(models, "sweep")
     head = [f"## Study 2 under perturbations: followers on {SWEEP_FORMATION[0]}", ""]
     if not rows:
         return [*head, f"_no `[followers]` table in `{models / MANIFEST}`: skipped._", ""]
