@@ -33,7 +33,11 @@ def files(tmp_path: Path) -> dict[str, Path]:
     not_model = tmp_path / "not_model.zip"
     with zipfile.ZipFile(not_model, "w") as zf:
         zf.writestr("hello.txt", "hi")
+    bad_models = tmp_path / "bad_models"
+    bad_models.mkdir()
+    (bad_models / "seeds.toml").write_text('[followers.f]\nruns = ["missing_run"]\n')
     return {
+        "bad_models": bad_models,
         "file": a_file,
         "corrupt": corrupt,
         "truncated": truncated,
@@ -65,6 +69,18 @@ def _cases(f: dict[str, Path]) -> list[tuple[list[str], str]]:
         (["train", "--output-dir", str(f["file"]), "--total-timesteps", "64"], "--output-dir"),
         (["compare", "--out", str(f["file"])], "--out"),
         (["compare", "--study1-seed", "-1", "--out", str(f["tmp"] / "c")], "--study1-seed"),
+        (
+            [
+                "compare",
+                "--models",
+                str(f["bad_models"]),
+                "--studies",
+                "formations",
+                "--out",
+                str(f["tmp"] / "c"),
+            ],
+            "missing_run",
+        ),  # fmt: skip
         (["compare", "--sweep-episodes", "0", "--out", str(f["tmp"] / "c")], "--sweep-episodes"),
         (["compare", "--set", "novalue", "--out", str(f["tmp"] / "c")], "--set"),
         (["bench", "--json", str(f["file"] / "x.json")], "--json"),

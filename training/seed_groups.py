@@ -41,13 +41,15 @@ from pathlib import Path
 
 import numpy as np
 
+from cplx_marl.errors import FormationError
+
 #: Name of the manifest in the models folder.
 MANIFEST = "seeds.toml"
 #: Held-out evaluation of every seed unless the manifest says otherwise.
 DEFAULT_HELDOUT = {"episodes": 100, "seed": 1000}
 
 
-class SeedManifestError(ValueError):
+class SeedManifestError(FormationError):
     """An invalid seed manifest or held-out JSON; the message names the file."""
 
 
