@@ -21,6 +21,20 @@ from cplx_marl.training.study2_formations import (  # noqa: E402
 from cplx_marl.training.train import main  # noqa: E402
 
 MODELS = "models"
+GENERAL = {"dt": 0.05, "observation_layout": "general", "max_readers": 8}
+
+
+def _tiny_gain_run(out, name: str, seed: int = 0, max_cycles: int = 30, **kw) -> None:
+    """A 64-step ff1-initialised gain run (the tests' model: cheap, and ff1 when frozen)."""
+    main(
+        TrainConfig(
+            task="track", group="follower", total_timesteps=64, num_envs=1, n_steps=64,
+            batch_size=64, n_epochs=1, eval_freq=0, checkpoint_freq=0, seed=seed,
+            progress_bar=False, output_dir=str(out), run_name=name,
+            env={**GENERAL, "max_cycles": max_cycles}, policy_arch="ff1_gains",
+            gain_init="ff1", normalize_obs=False, **kw,
+        )
+    )  # fmt: skip
 
 
 def test_formation_env_keeps_the_training_action_scale() -> None:
@@ -56,17 +70,8 @@ def test_manifest_rows_are_checked(tmp_path) -> None:
 
 
 def test_rows_evaluate_every_seed_beside_the_baselines(tmp_path) -> None:
-    env = {"dt": 0.05, "observation_layout": "general", "max_readers": 8, "max_cycles": 30}
-    for s in (0, 1):
-        main(
-            TrainConfig(
-                task="track", group="follower", total_timesteps=64, num_envs=1, n_steps=64,
-                batch_size=64, n_epochs=1, eval_freq=0, checkpoint_freq=0, seed=s,
-                progress_bar=False, output_dir=str(tmp_path), run_name=f"s{s}", env=env,
-                policy_arch="ff1_gains", gain_init="ff1", normalize_obs=False,
-                learning_rate=1e-12,  # the update moves nothing: both seeds are ff1
-            )
-        )  # fmt: skip
+    for s in (0, 1):  # a step size of 1e-12 moves nothing: both seeds are ff1
+        _tiny_gain_run(tmp_path, f"s{s}", seed=s, learning_rate=1e-12)
     (tmp_path / "seeds.toml").write_text('[followers.s0]\nlabel = "gains"\nruns = ["s0", "s1"]\n')
     rows = load_rows(tmp_path)
     res = evaluate_rows(tmp_path, rows, {"paper_2d": 2}, 0, formations=[("paper_2d", "paper_2d")])
@@ -84,16 +89,7 @@ def test_rows_evaluate_every_seed_beside_the_baselines(tmp_path) -> None:
 
 
 def test_the_sweep_sets_each_level_and_tables_it(tmp_path) -> None:
-    env = {"dt": 0.05, "observation_layout": "general", "max_readers": 8, "max_cycles": 30}
-    main(
-        TrainConfig(
-            task="track", group="follower", total_timesteps=64, num_envs=1, n_steps=64,
-            batch_size=64, n_epochs=1, eval_freq=0, checkpoint_freq=0, seed=0,
-            progress_bar=False, output_dir=str(tmp_path), run_name="s0", env=env,
-            policy_arch="ff1_gains", gain_init="ff1", normalize_obs=False, learning_rate=1e-12,
-            eval_episodes=2,
-        )
-    )  # fmt: skip
+    _tiny_gain_run(tmp_path, "s0", learning_rate=1e-12, eval_episodes=2)
     (tmp_path / "seeds.toml").write_text('[followers.s0]\nlabel = "gains"\nruns = ["s0"]\n')
     rows = load_rows(tmp_path)
     (tmp_path / "s0" / "eval.csv").write_text(
@@ -161,15 +157,7 @@ def test_evaluate_with_the_runs_task_and_group_uses_the_runs_env(tmp_path) -> No
     from cplx_marl.training.config import GROUP_ENV
     from cplx_marl.training.evaluate import evaluate_many
 
-    env = {"dt": 0.05, "observation_layout": "general", "max_readers": 8, "max_cycles": 10}
-    main(
-        TrainConfig(
-            task="track", group="follower", total_timesteps=64, num_envs=1, n_steps=64,
-            batch_size=64, n_epochs=1, eval_freq=0, checkpoint_freq=0, seed=0,
-            progress_bar=False, output_dir=str(tmp_path), run_name="g", env=env,
-            policy_arch="ff1_gains", gain_init="ff1", normalize_obs=False,
-        )
-    )  # fmt: skip
+    _tiny_gain_run(tmp_path, "g", max_cycles=10)
     flags = {"task": "track", **GROUP_ENV["follower"]}
     rows = evaluate_many([str(tmp_path / "g"), "ff1"], flags, 1, 0)
     assert len(rows) == 2

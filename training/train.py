@@ -33,6 +33,7 @@ import re
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from stable_baselines3 import PPO, SAC, TD3
@@ -132,42 +133,24 @@ def build_model(cfg: TrainConfig, venv, run_dir: Path):
         verbose=cfg.verbose,
         policy_kwargs={"net_arch": list(cfg.net_arch)},
     )
-    if cfg.algo == "mappo":
-        from .joint import is_joint, joint_policy_kwargs
-        from .mappo import MAPPOPolicy, mappo_policy_kwargs
+    if cfg.algo in ("ppo", "mappo"):
+        policy: Any = "MlpPolicy"
+        if cfg.algo == "mappo":
+            from .joint import is_joint, joint_policy_kwargs
+            from .mappo import MAPPOPolicy, mappo_policy_kwargs
 
-        # a joint run (leaders and followers) is the same MAPPO policy with its id block
-        # = kind and slot one-hots (cplx_marl.training.joint)
-        kwargs_of = joint_policy_kwargs if is_joint(cfg) else mappo_policy_kwargs
-        common["policy_kwargs"] = kwargs_of(venv, cfg.net_arch)
-        return PPO(
-            MAPPOPolicy,
-            venv,
-            n_steps=cfg.n_steps,
-            batch_size=cfg.batch_size,
-            n_epochs=cfg.n_epochs,
-            ent_coef=cfg.ent_coef,
-            gae_lambda=cfg.gae_lambda,
-            **common,
-        )
-    if cfg.algo == "ppo" and cfg.policy_arch == "ff1_gains":
-        from .gain_policy import FF1GainPolicy
+            # a joint run (leaders and followers) is the same MAPPO policy with its id block
+            # = kind and slot one-hots (cplx_marl.training.joint)
+            kwargs_of = joint_policy_kwargs if is_joint(cfg) else mappo_policy_kwargs
+            policy, common["policy_kwargs"] = MAPPOPolicy, kwargs_of(venv, cfg.net_arch)
+        elif cfg.policy_arch == "ff1_gains":
+            from .gain_policy import FF1GainPolicy
 
-        common["policy_kwargs"] = gain_policy_kwargs(cfg, venv)
+            policy, common["policy_kwargs"] = FF1GainPolicy, gain_policy_kwargs(cfg, venv)
+        else:
+            common["policy_kwargs"]["log_std_init"] = cfg.log_std_init
         return PPO(
-            FF1GainPolicy,
-            venv,
-            n_steps=cfg.n_steps,
-            batch_size=cfg.batch_size,
-            n_epochs=cfg.n_epochs,
-            ent_coef=cfg.ent_coef,
-            gae_lambda=cfg.gae_lambda,
-            **common,
-        )
-    if cfg.algo == "ppo":
-        common["policy_kwargs"]["log_std_init"] = cfg.log_std_init
-        return PPO(
-            "MlpPolicy",
+            policy,
             venv,
             n_steps=cfg.n_steps,
             batch_size=cfg.batch_size,
