@@ -63,13 +63,18 @@ PERTURBATION_ARGS = (
     "failure_window",
     "repair",
 )
-#: The perturbation sweeps on one unseen formation: (argument, levels); None = off.
+#: The perturbation sweeps on one unseen formation: (argument, levels); None = off. The
+#: double integrator is swept over its velocity-loop gain k_v (``velocity_gain``, with
+#: ``dynamics="double_integrator"``, :data:`SWEEP_WITH`): at dt = 0.05 the default k_v = 20
+#: gives k_v dt = 1, which reaches the commanded velocity in one step (the single integrator).
 SWEEPS = (
     ("delay_steps", (0, 2, 5)),
     ("message_dropout", (0.0, 0.3, 0.6)),
     ("max_accel", (None, 20.0, 5.0)),
-    ("dynamics", ("single_integrator", "double_integrator")),
+    ("velocity_gain", (None, 10.0, 5.0)),
 )
+#: Arguments set with a sweep's every level but "off".
+SWEEP_WITH = {"velocity_gain": {"dynamics": "double_integrator"}}
 #: The formation of the sweeps.
 SWEEP_FORMATION = ("unseen n = 12", "unseen_random_n12.toml")
 #: The analytical per-agent rows.
@@ -226,12 +231,18 @@ def sweep(
     for arg, levels in sweeps:
         out[arg] = {}
         for level in levels:
-            over = {} if level is None else {arg: level}
+            over = {} if level is None else {**SWEEP_WITH.get(arg, {}), arg: level}
             res = evaluate_rows(
                 models, rows, {formation[0]: episodes}, seed, over, [formation], with_exact=False
             )
             out[arg]["off" if level is None else str(level)] = res[formation[0]]["rows"]
     return out
+
+
+def _with_text(arg: str) -> str:
+    """`` with dynamics=...`` for a sweep with :data:`SWEEP_WITH` arguments."""
+    extra = SWEEP_WITH.get(arg, {})
+    return "".join(f" with `{k}={v}`" for k, v in extra.items())
 
 
 def sweep_markdown(results: dict[str, dict[str, Any]], episodes: int, seed: int) -> list[str]:
@@ -240,7 +251,8 @@ def sweep_markdown(results: dict[str, dict[str, Any]], episodes: int, seed: int)
     for arg, levels in results.items():
         names = list(next(iter(levels.values())))
         md += [
-            f"`{arg}` ({SWEEP_FORMATION[0]}, {episodes} episodes per cell, seeds {seed}..; "
+            f"`{arg}`{_with_text(arg)} ({SWEEP_FORMATION[0]}, {episodes} episodes per cell, "
+            f"seeds {seed}..; "
             "mean e_F / steady-state e_F / episodes with a collision, mean over training seeds):",
             "",
             "| level | " + " | ".join(names) + " |",
@@ -259,14 +271,18 @@ def sweep_markdown(results: dict[str, dict[str, Any]], episodes: int, seed: int)
 
 
 #: x-axis labels of sweeps whose level is not plotted as is.
-_SWEEP_XLABEL = {"max_accel": "1 / max_accel (0 = unlimited)"}
+_SWEEP_XLABEL = {
+    "max_accel": "1 / max_accel (0 = unlimited)",
+    "velocity_gain": "1 / k_v of the double integrator (0 = single integrator)",
+}
 
 
 def _sweep_x(arg: str, level: str) -> float:
-    """The plotted x of a sweep level: ``max_accel`` as its inverse (off = unlimited = 0)."""
+    """The plotted x of a sweep level: ``max_accel`` and ``velocity_gain`` as their inverse
+    (off = unlimited = single integrator = 0)."""
     if level == "off":
         return 0.0
-    return 1.0 / float(level) if arg == "max_accel" else float(level)
+    return 1.0 / float(level) if arg in _SWEEP_XLABEL else float(level)
 
 
 def _mean_of(cell: dict[str, Any], key: str) -> float:
