@@ -251,21 +251,18 @@ def evaluate_many(
     """
     sources = resolve_sources(names, best)
     run = next((s for s in sources.values() if isinstance(s, LoadedRun)), None)
-    if env_kwargs is not None and run is not None:
-        trained = run.config.env_kwargs()
+    over = env_overrides or {}
+    trained = None if run is None else run.config.env_kwargs()
+    if env_kwargs is not None and trained is not None:
         if all(trained.get(k) == v for k, v in env_kwargs.items()):
             env_kwargs = None  # task and group are the run's: evaluate on its env
     if env_kwargs is None:
-        if run is None:
+        if trained is None:
             raise ValueError(
                 "evaluating only baselines: give the env (task, group, env arguments) as well"
             )
-        env_kwargs = keep_action_scale(
-            run.config.env_kwargs(),
-            {**run.config.env_kwargs(), **(env_overrides or {})},
-            env_overrides or {},
-        )
-    kw = {**env_kwargs, **(env_overrides or {})}
+        env_kwargs = keep_action_scale(trained, {**trained, **over}, over)
+    kw = {**env_kwargs, **over}
     return {label: evaluate_source(src, kw, episodes, seed)[0] for label, src in sources.items()}
 
 

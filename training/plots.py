@@ -20,6 +20,14 @@ def _plt():
     return plt
 
 
+def _save(plt, fig, path: Path) -> Path:
+    """Lay out, write (120 dpi) and close ``fig``; its path."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def tracking_error_over_time(
     runs: Mapping[str, Sequence[EpisodeMetrics]], path: Path, title: str
 ) -> Path:
@@ -42,10 +50,7 @@ def tracking_error_over_time(
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def passage_trajectories(
@@ -76,10 +81,7 @@ def passage_trajectories(
         ax.set_xlabel("x")
     axes[0][0].set_ylabel("y")
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def learning_curves(
@@ -110,10 +112,7 @@ def learning_curves(
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def sensitivity(
@@ -135,10 +134,7 @@ def sensitivity(
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def seed_learning_curves(curves: Mapping[str, Sequence], path: Path, title: str) -> Path:
@@ -168,10 +164,7 @@ def seed_learning_curves(curves: Mapping[str, Sequence], path: Path, title: str)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def follower_learning_curves(
@@ -200,10 +193,7 @@ def follower_learning_curves(
     ax.set_title(title, fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def failure_trajectory(
@@ -237,7 +227,4 @@ def failure_trajectory(
     ax.set_ylabel("y")
     ax.legend(fontsize=7, loc="upper left")
     ax.set_title("\n".join(textwrap.wrap(caption, 95)), fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)

@@ -31,10 +31,11 @@ from __future__ import annotations
 import json
 import tomllib
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
+from cplx_marl.envs.config import FormationManeuverConfig
 from cplx_marl.envs.follower_general import nominal_size
 from cplx_marl.scenario import load_scenario
 
@@ -227,15 +228,24 @@ def sweep(
 ) -> dict[str, dict[str, Any]]:
     """``{argument: {level: {row label: {"seeds": [...]}}}}``: every row at every level of
     every perturbation, on one unseen formation (levels as strings, ``"off"`` for None)."""
+    defaults = {f.name: f.default for f in fields(FormationManeuverConfig)}
+    # The env's default level of an argument is the unperturbed env (bit for bit), the same
+    # cell in every sweep: it is evaluated once and shared.
+    cells: dict[tuple, dict[str, Any]] = {}
     out: dict[str, dict[str, Any]] = {}
     for arg, levels in sweeps:
         out[arg] = {}
         for level in levels:
-            over = {} if level is None else {**SWEEP_WITH.get(arg, {}), arg: level}
-            res = evaluate_rows(
-                models, rows, {formation[0]: episodes}, seed, over, [formation], with_exact=False
-            )
-            out[arg]["off" if level is None else str(level)] = res[formation[0]]["rows"]
+            off = level is None or level == defaults.get(arg)
+            over = {} if off else {**SWEEP_WITH.get(arg, {}), arg: level}
+            key = tuple(sorted(over.items()))
+            if key not in cells:
+                res = evaluate_rows(
+                    models, rows, {formation[0]: episodes}, seed, over, [formation],
+                    with_exact=False,
+                )  # fmt: skip
+                cells[key] = res[formation[0]]["rows"]
+            out[arg]["off" if level is None else str(level)] = cells[key]
     return out
 
 
