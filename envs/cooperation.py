@@ -37,6 +37,9 @@ add a dense **team** shaping term ``reward_clearance`` that warns before a colli
 wall part in ``passage`` only), and every leader and follower agent gets
 ``-clearance_weight * clip(1 - c / clearance_distance, 0, 1)`` per step: 0 while every
 margin exceeds ``clearance_distance``, growing linearly to ``-clearance_weight`` at contact.
+With ``clearance_region = "after_gap"`` (``passage`` only) the term counts only at steps at
+which every agent is past the walls (x beyond the walls' far face): the formation is asked to
+open up again after the gap, while the squeeze through it is left to the collision term.
 Both parts count because the learned passage leaders failed on both: a wall clipped at the
 gap's mouth, and -- more often -- a formation left shrunk after the gap until two agents
 touched. The key ``reward_clearance`` is in the infos only with ``clearance_weight > 0``.
@@ -50,7 +53,8 @@ The v1 arguments (each range-checked, the error naming it):
 * ``comm_graph`` -- ``"complete"`` (default), ``"ring"``, ``"none"`` or a list of edges;
 * ``clearance_weight`` -- weight of ``reward_clearance``, finite >= 0 (default 0: off);
 * ``clearance_distance`` -- margin below which ``reward_clearance`` is nonzero, finite > 0
-  (default 0.25).
+  (default 0.25);
+* ``clearance_region`` -- ``"everywhere"`` (default) or ``"after_gap"`` (``passage`` only).
 
 Everything here is a pure function of arrays (batch axis first) plus
 :class:`CooperativeBatch`, the batched engine with these blocks and rewards and a cheap
@@ -78,8 +82,13 @@ V1_ARGUMENTS = (
     "comm_graph",
     "clearance_weight",
     "clearance_distance",
+    "clearance_region",
 )
 COMM_GRAPHS = ("complete", "ring", "none")
+#: Where ``reward_clearance`` counts: at every step, or only once the whole formation is past
+#: the passage walls (the observed failure of the learned leaders: a formation left shrunk
+#: after the gap), so that the squeeze through the gap is not penalised.
+CLEARANCE_REGIONS = ("everywhere", "after_gap")
 
 
 def _err(name: str, message: str) -> ConfigError:
@@ -186,6 +195,9 @@ class CooperationConfig:
     """Weight of the team shaping term ``reward_clearance`` (>= 0, finite; 0: off)."""
     clearance_distance: float = 0.25
     """Margin to a collision below which ``reward_clearance`` is nonzero (> 0, finite)."""
+    clearance_region: str = "everywhere"
+    """``"everywhere"`` or ``"after_gap"`` (:data:`CLEARANCE_REGIONS`; the latter ``passage``
+    only): where ``reward_clearance`` counts."""
 
     def __post_init__(self) -> None:
         reward_sharing_weight(self.reward_sharing)
@@ -206,6 +218,12 @@ class CooperationConfig:
         comm_adjacency(self.comm_graph, 64)  # form check; index range is checked per env
         _finite_number("clearance_weight", self.clearance_weight, positive=False)
         _finite_number("clearance_distance", self.clearance_distance, positive=True)
+        if self.clearance_region not in CLEARANCE_REGIONS:
+            raise _err(
+                "clearance_region",
+                f"must be one of {', '.join(map(repr, CLEARANCE_REGIONS))}, "
+                f"got {self.clearance_region!r}",
+            )
 
     @property
     def team_weight(self) -> float:
@@ -526,6 +544,13 @@ class CooperativeBatch(FormationBatch):
         self.team_weight = coop.team_weight
         self.clearance_weight = float(coop.clearance_weight)
         self.clearance_distance = float(coop.clearance_distance)
+        self.clearance_after_gap = coop.clearance_region == "after_gap"
+        if self.clearance_after_gap and self.config.task != "passage":
+            raise _err(
+                "clearance_region",
+                f"'after_gap' needs task='passage' (walls and a gap), "
+                f"got task={self.config.task!r}",
+            )
         self.coop_layout = cooperation_layout(
             self.m, self.dim, self.k_nearest, self.config.task == "passage"
         )
@@ -589,7 +614,10 @@ class CooperativeBatch(FormationBatch):
                 self.agent_radius,
                 self.clearance_weight,
                 self.clearance_distance,
-            )[:, None]
+            )
+            if self.clearance_after_gap:
+                clear = np.where(self.missions.past_walls(self.x), clear, 0.0)
+            clear = clear[:, None]
         for kind in self.kinds:
             if kind == "commander":  # already counts every agent's collision
                 continue

@@ -10,12 +10,14 @@ tasks, follower and commander observations, ``state()``), with these changes:
   "individual"), ``sensing_radius`` (> 0, default twice the formation radius), ``k_nearest``
   (>= 0, default 3) and ``comm_graph`` ("complete" | "ring" | "none" | list of leader index
   pairs, default "complete"), ``clearance_weight`` (>= 0, default 0: off) and
-  ``clearance_distance`` (> 0, default 0.25), each range-checked with an error naming it;
+  ``clearance_distance`` (> 0, default 0.25) and ``clearance_region`` ("everywhere" |
+  "after_gap", default "everywhere"), each range-checked with an error naming it;
 * with ``clearance_weight > 0`` every leader and follower agent also gets the team shaping
   term ``reward_clearance`` (info key of the same name): ``-clearance_weight`` times how far
   the formation's smallest margin to a collision (agent pairs and walls) is below
   ``clearance_distance``, as a fraction of it
-  (:func:`~cplx_marl.envs.cooperation.clearance_penalty`);
+  (:func:`~cplx_marl.envs.cooperation.clearance_penalty`); with ``clearance_region =
+  "after_gap"`` (``passage`` only) only at steps at which every agent is past the walls;
 * with ``reward_sharing`` other than "individual", every leader and follower agent has the
   info key ``reward_team_collision`` (the weighted team collision term) beside its weighted
   individual ``reward_collision``.
@@ -34,6 +36,7 @@ Version history
   ``reward_sharing``. v0 stays importable and unchanged.
 * v1 (later, same version: the default is off, so existing v1 rewards and infos are
   unchanged): ``clearance_weight`` / ``clearance_distance``, the ``reward_clearance`` term.
+* v1 (later, same version, default unchanged): ``clearance_region``.
 """
 
 from __future__ import annotations

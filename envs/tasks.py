@@ -531,6 +531,10 @@ class MissionArrays:
         dx = np.maximum(np.maximum(x0 - px, px - x1), 0.0)
         return self._wall_distance(x, dx)
 
+    def past_walls(self, x: np.ndarray) -> np.ndarray:
+        """``(B,)``: every point of the formation ``(B, n, d)`` is beyond the walls' far face."""
+        return (x[..., 0] > self._x_range[1]).all(axis=1)
+
     def obstacle_hits(self, x: np.ndarray, radius: float) -> np.ndarray:
         """``obstacle_distance(x) < radius`` ``(B, n)``, skipping the y-z part when no point
         is within ``radius`` of the walls' x range (the distance is at least the x gap)."""

@@ -52,6 +52,8 @@ def test_clearance_arguments_are_v1_arguments():
         ({"clearance_distance": -1}, "clearance_distance"),
         ({"clearance_distance": float("inf")}, "clearance_distance"),
         ({"clearance_distance": None}, "clearance_distance"),
+        ({"clearance_region": "before_gap"}, "clearance_region"),
+        ({"clearance_region": None}, "clearance_region"),
     ],
 )
 def test_clearance_arguments_are_range_checked_by_name(kw, name):
@@ -105,6 +107,37 @@ def test_clearance_off_by_default_leaves_the_rewards_unchanged():
             assert r1[a] == pytest.approx(r0[a] + i1[a]["reward_clearance"])
             shaped |= i1[a]["reward_clearance"] < 0
     assert shaped
+
+
+def test_clearance_after_gap_counts_only_once_every_agent_is_past_the_walls():
+    from cplx_marl.baselines import make_baseline_policies
+
+    kw = {**LEADERS, "clearance_weight": 1.0, "clearance_distance": 2.0}
+    everywhere = formation_maneuver_v1.parallel_env(**kw)
+    after = formation_maneuver_v1.parallel_env(**kw, clearance_region="after_gap")
+    pol = make_baseline_policies(everywhere)  # the scripted passage: through the gap
+    obs0, _ = everywhere.reset(seed=3)
+    after.reset(seed=3)
+    eng = after.engine
+    x_far = eng.missions.rects[0, 0, 1]  # the walls' far face
+    counted = zeroed = 0
+    while everywhere.agents:
+        act = {a: pol[a].predict(obs0[a], deterministic=True)[0] for a in everywhere.agents}
+        obs0, _, _, _, i0 = everywhere.step(act)
+        _, _, _, _, i1 = after.step(act)
+        past = bool((eng.x[0][:, 0] > x_far).all())
+        want = i0["leader_0"]["reward_clearance"] if past else 0.0
+        assert i1["leader_0"]["reward_clearance"] == want
+        counted += past and want < 0
+        zeroed += (not past) and i0["leader_0"]["reward_clearance"] < 0
+    assert counted and zeroed  # both branches were exercised
+
+
+def test_clearance_after_gap_needs_the_passage_walls():
+    with pytest.raises(ConfigError, match="'clearance_region'.*passage"):
+        formation_maneuver_v1.parallel_env(
+            task="track", reward_sharing="team", clearance_weight=1.0, clearance_region="after_gap"
+        )
 
 
 def test_clearance_argument_errors_reach_train_config(tmp_path):
