@@ -21,7 +21,12 @@ from .leaders import LeaderTrackingPolicy, PassageLeaderPolicy, PlanCache
 
 
 def make_baseline_policies(
-    env, *, follower_law: str | None = None, exact: bool = True, boundary_layer: float = 0.0
+    env,
+    *,
+    follower_law: str | None = None,
+    exact: bool = True,
+    boundary_layer: float = 0.0,
+    delay_compensation: int = 0,
 ) -> dict[str, object]:
     """One analytical policy per agent of a ``formation_maneuver_v0`` configuration.
 
@@ -34,6 +39,9 @@ def make_baseline_policies(
     (:class:`BarycentricFollowerPolicy`, :class:`StressFollowerPolicy`; the follower
     observation carries only that law's information, so ``follower_law`` must then be the
     env's).
+
+    ``delay_compensation = k`` (ff1 only): the followers predict their neighbours over a known
+    packet delay of k steps (:class:`FollowerFF1Policy`, ``delay_steps``).
 
     Stateless policies (leaders in ``track``, followers) are one object shared by the agents
     of a kind, so a vector env evaluates the whole group in one vectorised ``predict``.
@@ -83,7 +91,7 @@ def make_baseline_policies(
             )
         else:
             if kind not in group:
-                group[kind] = _follower_policy(rc, law, boundary_layer)
+                group[kind] = _follower_policy(rc, law, boundary_layer, delay_compensation)
             out[a] = group[kind]
     return out
 
@@ -110,7 +118,7 @@ def complex_gain(rc: ResolvedConfig, law: str) -> float:
     return rc.scenario.alpha_1 if law == "ff1" else rc.scenario.alpha_2
 
 
-def _follower_policy(rc: ResolvedConfig, law: str, boundary_layer: float):
+def _follower_policy(rc: ResolvedConfig, law: str, boundary_layer: float, delay: int = 0):
     om, ch = rc.obs_model, rc.ch
     if law in REAL_LAPLACIAN_LAWS:
         cls = BarycentricFollowerPolicy if law.startswith("barycentric") else StressFollowerPolicy
@@ -124,7 +132,11 @@ def _follower_policy(rc: ResolvedConfig, law: str, boundary_layer: float):
     args = (ch, om.layout("follower"), rc.max_follower_speed, om.max_readers)
     L = om.follower_scale  # the general layout's length unit (1 for the default layout)
     if law == "ff1":
-        return FollowerFF1Policy(*args, alpha_1=complex_gain(rc, "ff1"), dt=rc.dt, length_scale=L)
+        return FollowerFF1Policy(
+            *args, alpha_1=complex_gain(rc, "ff1"), dt=rc.dt, length_scale=L, delay_steps=delay
+        )
+    if delay:
+        raise ValueError(f"delay_compensation is defined for eq. (ff1), not for {law!r}")
     return FollowerFF3Policy(
         *args, alpha_2=complex_gain(rc, "ff3"), boundary_layer=boundary_layer, length_scale=L
     )

@@ -12,6 +12,10 @@ height axis with its real weights) is handled alike.
   under which the follower's constraint residual decays by ``exp(-alpha_1 dt)`` per step
   when the neighbours keep their velocity (the per-agent form of the core's exact ff1 step).
   The neighbours' velocities are those of the previous step, a one-step delay.
+  With ``delay_steps = k`` (a known packet delay, the env's ``delay_steps``) the follower
+  predicts each neighbour over the k steps its packet is late, at the packet's velocity:
+  ``d_j -> d_j + k dt v_j``, i.e. the velocity term gets the factor ``1 + a k dt``
+  (docs/learned-followers.md, "A known delay"); ``k = 0`` is eq. (ff1) unchanged.
 * :class:`FollowerFF3Policy`, eq. (ff3): ``u_i = gamma_ijk + sum_g gamma_gil``,
   ``v_i = u_i + alpha_2 F(u_i)``. Explicit in time, so at step dt it chatters in a band of
   about ``alpha_2 dt`` (docs/paper-notes.md#explicit-schemes); analytical followers (the core's
@@ -103,17 +107,23 @@ class FollowerFF1Policy(_FollowerPolicy):
         alpha_1: float,
         dt: float,
         length_scale: float = 1.0,
+        delay_steps: int = 0,
     ) -> None:
         super().__init__(ch, layout, max_speed, max_readers, length_scale)
         if not alpha_1 > 0:
             raise ValueError(f"alpha_1 of eq. (ff1) must be > 0, got {alpha_1}")
+        if isinstance(delay_steps, bool) or not isinstance(delay_steps, int) or delay_steps < 0:
+            raise ValueError(f"delay_steps must be an integer >= 0, got {delay_steps!r}")
         self.alpha_1, self.dt = float(alpha_1), float(dt)
         self.a = -math.expm1(-self.alpha_1 * self.dt) / self.dt
+        #: Feed-forward factor: 1, or 1 + a k dt under a known delay of k steps (docstring).
+        self.c = 1.0 + self.a * delay_steps * self.dt
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         out = []
         for dj, dk, wj, wk, vj, vk, _, _ in self._parts(obs):
-            out.append((wj * (vj + self.a * dj) + wk * (vk + self.a * dk)) / (wj + wk))
+            c, a = self.c, self.a
+            out.append((wj * (c * vj + a * dj) + wk * (c * vk + a * dk)) / (wj + wk))
         return self.ch.join(out)
 
 

@@ -354,9 +354,10 @@ def test_parallel_api_test_passes_with_the_perturbation_on(kw):
         parallel_api_test(env, num_cycles=60)
 
 
-def _mean_follower_error(delay_steps: int, seed: int = 0) -> float:
+def _mean_follower_error(delay_steps: int, seed: int = 0, compensate: bool = False) -> float:
     env = fm.parallel_env(**FOLLOWERS, follower_law="ff1", delay_steps=delay_steps)
-    pol = make_baseline_policies(env)
+    k = delay_steps if compensate else 0
+    pol = make_baseline_policies(env, delay_compensation=k)
     obs, _ = env.reset(seed=seed)
     errs = []
     while env.agents:
@@ -376,6 +377,30 @@ def test_ff1_baseline_under_delay_reproduces_the_core_trend():
     core0, core2 = core(0), core(2)
     assert core2 > core0  # the core simulator's trend ...
     assert env2 > env0  # ... and the env's with the per-agent baseline
+
+
+def test_delay_compensated_ff1_is_ff1_without_delay_and_better_under_one():
+    from cplx_marl.baselines.followers import FollowerFF1Policy
+
+    env = fm.parallel_env(**FOLLOWERS, follower_law="ff1", delay_steps=2)
+    plain, comp = make_baseline_policies(env), make_baseline_policies(env, delay_compensation=2)
+    a = plain["follower_0"]
+    assert isinstance(comp["follower_0"], FollowerFF1Policy)
+    assert comp["follower_0"].c == pytest.approx(1.0 + a.a * 2 * env.resolved.dt)
+    obs, _ = env.reset(seed=1)
+    o = np.stack([obs[f] for f in env.agents])
+    # no delay to compensate: eq. (ff1) itself, action for action
+    pz = make_baseline_policies(env, delay_compensation=0)["follower_0"]
+    np.testing.assert_array_equal(pz.act_batch(o), a.act_batch(o))
+    assert _mean_follower_error(0, compensate=True) == _mean_follower_error(0)
+    # under a delay of 2 steps, predicting the neighbours lowers the mean error
+    assert _mean_follower_error(2, compensate=True) < 0.9 * _mean_follower_error(2)  # 0.13 / 0.15
+
+
+def test_delay_compensation_is_for_ff1_only():
+    env = fm.parallel_env(**FOLLOWERS, follower_law="ff3", delay_steps=2)
+    with pytest.raises(ValueError, match="delay_compensation.*ff1"):
+        make_baseline_policies(env, delay_compensation=2)
 
 
 def test_sb3_vec_env_formation_b_replays_the_pettingzoo_env_under_perturbations():

@@ -104,6 +104,11 @@ def test_the_sweep_sets_each_level_and_tables_it(tmp_path) -> None:
     for name in ("ff1 (per agent)", "gains"):
         e = [res["delay_steps"][k][name]["seeds"][0]["tracking_error_mean"] for k in ("0", "4")]
         assert e[0] != e[1]
+    # ff1 with the delay compensated is ff1 at delay 0 and better than it at delay 4
+    dc, ff1 = "ff1 + delay compensation (per agent)", "ff1 (per agent)"
+    err = {k: {r: res["delay_steps"][k][r]["seeds"][0]["tracking_error_mean"] for r in (dc, ff1)}
+           for k in ("0", "4")}  # fmt: skip
+    assert err["0"][dc] == err["0"][ff1] and err["4"][dc] < err["4"][ff1]
     table = "\n".join(sweep_markdown(res, 2, 0))
     assert table.count("| off |") == 1 and "| 4 |" in table and "`max_accel`" in table
 

@@ -11,7 +11,9 @@ trained model and an analytical baseline go through the same episode loop
 * baselines by name (:data:`BASELINES`): ``"scripted"`` (the paper's leader law on the task's
   plan, or the reference-tracking commander) and ``"ff1"`` / ``"ff3"`` / ``"ff3-bl"``
   (per-agent follower laws eq. ff1 / ff3; ``ff3-bl`` with the boundary layer
-  ``eps = alpha_2 dt lambda_max(D_ff)`` of :func:`cplx_marl.perturb.boundary_layer_width`).
+  ``eps = alpha_2 dt lambda_max(D_ff)`` of :func:`cplx_marl.perturb.boundary_layer_width`);
+  ``ff1-dc``: eq. ff1 with the env's packet delay ``delay_steps`` compensated (each
+  neighbour predicted over the delay at its packet's velocity; ff1 itself without a delay).
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from cplx_marl.errors import FormationError
 from .config import TrainConfig
 
 #: Baseline policies by name (see module docstring).
-BASELINES = ("scripted", "ff1", "ff3", "ff3-bl")
+BASELINES = ("scripted", "ff1", "ff1-dc", "ff3", "ff3-bl")
 
 
 class ModelEnvMismatchError(FormationError):
@@ -413,12 +415,15 @@ def _baselines_of(name: str, rc) -> dict[str, object]:
         if rc.follower_agents:
             raise ValueError(
                 "baseline 'scripted' drives leaders; this env's agents are "
-                "followers: use 'ff1', 'ff3' or 'ff3-bl'"
+                "followers: use 'ff1', 'ff1-dc', 'ff3' or 'ff3-bl'"
             )
         return make_baseline_policies(rc)
     if name not in BASELINES:
         raise ValueError(f"unknown baseline {name!r}; baselines are {', '.join(BASELINES)}")
     law = "ff3" if name.startswith("ff3") else "ff1"
+    if name == "ff1-dc":
+        k = int(rc.perturbations.delay_steps)
+        return make_baseline_policies(rc, follower_law="ff1", delay_compensation=k)
     bl = 0.0
     if name == "ff3-bl":
         # boundary layer eps = alpha_2 dt lambda_max(D_ff) (cplx_marl.perturb, band in

@@ -80,6 +80,9 @@ SWEEP_WITH = {"velocity_gain": {"dynamics": "double_integrator"}}
 SWEEP_FORMATION = ("unseen n = 12", "unseen_random_n12.toml")
 #: The analytical per-agent rows.
 BASELINE_ROWS = (("ff1 (per agent)", "ff1"), ("ff3 + boundary layer (per agent)", "ff3-bl"))
+#: The sweeps add ff1 with the known packet delay compensated (``ff1-dc``: eq. ff1 itself
+#: at delay 0), the law a control engineer would deploy when the delay is known.
+SWEEP_BASELINE_ROWS = (*BASELINE_ROWS, ("ff1 + delay compensation (per agent)", "ff1-dc"))
 #: The core's exact follower steps (references: they read the true state), ``(label, law)``.
 EXACT_ROWS = (("ff1 (core, exact step)", "ff1"), ("ff3 (core, implicit step)", "ff3"))
 
@@ -163,6 +166,7 @@ def evaluate_rows(
     overrides: dict[str, Any] | None = None,
     formations: Sequence[tuple[str, str]] = FORMATIONS,
     with_exact: bool = True,
+    baselines: Sequence[tuple[str, str]] = BASELINE_ROWS,
 ) -> dict[str, dict[str, Any]]:
     """``{formation: {"episodes": n, "rows": {row label: {"seeds": [per-seed summary]}}}}``
     (module docstring); ``episodes`` per formation label (default 20). ``with_exact`` adds
@@ -176,7 +180,7 @@ def evaluate_rows(
         kw = {**formation_env(base, scenario, models), **(overrides or {})}
         n_ep = episodes.get(label, 20)
         cell: dict[str, Any] = {}
-        for name, src in BASELINE_ROWS:
+        for name, src in baselines:
             cell[name] = {"seeds": [evaluate_source(src, kw, n_ep, seed)[0]]}
         if with_exact and not overrides:
             for name, law in EXACT_ROWS:
@@ -242,7 +246,7 @@ def sweep(
             if key not in cells:
                 res = evaluate_rows(
                     models, rows, {formation[0]: episodes}, seed, over, [formation],
-                    with_exact=False,
+                    with_exact=False, baselines=SWEEP_BASELINE_ROWS,
                 )  # fmt: skip
                 cells[key] = res[formation[0]]["rows"]
             out[arg]["off" if level is None else str(level)] = cells[key]
