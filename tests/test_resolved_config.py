@@ -26,7 +26,9 @@ DEFAULTS = {
 def test_shipped_defaults_are_unchanged(scenario, task, group):
     env = fm.parallel_env(scenario=scenario, task=task, **GROUP_ENV[group])
     got = (env.safety_radius, env.max_cycles, env.max_leader_speed, env.max_follower_speed)
-    assert got == DEFAULTS[scenario, task]
+    # to rounding: the last bit of a nominal distance differs between machines' libm / BLAS
+    assert got == pytest.approx(DEFAULTS[scenario, task], rel=1e-13, abs=0)
+    assert got[1] == DEFAULTS[scenario, task][1]
     assert env.engine.safety_radius == env.safety_radius  # one source
     assert env.agent_radius == 0.5 * env.safety_radius
 
