@@ -218,7 +218,17 @@ class FormationBatch:
         P = rc.perturbations
         #: Delayed / lossy follower packets (``delay_steps``, ``message_dropout``), else None.
         self.link_state = (
-            FollowerLinks(rc.obs_model, P, B, self.n, d) if rc.perturbed_links else None
+            FollowerLinks(
+                rc.obs_model,
+                P,
+                B,
+                self.n,
+                d,
+                delay_range=rc.config.delay_range,
+                dropout_range=rc.config.dropout_range,
+            )
+            if rc.perturbed_links
+            else None
         )
         #: Actuators of the velocity-commanded agents (``max_accel``, ``dynamics``), else None.
         self.actuators = Actuators(P, self.dt, B, self.n, d) if rc.perturbed_actuators else None

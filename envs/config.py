@@ -130,6 +130,19 @@ def _probability(name: str, value: Any) -> float:
     return q
 
 
+def _level_or_range(name: str, value: Any, check) -> Any:
+    """A perturbation level, or a range ``[lo, hi]`` of levels (a list or tuple of two, lo <=
+    hi), each checked by ``check(name, level)``; a range comes back as a tuple."""
+    if isinstance(value, list | tuple):
+        if len(value) != 2:
+            raise _err(name, f"a range is [lo, hi], got {list(value)!r}")
+        lo, hi = check(name, value[0]), check(name, value[1])
+        if lo > hi:
+            raise _err(name, f"a range [lo, hi] needs lo <= hi, got [{lo:g}, {hi:g}]")
+        return (lo, hi)
+    return check(name, value)
+
+
 def check_seed(seed: Any, name: str = "seed") -> int | None:
     """A reset seed: None, or a non-negative integer (numpy integers too; not a bool).
 
@@ -285,17 +298,19 @@ class FormationManeuverConfig:
     at most :data:`MAGNITUDE` R."""
     # -- perturbations of the information model and the actuators (docs/env-perturbations.md;
     # the semantics of the core's per-agent simulator, cplx_marl.perturb)
-    delay_steps: int = 0
+    delay_steps: int | tuple[int, int] = 0
     """Follower agents: their neighbour-derived observation entries are this many steps old
     (neighbour relative positions ``p_j(t - k) - p_i(t)``, neighbour velocities ``v_j(t - k)``,
     the eq. (disj) messages computed from the positions at ``t - k``; the own position is
-    current). Before k steps exist the initial state is used. 0..``MAX_DELAY_STEPS``;
-    needs ``followers="agents"`` and a complex-Laplacian ``follower_law``."""
-    message_dropout: float = 0.0
+    current). Before k steps exist the initial state is used. 0..``MAX_DELAY_STEPS``, or a
+    range ``[lo, hi]`` from which each episode draws k (integers, inclusive; a seeded stream
+    of its own); needs ``followers="agents"`` and a complex-Laplacian ``follower_law``."""
+    message_dropout: float | tuple[float, float] = 0.0
     """Follower agents: each (follower, link) packet -- a neighbour's position and velocity,
     or one eq. (disj) message -- is lost with this probability per step, independently (the
     env's own seeded stream, apart from the observation noise); the follower then holds the
-    last packet of that link. In [0, 1); needs ``followers="agents"`` and a complex-Laplacian
+    last packet of that link. In [0, 1), or a range ``[lo, hi]`` from which each episode draws
+    its probability uniformly; needs ``followers="agents"`` and a complex-Laplacian
     ``follower_law``."""
     max_accel: float = math.inf
     """Bound on the acceleration of velocity-commanded agents (leader agents with
@@ -369,6 +384,18 @@ class FormationManeuverConfig:
                 f"{', '.join(names)}"
             )
         return cls(**kwargs)
+
+    @property
+    def delay_range(self) -> tuple[int, int]:
+        """``(lo, hi)`` of ``delay_steps`` (``(k, k)`` for a fixed level)."""
+        k = self.delay_steps
+        return tuple(k) if isinstance(k, tuple) else (k, k)
+
+    @property
+    def dropout_range(self) -> tuple[float, float]:
+        """``(lo, hi)`` of ``message_dropout`` (``(q, q)`` for a fixed level)."""
+        q = self.message_dropout
+        return tuple(q) if isinstance(q, tuple) else (q, q)
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -490,13 +517,18 @@ class FormationManeuverConfig:
     def _check_perturbations(self) -> None:
         """Range checks of the perturbation block (the core's ranges, cplx_marl.perturb)."""
         s = object.__setattr__
+        k = _level_or_range(
+            "delay_steps",
+            self.delay_steps,
+            lambda name, v: _integer(name, v, low=0, high=MAX_DELAY_STEPS),
+        )
+        s(self, "delay_steps", k)
         s(
             self,
-            "delay_steps",
-            _integer("delay_steps", self.delay_steps, low=0, high=MAX_DELAY_STEPS),
+            "message_dropout",
+            _level_or_range("message_dropout", self.message_dropout, _probability),
         )
-        q = _probability("message_dropout", self.message_dropout)
-        s(self, "message_dropout", q)
+        q = self.dropout_range[1]
         a = self.max_accel
         if not (isinstance(a, int | float) and not isinstance(a, bool) and a == math.inf):
             a = _number("max_accel", a, low=0.0)  # a finite bound, > 0
@@ -513,7 +545,7 @@ class FormationManeuverConfig:
                 "is the double integrator's gain k_v; it needs dynamics='double_integrator' "
                 f"(got dynamics={self.dynamics!r}, velocity_gain={self.velocity_gain:g})",
             )
-        links = {"delay_steps": self.delay_steps > 0, "message_dropout": q > 0}
+        links = {"delay_steps": self.delay_range[1] > 0, "message_dropout": q > 0}
         for name, on in links.items():
             if on and self.followers != "agents":
                 raise _err(

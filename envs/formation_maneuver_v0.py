@@ -266,10 +266,12 @@ argument             default (level 0)        effect
 ``delay_steps``      0                        follower agents' neighbour packets are k steps old:
                                               ``p_j(t-k) - p_i(t)``, ``v_j(t-k)``, the eq. (disj)
                                               messages of the positions at t-k; the initial state
-                                              until k steps exist (0..10000)
+                                              until k steps exist (0..10000; or ``[lo, hi]``:
+                                              k drawn per episode)
 ``message_dropout``  0.0                      each (follower, link) packet lost with probability q
                                               per step (own seeded stream); the follower holds the
-                                              last one ([0, 1))
+                                              last one ([0, 1); or ``[lo, hi]``: q drawn
+                                              uniformly per episode)
 ``max_accel``        inf                      velocity-commanded agents (leader agents with
                                               ``leader_action="velocity"``, follower agents):
                                               ``|dv| <= max_accel dt`` per step, or ``|a| <=

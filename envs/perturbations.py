@@ -18,6 +18,12 @@ Its own position is known at once.
   The losses come from one generator per formation, seeded from the reset seed on a stream
   of its own, so the observation noise and every other draw are those of the run without
   dropout, and ``reset(seed=s)`` replays the same losses.
+- a range ``[lo, hi]`` of either (``delay_steps``: integers, inclusive; ``message_dropout``:
+  uniform): each formation draws its level at every reset, from a generator of its own
+  seeded from the reset seed on a third stream (a reset without a seed draws on), so a
+  fixed level draws nothing and is the run without ranges bit for bit. The ring buffer is
+  ``hi + 1`` deep; the episode's levels are :attr:`FollowerLinks.delay` and
+  :attr:`FollowerLinks.dropout`.
 
 :class:`FollowerLinks` keeps the ring buffer and the held packets of B formations; the
 engine (:class:`~cplx_marl.envs.batched.FormationBatch`) pushes each new state after a step
@@ -42,6 +48,10 @@ DROPOUT_STREAM = 0x70AC
 #: followers fail and when, apart from every other draw (``failures = 0`` changes none).
 FAILURE_STREAM = 0xFA11
 
+#: Second entropy word of the generators that draw a formation's levels per episode when
+#: ``delay_steps`` or ``message_dropout`` is a range.
+LEVEL_STREAM = 0x1E7E1
+
 
 class FollowerLinks:
     """Ring buffer and held packets of the follower links of B formations (module doc).
@@ -51,17 +61,36 @@ class FollowerLinks:
     obs_model : ObservationModel
         Computes the packets a state sends (:meth:`ObservationModel.follower_links`).
     perturbations : Perturbations
-        ``delay_steps`` and ``message_dropout`` are read.
+        ``delay_steps`` and ``message_dropout`` are read (with ranges: their largest levels).
     batch, n, d : int
         Formations, agents, dimension.
+    delay_range, dropout_range : tuple, optional
+        ``(lo, hi)`` levels drawn per episode (module docstring); default the fixed levels.
     """
 
     def __init__(
-        self, obs_model: ObservationModel, perturbations: Perturbations, batch: int, n: int, d: int
+        self,
+        obs_model: ObservationModel,
+        perturbations: Perturbations,
+        batch: int,
+        n: int,
+        d: int,
+        delay_range: tuple[int, int] | None = None,
+        dropout_range: tuple[float, float] | None = None,
     ) -> None:
         self.obs_model = obs_model
-        self.k = int(perturbations.delay_steps)
-        self.q = float(perturbations.message_dropout)
+        self.k = int(perturbations.delay_steps)  # the largest delay: the ring buffer's depth
+        self.q = float(perturbations.message_dropout)  # the largest loss probability
+        lo_k, hi_k = delay_range or (self.k, self.k)
+        lo_q, hi_q = dropout_range or (self.q, self.q)
+        if hi_k != self.k or hi_q != self.q:
+            raise ValueError("FollowerLinks: the ranges' tops must be the perturbation levels")
+        self._delay_range = (int(lo_k), int(hi_k)) if lo_k != hi_k else None
+        self._dropout_range = (float(lo_q), float(hi_q)) if lo_q != hi_q else None
+        #: The delay (steps) and loss probability of each formation's current episode.
+        self.delay = np.full(batch, self.k, dtype=np.int64)
+        self.dropout = np.full(batch, self.q)
+        self._level_rngs = [np.random.default_rng() for _ in range(batch)]
         size = self.k + 1
         # slot s % size holds the state after step s of the episode
         self.X = np.zeros((size, batch, n, d))
@@ -83,6 +112,12 @@ class FollowerLinks:
         for b, seed in zip(idx.tolist(), seeds, strict=True):
             if seed is not None:
                 self.rngs[b] = np.random.default_rng([seed, DROPOUT_STREAM])
+                self._level_rngs[b] = np.random.default_rng([seed, LEVEL_STREAM])
+            if self._delay_range is not None:
+                lo, hi = self._delay_range
+                self.delay[b] = self._level_rngs[b].integers(lo, hi + 1)
+            if self._dropout_range is not None:
+                self.dropout[b] = self._level_rngs[b].uniform(*self._dropout_range)
         self.lost[idx] = 0
         fresh = self.obs_model.follower_links(x, v)
         if self.packets is None:
@@ -103,7 +138,7 @@ class FollowerLinks:
         if self.k == 0:
             xd, vd = x, v
         else:  # the state after step s - k, or the initial one while s < k
-            src = (steps - self.k) % size
+            src = (steps - self.delay) % size
             xd, vd = self.X[src, rows], self.V[src, rows]
         fl = self.failures
         fresh = (
@@ -120,14 +155,14 @@ class FollowerLinks:
         lose_s = np.zeros((rows.size, n_f, R), dtype=bool)
         if self.q > 0.0:
             for b, rng in enumerate(self.rngs):
-                lose_n[b] = rng.random((n_f, 2)) < self.q
-                lose_s[b] = rng.random((n_f, R)) < self.q
+                lose_n[b] = rng.random((n_f, 2)) < self.dropout[b]
+                lose_s[b] = rng.random((n_f, R)) < self.dropout[b]
             r_f = self._used.shape[1]
             self.lost += lose_n.sum(axis=(1, 2)) + (lose_s[:, :, :r_f] & self._used).sum(
                 axis=(1, 2)
             )
         if fl is not None:  # a failed sender sends nothing: its readers hold its last packet
-            silent_n, silent_s, rewired = fl.silent_links(steps - self.k)
+            silent_n, silent_s, rewired = fl.silent_links(steps - self.delay)
             lose_n = (lose_n | silent_n) & ~rewired[..., None]
             lose_s = (lose_s | silent_s) & ~rewired[..., None]
         keep_n = lose_n[..., None]

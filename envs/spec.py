@@ -434,8 +434,13 @@ def _perturbations(cfg: FormationManeuverConfig, real: str | None, dt: float) ->
     """The env's perturbation levels as the core's :class:`~cplx_marl.perturb.Perturbations`;
     the checks that need the follower law's family and dt (the rest are the config's)."""
     if real is not None:  # the real-Laplacian law's name
-        for name in ("delay_steps", "message_dropout", "failures"):
-            if getattr(cfg, name) > 0:
+        top = {
+            "delay_steps": cfg.delay_range[1],
+            "message_dropout": cfg.dropout_range[1],
+            "failures": cfg.failures,
+        }
+        for name, level in top.items():
+            if level > 0:
                 raise _err(
                     name,
                     f"is defined for the complex-Laplacian follower observation (neighbours "
@@ -451,8 +456,10 @@ def _perturbations(cfg: FormationManeuverConfig, real: str | None, dt: float) ->
             f"is unstable; use velocity_gain <= {2.0 / dt:g} 1/s or a smaller dt",
         )
     return Perturbations(
-        delay_steps=cfg.delay_steps,
-        message_dropout=cfg.message_dropout,
+        # a range per episode: the largest level (the links' ring buffer is that deep; the
+        # episode's own level is drawn by FollowerLinks)
+        delay_steps=cfg.delay_range[1],
+        message_dropout=cfg.dropout_range[1],
         max_accel=cfg.max_accel,
         dynamics=cfg.dynamics,
         velocity_gain=k_v,

@@ -397,6 +397,44 @@ def test_delay_compensated_ff1_is_ff1_without_delay_and_better_under_one():
     assert _mean_follower_error(2, compensate=True) < 0.9 * _mean_follower_error(2)  # 0.13 / 0.15
 
 
+def test_level_ranges_draw_one_level_per_episode_and_replay_the_fixed_level():
+    kw = dict(FOLLOWERS, observation_noise=0.02)
+    env = fm.parallel_env(**kw, delay_steps=[0, 5], message_dropout=[0.1, 0.5])
+    drawn = {}
+    for seed in range(8):
+        env.reset(seed=seed)
+        links = env.engine.link_state
+        drawn[seed] = (int(links.delay[0]), float(links.dropout[0]))
+        assert 0 <= drawn[seed][0] <= 5 and 0.1 <= drawn[seed][1] <= 0.5
+    assert len({k for k, _ in drawn.values()}) > 1  # the level varies across episodes
+    env.reset(seed=3)
+    assert (int(env.engine.link_state.delay[0]), float(env.engine.link_state.dropout[0])) == (
+        drawn[3]
+    )  # a seed replays its levels
+    # the episode with its drawn levels is the env with those levels fixed, bit for bit
+    k, q = drawn[3]
+    ranged = _rollout(dict(kw, delay_steps=[0, 5], message_dropout=[0.1, 0.5]))
+    fixed = _rollout(dict(kw, delay_steps=k, message_dropout=q))
+    _assert_identical(ranged, fixed)
+    # a range of one level is that level, and draws nothing from the other streams
+    _assert_identical(_rollout(dict(kw, delay_steps=[2, 2])), _rollout(dict(kw, delay_steps=2)))
+
+
+@pytest.mark.parametrize(
+    "kw, name, words",
+    [
+        (dict(delay_steps=[5, 2]), "delay_steps", "lo <= hi"),
+        (dict(delay_steps=[0, 1, 2]), "delay_steps", "a range is"),
+        (dict(delay_steps=[-1, 2]), "delay_steps", ">= 0"),
+        (dict(message_dropout=[0.2, 1.0]), "message_dropout", "[0, 1)"),
+    ],
+)
+def test_bad_level_ranges_name_the_argument(kw, name, words):
+    with pytest.raises(ConfigError, match=f"'{name}'") as exc:
+        fm.parallel_env(**FOLLOWERS, **kw)
+    assert words in str(exc.value)
+
+
 def test_delay_compensation_is_for_ff1_only():
     env = fm.parallel_env(**FOLLOWERS, follower_law="ff3", delay_steps=2)
     with pytest.raises(ValueError, match="delay_compensation.*ff1"):
@@ -482,13 +520,18 @@ def test_evaluate_cli_passes_perturbations_to_the_env(capsys):
         ("max_accel=0", "max_accel"),
         ("dynamics=quad", "dynamics"),
         ("velocity_gain=5", "velocity_gain"),
+        ("delay_steps=[4, 1]", "delay_steps"),
+        ("message_dropout=[0.1]", "message_dropout"),
+        ("ff1-dc: delay_steps=[0, 3]", "delay_steps"),  # a range is no known delay
     ],
 )
 def test_evaluate_cli_bad_perturbation_is_one_line_with_exit_code_2(setting, name, capsys):
     pytest.importorskip("stable_baselines3")
     from cplx_marl.studies.cli import main
 
-    argv = ["evaluate", "ff1", "--task", "track", "--group", "follower", "--episodes", "1"]
+    policy, _, setting = setting.rpartition(": ")
+    argv = ["evaluate", policy or "ff1", "--task", "track", "--group", "follower"]
+    argv += ["--episodes", "1"]
     assert main([*argv, "--set", setting]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("cplx-marl: error:") and "\n" not in err

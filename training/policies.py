@@ -422,7 +422,13 @@ def _baselines_of(name: str, rc) -> dict[str, object]:
         raise ValueError(f"unknown baseline {name!r}; baselines are {', '.join(BASELINES)}")
     law = "ff3" if name.startswith("ff3") else "ff1"
     if name == "ff1-dc":
-        k = int(rc.perturbations.delay_steps)
+        lo, hi = rc.config.delay_range
+        if lo != hi:
+            raise FormationError(
+                f"baseline 'ff1-dc' compensates a known, fixed delay; the env's argument "
+                f"'delay_steps' is the range [{lo}, {hi}], drawn per episode"
+            )
+        k = int(hi)
         return make_baseline_policies(rc, follower_law="ff1", delay_compensation=k)
     bl = 0.0
     if name == "ff3-bl":
