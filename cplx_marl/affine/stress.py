@@ -388,17 +388,18 @@ class StressFormation(LinearConstraintFormation):
             )
 
     def _check_localizable(self, what: str) -> None:
-        try:
-            np.linalg.cholesky(self.L_ff)
-        except np.linalg.LinAlgError:
-            w, V = np.linalg.eigh(self.L_ff)
+        # Decided on the eigenvalues, not on whether a Cholesky factorisation happens to
+        # break down: on a numerically singular Omega_ff the latter depends on the rounding
+        # of the machine's LAPACK (a pivot of 1e-17 passes on one, fails on another).
+        w, V = np.linalg.eigh(self.L_ff)
+        if w[0] <= 1e-9 * max(abs(w[-1]), 1e-300):
             v = np.abs(V[:, 0])
             worst = [int(self.m + g) for g in np.flatnonzero(v > 0.1 * v.max())]
             raise FormationError(
                 f"{what}: Omega_ff is not positive definite (smallest eigenvalue {w[0]:.3g}): "
                 f"the followers {worst} are not affinely localizable by the leaders "
                 "(Zhao 2018 needs Omega_ff > 0)." + self._few_neighbours()
-            ) from None
+            )
 
     @property
     def lambda_min_ff(self) -> float:
