@@ -133,6 +133,26 @@ def test_clearance_after_gap_counts_only_once_every_agent_is_past_the_walls():
     assert counted and zeroed  # both branches were exercised
 
 
+def test_clearance_after_gap_is_gated_per_formation_in_the_batched_engine():
+    from cplx_marl.envs.cooperation import CooperativeBatch
+
+    kw = {**LEADERS, "clearance_weight": 1.0, "clearance_distance": 50.0}  # always shaped
+    env = formation_maneuver_v1.parallel_env(**kw, clearance_region="after_gap")
+    cfg, coop = env.unwrapped.config, env.unwrapped.coop
+    B = 3
+    eng = CooperativeBatch(cfg, B, coop)
+    eng.reset(None, list(range(B)))
+    x_far = eng.missions.rects[:, 0, 1]  # (B,): each formation's own walls
+    eng.x[1, :, 0] += x_far[1] + 5.0 - eng.x[1, :, 0].min()  # formation 1: wholly past them
+    zero = {k: np.zeros((B, eng.counts[k], eng.action_sizes[k])) for k in eng.kinds}
+    res = eng.step(zero)
+    got = res.terms["leader"]["reward_clearance"][:, 0]
+    walls = eng.missions.obstacle_distance(eng.x)
+    want = clearance_penalty(res.min_pairwise_distance, walls, eng.safety_radius, 0.375, 1.0, 50.0)
+    assert got[1] == pytest.approx(want[1]) and got[1] < 0
+    assert got[0] == 0.0 and got[2] == 0.0
+
+
 def test_clearance_after_gap_needs_the_passage_walls():
     with pytest.raises(ConfigError, match="'clearance_region'.*passage"):
         formation_maneuver_v1.parallel_env(
