@@ -61,7 +61,7 @@ class FollowerLinks:
     obs_model : ObservationModel
         Computes the packets a state sends (:meth:`ObservationModel.follower_links`).
     perturbations : Perturbations
-        ``delay_steps`` and ``message_dropout`` are read (with ranges: their largest levels).
+        ``delay_steps`` and ``message_dropout`` are read when no range is given.
     batch, n, d : int
         Formations, agents, dimension.
     delay_range, dropout_range : tuple, optional
@@ -79,12 +79,11 @@ class FollowerLinks:
         dropout_range: tuple[float, float] | None = None,
     ) -> None:
         self.obs_model = obs_model
-        self.k = int(perturbations.delay_steps)  # the largest delay: the ring buffer's depth
-        self.q = float(perturbations.message_dropout)  # the largest loss probability
-        lo_k, hi_k = delay_range or (self.k, self.k)
-        lo_q, hi_q = dropout_range or (self.q, self.q)
-        if hi_k != self.k or hi_q != self.q:
-            raise ValueError("FollowerLinks: the ranges' tops must be the perturbation levels")
+        P = perturbations
+        lo_k, hi_k = delay_range or (P.delay_steps, P.delay_steps)
+        lo_q, hi_q = dropout_range or (P.message_dropout, P.message_dropout)
+        self.k = int(hi_k)  # the largest delay: the ring buffer's depth
+        self.q = float(hi_q)  # the largest loss probability
         self._delay_range = (int(lo_k), int(hi_k)) if lo_k != hi_k else None
         self._dropout_range = (float(lo_q), float(hi_q)) if lo_q != hi_q else None
         #: The delay (steps) and loss probability of each formation's current episode.
