@@ -372,6 +372,15 @@ class FormationManeuverConfig:
     max_readers: int = 4
     """``observation_layout="general"``: K, the number of eq. (disj) message slots; a formation
     with a follower read by more followers is an error naming it. At most 1000."""
+    follower_sensing: int = 0
+    """``observation_layout="general"``: k, the number of nearest other agents (leaders and
+    followers) each follower senses within ``follower_sensing_radius``: their relative
+    positions and velocities in masked slots, nearest first
+    (:mod:`~cplx_marl.envs.follower_general`, "Sensing"). 0 (default) keeps the layout
+    without that block. At most 64."""
+    follower_sensing_radius: float | None = None
+    """Radius of ``follower_sensing``; default 4 ``safety_radius``; at most :data:`MAGNITUDE`
+    R. Only with ``follower_sensing > 0``."""
 
     @classmethod
     def from_kwargs(cls, **kwargs: Any) -> FormationManeuverConfig:
@@ -513,6 +522,29 @@ class FormationManeuverConfig:
             _choice("render_mode", self.render_mode, RENDER_MODES)
         _choice("observation_layout", self.observation_layout, OBSERVATION_LAYOUTS)
         s(self, "max_readers", _integer("max_readers", self.max_readers, low=1, high=1000))
+        s(
+            self,
+            "follower_sensing",
+            _integer("follower_sensing", self.follower_sensing, low=0, high=64),
+        )
+        s(
+            self,
+            "follower_sensing_radius",
+            _number(
+                "follower_sensing_radius", self.follower_sensing_radius, low=0.0, optional=True
+            ),
+        )
+        if self.follower_sensing and self.observation_layout != "general":
+            raise _err(
+                "follower_sensing",
+                "is a block of the general follower layout; set observation_layout='general', "
+                f"got observation_layout={self.observation_layout!r}",
+            )
+        if self.follower_sensing_radius is not None and not self.follower_sensing:
+            raise _err(
+                "follower_sensing_radius",
+                "has no effect with follower_sensing = 0; set follower_sensing = k > 0 as well",
+            )
 
     def _check_perturbations(self) -> None:
         """Range checks of the perturbation block (the core's ranges, cplx_marl.perturb)."""

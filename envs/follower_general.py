@@ -26,9 +26,36 @@ message_sum             2     ``R (gamma_ijk + sum_g gamma_gil) = -R zeta_i`` (e
 Size ``16 + 3 K`` (28 for the default ``K = 4``), whatever n. The ``ff1_term`` is the
 position part of eq. (ff1) (zero exactly when i sits at the point its neighbours define), so
 a policy can learn the law ``v_i = weighted v_j, v_k + a ff1_term``.
+
+Sensing
+-------
+The two neighbours say where a follower should be, not who is in its way: eq. (ff1) has no
+term for the other agents, and a follower far from its target on a large formation can run
+into one (docs/learned-followers.md, "Collisions on large formations"). With
+``follower_sensing = k > 0`` (env argument) the layout ends with what an on-board range
+sensor gives: the ``k`` nearest other agents, leaders or followers, within
+``follower_sensing_radius``, nearest first. These lengths are in units of the safety radius
+``r_s``, not of R, because a collision is a matter of ``r_s`` on every formation:
+
+======================  ====  ===============================================================
+nearby                  5 k   per slot ``(p_a - p_i) / r_s``, ``(v_a - v_i) dt / r_s`` (the
+                              relative last velocity as a displacement per step), 1; empty
+                              slots all 0
+own_velocity            2     ``v_i dt / r_s``, the follower's own last velocity (with the
+                              block above it gives the sensed agents' velocities, which a
+                              safety filter needs)
+sensing_scale           1     ``r_s / (dt max_follower_speed)``: the action that moves the
+                              follower by ``r_s`` in one step
+======================  ====  ===============================================================
+
+Sensing is local and direct (a range sensor, no message), so link delays and message loss
+do not apply to it and a failed agent is still sensed where it stopped; observation noise is
+not added to it.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -41,9 +68,38 @@ from .config import ConfigError
 DEFAULT_MAX_READERS = 4
 
 
-def general_follower_layout(max_readers: int = DEFAULT_MAX_READERS) -> list[tuple[str, int]]:
-    """``(name, size)`` blocks of the general follower observation (module docstring)."""
+#: Entries per sensed agent in the ``nearby`` block: relative position, velocity, mask.
+SENSED_SIZE = 5
+#: The blocks that sensing appends to the layout (module docstring, "Sensing").
+SENSING_BLOCKS = ("nearby", "own_velocity", "sensing_scale")
+
+
+@dataclass(frozen=True)
+class FollowerSensing:
+    """The sensing block's settings (module docstring, "Sensing")."""
+
+    k: int
+    """Sensed agents, nearest first."""
+    radius: float
+    """Sensing radius (world units)."""
+    safety_radius: float
+    """The env's collision distance r_s, the block's length unit."""
+    dt: float
+    max_speed: float
+    """The follower's velocity bound (the action scale)."""
+
+
+def general_follower_layout(
+    max_readers: int = DEFAULT_MAX_READERS, sensing: int = 0
+) -> list[tuple[str, int]]:
+    """``(name, size)`` blocks of the general follower observation (module docstring);
+    ``sensing`` = k sensed agents adds the ``nearby`` and ``sensing_scale`` blocks."""
     K = _check_k(max_readers)
+    tail = (
+        [("nearby", SENSED_SIZE * sensing), ("own_velocity", 2), ("sensing_scale", 1)]
+        if sensing
+        else []
+    )
     return [
         ("neighbor_j_minus_self", 2),
         ("neighbor_k_minus_self", 2),
@@ -54,6 +110,7 @@ def general_follower_layout(max_readers: int = DEFAULT_MAX_READERS) -> list[tupl
         ("messages", 2 * K),
         ("message_mask", K),
         ("message_sum", 2),
+        *tail,
     ]
 
 
@@ -80,6 +137,8 @@ class GeneralFollowerObservation:
     formation : Formation
     max_readers : int
         K, the number of message slots.
+    sensing : FollowerSensing, optional
+        Adds the sensing block (module docstring, "Sensing").
 
     Raises
     ------
@@ -88,7 +147,12 @@ class GeneralFollowerObservation:
         and its readers).
     """
 
-    def __init__(self, formation: Formation, max_readers: int = DEFAULT_MAX_READERS) -> None:
+    def __init__(
+        self,
+        formation: Formation,
+        max_readers: int = DEFAULT_MAX_READERS,
+        sensing: FollowerSensing | None = None,
+    ) -> None:
         if not isinstance(formation, Formation):
             raise ConfigError(
                 "argument 'observation_layout': the general follower layout is "
@@ -105,15 +169,42 @@ class GeneralFollowerObservation:
                 )
         self.R = nominal_size(F)
         self.table = ff3_message_table(F)
-        self.layout = general_follower_layout(K)
+        self.sensing = sensing
+        self.layout = general_follower_layout(K, sensing.k if sensing else 0)
         self.size = sum(s for _, s in self.layout)
+        #: Size of the blocks before the sensing block (linear in positions and velocities).
+        self.link_size = sum(s for name, s in self.layout if name not in SENSING_BLOCKS)
 
     def __call__(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Observations ``(B, n_f, size)`` float32 from world positions and velocities
         ``(B, n, 2)``."""
         nb = self.formation.neighbors
         p = x[..., 0] + 1j * x[..., 1]
-        return self.from_links(x[:, self.formation.m :], x[:, nb], v[:, nb], None, p)
+        links = self.from_links(x[:, self.formation.m :], x[:, nb], v[:, nb], None, p)
+        return self.with_sensing(links, x, v)
+
+    def with_sensing(self, links: np.ndarray, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """``links`` (the blocks up to ``message_sum``, ``(B, n_f, link_size)``) followed by
+        the sensing block of the world state ``(x, v)`` ``(B, n, 2)``, if there is one."""
+        if self.sensing is None:
+            return links
+        return np.concatenate([links, self.sensing_block(x, v)], axis=-1).astype(np.float32)
+
+    def sensing_block(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The ``nearby``, ``own_velocity`` and ``sensing_scale`` blocks ``(B, n_f, 5 k +
+        3)`` (module docstring, "Sensing")."""
+        from .cooperation import nearest_others
+
+        S = self.sensing
+        m = self.formation.m
+        near = nearest_others(x, v, slice(m, None), S.k, S.radius)
+        B, n_f = near.shape[:2]
+        near = near.reshape(B, n_f, S.k, SENSED_SIZE)
+        near[..., :2] /= S.safety_radius
+        near[..., 2:4] *= S.dt / S.safety_radius
+        own = v[:, m:] * (S.dt / S.safety_radius)
+        scale = np.full((B, n_f, 1), S.safety_radius / (S.dt * S.max_speed))
+        return np.concatenate([near.reshape(B, n_f, -1), own, scale], axis=-1)
 
     def from_links(
         self,
@@ -127,7 +218,9 @@ class GeneralFollowerObservation:
         its neighbours' positions and velocities ``pos``, ``vel`` ``(B, n_f, 2, 2)`` (j, k)
         and the messages gamma_gil ``(B, n_f, >= R_F)`` complex (slots past K are dropped;
         None: computed from the positions ``p`` ``(B, n)`` complex, as the senders would).
-        Delayed or held packets enter here (:mod:`cplx_marl.envs.perturbations`)."""
+        Delayed or held packets enter here (:mod:`cplx_marl.envs.perturbations`). The blocks
+        up to ``message_sum`` only, ``(B, n_f, link_size)``: :meth:`with_sensing` adds the
+        rest."""
         F, R, K = self.formation, self.R, self.K
         pi = xf[..., 0] + 1j * xf[..., 1]
         pj = pos[:, :, 0, 0] + 1j * pos[:, :, 0, 1]
@@ -135,7 +228,7 @@ class GeneralFollowerObservation:
         dj, dk = pj - pi, pk - pi
         wj, wk = F.weights[:, 0], F.weights[:, 1]
         B, n_f = pi.shape[0], F.n_f
-        out = np.zeros((B, n_f, self.size))
+        out = np.zeros((B, n_f, self.link_size))  # the sensing block: with_sensing
 
         def put(o: int, z: np.ndarray) -> int:
             out[..., o], out[..., o + 1] = z.real, z.imag

@@ -251,9 +251,12 @@ class ObservationModel:
         if self._linear is not None:
             L, c = self._linear
             xv = np.concatenate([x, v], axis=1).reshape(B, -1)  # [x (n d), v (n d)] per row
-            out = (xv @ L + c).astype(np.float32)
-            return out.reshape(B, self.ch.n - self.ch.m, -1)
-        return self._followers_gather(x, v).astype(np.float32)
+            out = (xv @ L + c).astype(np.float32).reshape(B, self.ch.n - self.ch.m, -1)
+        else:
+            out = self._followers_gather(x, v).astype(np.float32)
+        if self.general is not None:  # the sensing block is not linear: appended here
+            return self.general.with_sensing(out, x, v)
+        return out
 
     #: Formations up to this many agents get the tabulated linear follower-observation map.
     LINEAR_LIMIT = 64
@@ -262,8 +265,10 @@ class ObservationModel:
         """:meth:`followers` by gathering the neighbours' entries, in float64."""
         if self.follower_info is not None:
             return self.follower_info.observe(x, v)
-        if self.general is not None:
-            return self.general(x, v).astype(float)
+        if self.general is not None:  # without the sensing block (followers() adds it)
+            nb = self.neighbors
+            p = x[..., 0] + 1j * x[..., 1]
+            return self.general.from_links(x[:, self.ch.m :], x[:, nb], v[:, nb], None, p)
         return self._from_links(x, self.follower_links(x, v))
 
     # ------------------------------------------------------------ follower packets
@@ -288,14 +293,23 @@ class ObservationModel:
                 msg[..., :r, c + 1] = g.real[..., :r]
         return FollowerPackets(x[:, nb], v[:, nb], msg)
 
-    def followers_from_links(self, x: np.ndarray, links: FollowerPackets) -> np.ndarray:
+    def followers_from_links(
+        self, x: np.ndarray, links: FollowerPackets, v: np.ndarray | None = None
+    ) -> np.ndarray:
         """Follower observations ``(B, n_f, size)`` float32 from the followers' own current
-        positions (``x``, world ``(B, n, d)``) and the packets they hold (``links``)."""
+        positions (``x``, world ``(B, n, d)``) and the packets they hold (``links``); ``v``,
+        the agents' last velocities, feeds the general layout's sensing block (direct, not
+        a packet)."""
         if self.general is not None:
             g = links.messages
-            return self.general.from_links(
+            out = self.general.from_links(
                 x[:, self.ch.m :], links.positions, links.velocities, g[..., 0] + 1j * g[..., 1]
             )
+            if self.general.sensing is None:
+                return out
+            if v is None:
+                raise ValueError("followers_from_links: the sensing block needs v")
+            return self.general.with_sensing(out, x, v)
         return self._from_links(x, links).astype(np.float32)
 
     def _from_links(self, x: np.ndarray, links: FollowerPackets) -> np.ndarray:

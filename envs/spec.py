@@ -363,9 +363,22 @@ def resolve(config: FormationManeuverConfig) -> ResolvedConfig:
                 f"'general' is the complex-Laplacian follower "
                 f"layout; follower_law={law!r} observes its own neighbours",
             )
-        from .follower_general import GeneralFollowerObservation
+        from .follower_general import FollowerSensing, GeneralFollowerObservation
 
-        general = GeneralFollowerObservation(sc.formation, cfg.max_readers)
+        sensing = None
+        if cfg.follower_sensing:
+            sensing = FollowerSensing(
+                k=cfg.follower_sensing,
+                radius=(
+                    cfg.follower_sensing_radius
+                    if cfg.follower_sensing_radius is not None
+                    else 4.0 * safety_radius
+                ),
+                safety_radius=float(safety_radius),
+                dt=dt,
+                max_speed=float(max_follower_speed),
+            )
+        general = GeneralFollowerObservation(sc.formation, cfg.max_readers, sensing)
     obs_model = ObservationModel(
         ch,
         cfg.task,
@@ -505,6 +518,7 @@ def _check_magnitudes(cfg: FormationManeuverConfig, size: float, dt: float) -> N
             "start_spread",
             "gap_width",
             "safety_radius",
+            "follower_sensing_radius",
         )
     ]
     checks += [
