@@ -121,3 +121,46 @@ def test_bad_policy_arch_settings_name_the_field(kw, words) -> None:
         base["env"] = {"observation_layout": "general"}
     with pytest.raises(TrainConfigError, match=words):
         TrainConfig(**base)
+
+
+def _sensed_rows(n: int, seed: int, rot: complex = 1.0, v_scale: float = 1.0) -> np.ndarray:
+    """General observations with the sensing block (4 slots, a wide radius so slots fill)."""
+    from cplx_marl.envs.follower_general import FollowerSensing
+
+    F = sample_scenario(RandomSpec(n_range=(n, n)), seed).scenario.formation
+    rng = np.random.default_rng(seed)
+    p = (F.r + 0.3 * (rng.normal(size=F.n) + 1j * rng.normal(size=F.n))) * rot
+    v = v_scale * (rng.normal(size=F.n) + 1j * rng.normal(size=F.n)) * rot
+    sensing = FollowerSensing(k=4, radius=3.0, safety_radius=0.25, dt=0.05, max_speed=20.0)
+    o = GeneralFollowerObservation(F, max_readers=8, sensing=sensing)
+
+    def world(z):
+        return np.stack([z.real, z.imag], axis=-1)[None]
+
+    return o(world(p), world(v))[0]
+
+
+def test_avoidance_term_rotates_with_the_formation_and_acts_only_on_approach() -> None:
+    rows = _sensed_rows(20, 5)
+    ex = GainExtractor(rows.shape[1], [16], g0=(0.3, 0.6), feature_scale=10.0, sensing=4)
+    # at initialisation the avoidance head is 0: the action is the law without sensing
+    base = GainExtractor(16 + 3 * 8, [16], g0=(0.3, 0.6), feature_scale=10.0)
+    with torch.no_grad():
+        base.g0.copy_(ex.g0)
+        base.gain_net.load_state_dict(ex.gain_net.state_dict())
+        np.testing.assert_allclose(
+            ex.forward_actor(torch.as_tensor(rows)).numpy(),
+            base.forward_actor(torch.as_tensor(rows[:, : 16 + 3 * 8])).numpy(),
+            atol=1e-7,
+        )
+        for prm in ex.avoid_net.parameters():
+            torch.nn.init.normal_(prm, std=0.5)
+    rot = np.exp(-1.1j)
+    a = ex.avoidance(torch.as_tensor(rows)).detach().numpy()
+    b = ex.avoidance(torch.as_tensor(_sensed_rows(20, 5, rot))).detach().numpy()
+    za, zb = a[:, 0] + 1j * a[:, 1], b[:, 0] + 1j * b[:, 1]
+    assert np.abs(za).max() > 1e-3  # some follower is approached: not a check on zeros
+    np.testing.assert_allclose(zb, rot * za, atol=1e-5)
+    # with every agent at rest nobody approaches anyone: the term is exactly 0
+    still = ex.avoidance(torch.as_tensor(_sensed_rows(20, 5, v_scale=0.0))).detach().numpy()
+    assert np.abs(still).max() == 0.0

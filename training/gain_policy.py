@@ -30,6 +30,21 @@ rotating the formation rotates the action (equivariance), and the action is 0 wh
 are 0 (a formation at rest at its targets is a fixed point), so the steady-state error has
 no floor from an offset, which an MLP's bias gives it.
 
+With ``sensing = k > 0`` (the env's ``follower_sensing``, the layout's ``nearby`` block) the
+action mean gets a third, learned term that steers around the sensed agents:
+
+``sum_a  s * max(0, c_a) * g_a(q_a) * (-d_a / |d_a|)``
+
+over the occupied slots, with ``d_a`` the sensed agent's relative position and ``c_a`` its
+approach per step along ``d_a`` (both in units of the safety radius, from the relative
+velocity), ``s`` the layout's ``sensing_scale`` (the action that moves the follower by one
+safety radius in a step) and ``g_a`` a complex coefficient from a small MLP on the slot's
+rotation-invariant features ``q_a = (|d_a|, c_a, tangential approach)``. ``g_a = 1`` would
+cancel the approach in one step, a real ``g_a`` pushes straight away, an imaginary part
+steers around. The term is 0 for agents that keep their distance, so the fixed point at the
+targets stays exact and the equivariance holds; its last layer starts at 0 (no avoidance at
+the start: it is learned from the collision reward).
+
 The critic is SB3's MLP on the whole observation. The policy needs the raw (un-normalised)
 observation, so train it with ``normalize_obs = false`` (the general layout is already scaled
 by R); reward normalisation is unaffected.
@@ -43,6 +58,8 @@ from typing import Any
 import torch as th
 from stable_baselines3.common.policies import ActorCriticPolicy
 from torch import nn
+
+from cplx_marl.envs.follower_general import SENSED_SIZE
 
 #: Offsets of the blocks this policy reads in the general follower layout
 #: (cplx_marl.envs.follower_general.general_follower_layout).
@@ -64,10 +81,21 @@ class GainExtractor(nn.Module):
         g0: tuple[float, float],
         feature_scale: float,
         gain_hidden: int = 32,
+        sensing: int = 0,
     ) -> None:
         super().__init__()
         self.latent_dim_pi = 2
         self.feature_scale = float(feature_scale)
+        self.sensing = int(sensing)
+        #: Start of the layout's ``nearby`` block (it, ``own_velocity`` and ``sensing_scale``
+        #: end the layout).
+        self.nearby_at = obs_dim - SENSED_SIZE * self.sensing - 3
+        if self.sensing:
+            self.avoid_net = nn.Sequential(
+                nn.Linear(3, gain_hidden), nn.Tanh(), nn.Linear(gain_hidden, 2)
+            )
+            nn.init.zeros_(self.avoid_net[-1].weight)
+            nn.init.zeros_(self.avoid_net[-1].bias)
         # g0 = (g_v, g_p), each complex: (re, im) pairs
         self.g0 = nn.Parameter(th.tensor([g0[0], 0.0, g0[1], 0.0], dtype=th.float32))
         self.gain_net = nn.Sequential(
@@ -109,7 +137,25 @@ class GainExtractor(nn.Module):
         g = self.g0 + self.gain_net(th.tanh(q))
         ar, ai = _cmul(g[:, 0], g[:, 1], zvr, zvi)
         br, bi = _cmul(g[:, 2], g[:, 3], zpr, zpi)
-        return th.stack([ar + br, ai + bi], dim=1)
+        mean = th.stack([ar + br, ai + bi], dim=1)
+        if self.sensing:
+            mean = mean + self.avoidance(obs)
+        return mean
+
+    def avoidance(self, obs: th.Tensor) -> th.Tensor:
+        """The sensing term of the action mean (module docstring), ``(N, 2)``."""
+        k, o = self.sensing, self.nearby_at
+        slots = obs[:, o : o + SENSED_SIZE * k].reshape(-1, k, SENSED_SIZE)
+        scale = obs[:, -1:]  # sensing_scale
+        d, u, mask = slots[..., 0:2], slots[..., 2:4], slots[..., 4]
+        dist = th.linalg.vector_norm(d, dim=-1).clamp_min(1e-6)
+        hr, hi = d[..., 0] / dist, d[..., 1] / dist  # unit vector towards the sensed agent
+        closing = -(hr * u[..., 0] + hi * u[..., 1])
+        tangential = hr * u[..., 1] - hi * u[..., 0]
+        g = self.avoid_net(th.stack([dist, closing, tangential], dim=-1))
+        w = mask * th.relu(closing)
+        pr, pi = _cmul(g[..., 0], g[..., 1], -hr, -hi)
+        return scale * th.stack([(w * pr).sum(dim=1), (w * pi).sum(dim=1)], dim=1)
 
     def forward_critic(self, obs: th.Tensor) -> th.Tensor:
         return self.value_net(obs)
@@ -122,7 +168,8 @@ class FF1GainPolicy(ActorCriticPolicy):
     """SB3 ``ActorCriticPolicy`` whose action mean is :class:`GainExtractor`'s structured one.
 
     Extra keyword arguments (``policy_kwargs``): ``g0`` (the initial ``(g_v, g_p)``, real),
-    ``feature_scale``, ``gain_hidden``.
+    ``feature_scale``, ``gain_hidden``, ``sensing`` (k slots of the layout's ``nearby``
+    block; 0: no avoidance term).
     """
 
     def __init__(
@@ -131,11 +178,13 @@ class FF1GainPolicy(ActorCriticPolicy):
         g0: tuple[float, float] = (0.0, 0.0),
         feature_scale: float = 10.0,
         gain_hidden: int = 32,
+        sensing: int = 0,
         **kwargs: Any,
     ) -> None:
         self._g0 = (float(g0[0]), float(g0[1]))
         self._feature_scale = float(feature_scale)
         self._gain_hidden = int(gain_hidden)
+        self._sensing = int(sensing)
         kwargs.setdefault("ortho_init", False)  # GainExtractor initialises itself
         super().__init__(*args, **kwargs)
 
@@ -143,7 +192,7 @@ class FF1GainPolicy(ActorCriticPolicy):
         arch = self.net_arch
         vf = arch.get("vf", [64, 64]) if isinstance(arch, dict) else list(arch)
         self.mlp_extractor = GainExtractor(
-            self.features_dim, vf, self._g0, self._feature_scale, self._gain_hidden
+            self.features_dim, vf, self._g0, self._feature_scale, self._gain_hidden, self._sensing
         )
 
     def _build(self, lr_schedule) -> None:
@@ -156,7 +205,12 @@ class FF1GainPolicy(ActorCriticPolicy):
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
-        data.update(g0=self._g0, feature_scale=self._feature_scale, gain_hidden=self._gain_hidden)
+        data.update(
+            g0=self._g0,
+            feature_scale=self._feature_scale,
+            gain_hidden=self._gain_hidden,
+            sensing=self._sensing,
+        )
         return data
 
 

@@ -120,7 +120,13 @@ def gain_policy_kwargs(cfg: TrainConfig, venv) -> dict:
         eng = inner.engine if hasattr(inner, "engine") else inner.engines[0]
         rc = eng.resolved
         g0 = ff1_gains(complex_gain(rc, "ff1"), rc.dt, rc.max_follower_speed, rc.length_scale)
-    return {"net_arch": list(cfg.net_arch), "g0": g0, "log_std_init": cfg.log_std_init}
+    sensing = int(cfg.env.get("follower_sensing", 0) or 0)
+    return {
+        "net_arch": list(cfg.net_arch),
+        "g0": g0,
+        "log_std_init": cfg.log_std_init,
+        "sensing": sensing,
+    }
 
 
 def build_model(cfg: TrainConfig, venv, run_dir: Path):
