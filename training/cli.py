@@ -259,6 +259,12 @@ def add_evaluate_parser(sub) -> argparse.ArgumentParser:
         action="store_true",
         help="use model.zip of a run folder instead of best_model.zip",
     )
+    p.add_argument(
+        "--cbf-shield",
+        action="store_true",
+        help="filter every follower agent's action by the per-agent CBF-QP on the agents "
+        "near it (cplx_marl.baselines.shield; needs daqp: pip install 'cplx-marl[safety]')",
+    )
     p.add_argument("--json", metavar="FILE", help="also write the table as JSON to FILE")
     p.set_defaults(func=_evaluate)
     return p
@@ -286,12 +292,17 @@ def _evaluate(args: argparse.Namespace) -> int:
         args.seed,
         _parse_sets(args.env_set),
         best=not args.final,
+        shield=args.cbf_shield,
     )
     print(to_markdown(rows))
     if args.json:
         Path(args.json).write_text(
             to_json(
-                rows, episodes=args.episodes, seed=args.seed, overrides=_parse_sets(args.env_set)
+                rows,
+                episodes=args.episodes,
+                seed=args.seed,
+                overrides=_parse_sets(args.env_set),
+                cbf_shield=args.cbf_shield,
             )
             + "\n"
         )

@@ -70,17 +70,24 @@ class EpisodeMetrics:
     positions: np.ndarray = field(repr=False)
 
 
-def make_env(env_kwargs: dict[str, Any]) -> ObservationTap:
+def make_env(env_kwargs: dict[str, Any], shield: bool = False) -> ObservationTap:
     """The PettingZoo env of ``env_kwargs`` under an :class:`ObservationTap`
-    (``formation_maneuver_v1`` when they hold a v1 argument, else v0)."""
+    (``formation_maneuver_v1`` when they hold a v1 argument, else v0); with ``shield`` the
+    follower actions go through :class:`~cplx_marl.baselines.shield.CBFShield` first."""
     from cplx_marl.envs import formation_maneuver_v0
     from cplx_marl.envs.cooperation import split_v1_kwargs
 
     if split_v1_kwargs(env_kwargs)[1]:
         from cplx_marl.envs import formation_maneuver_v1
 
-        return ObservationTap(formation_maneuver_v1.parallel_env(**env_kwargs))
-    return ObservationTap(formation_maneuver_v0.parallel_env(**env_kwargs))
+        env = formation_maneuver_v1.parallel_env(**env_kwargs)
+    else:
+        env = formation_maneuver_v0.parallel_env(**env_kwargs)
+    if shield:
+        from cplx_marl.baselines.shield import CBFShield
+
+        env = CBFShield(env)
+    return ObservationTap(env)
 
 
 def policies_for(source: str | LoadedRun, tap: ObservationTap) -> dict[str, object]:
@@ -174,9 +181,11 @@ def evaluate_source(
     episodes: int,
     seed: int = 0,
     settle_tol: float | None = None,
+    shield: bool = False,
 ) -> tuple[dict[str, float], list[EpisodeMetrics]]:
-    """Summary row and episodes of one policy source on seeds ``seed .. seed + episodes - 1``."""
-    tap = make_env(env_kwargs)
+    """Summary row and episodes of one policy source on seeds ``seed .. seed + episodes - 1``
+    (``shield``: the followers' actions through the CBF shield, :func:`make_env`)."""
+    tap = make_env(env_kwargs, shield)
     eps = run_episodes(tap, policies_for(source, tap), range(seed, seed + episodes), settle_tol)
     tap.close()
     return summarize(eps), eps
@@ -241,6 +250,7 @@ def evaluate_many(
     seed: int = 0,
     env_overrides: dict[str, Any] | None = None,
     best: bool = True,
+    shield: bool = False,
 ) -> dict[str, dict[str, float]]:
     """Evaluate several runs / baselines on the same env and seeds; ``{label: row}``.
 
@@ -248,6 +258,7 @@ def evaluate_many(
     ``env_kwargs`` only repeats that run's task and group: they name its env); then
     ``env_overrides`` are applied (e.g. ``observation_noise``). A run trained across random
     formations keeps its action scale on a fixed ``scenario`` (:func:`keep_action_scale`).
+    ``shield``: every follower agent's action through the CBF shield (:func:`make_env`).
     """
     sources = resolve_sources(names, best)
     run = next((s for s in sources.values() if isinstance(s, LoadedRun)), None)
@@ -263,7 +274,10 @@ def evaluate_many(
             )
         env_kwargs = keep_action_scale(trained, {**trained, **over}, over)
     kw = {**env_kwargs, **over}
-    return {label: evaluate_source(src, kw, episodes, seed)[0] for label, src in sources.items()}
+    return {
+        label: evaluate_source(src, kw, episodes, seed, shield=shield)[0]
+        for label, src in sources.items()
+    }
 
 
 def _fmt(key: str, v: float) -> str:
