@@ -33,7 +33,7 @@ from typing import Any
 
 from cplx_marl.errors import FormationError
 
-ALGOS = ("ppo", "sac", "td3", "mappo")
+ALGOS = ("ppo", "sac", "td3", "mappo", "es")
 POLICY_ARCHS = ("mlp", "ff1_gains")
 GAIN_INITS = ("ff1", "zero")
 SHARINGS = ("shared", "joint")
@@ -132,6 +132,13 @@ class TrainConfig:
     (ff1)'s (``"ff1"``: a residual policy on the law)."""
     log_std_init: float = 0.0
     """PPO: initial log standard deviation of the Gaussian actions."""
+    es_popsize: int = 8
+    """``algo="es"``: CMA-ES candidates per generation (:mod:`cplx_marl.training.es`)."""
+    es_episodes: int = 8
+    """``algo="es"``: episodes per candidate and generation (the same seeds for all)."""
+    es_sigma: float = 0.2
+    """``algo="es"``: initial step size of the search distribution, in gain units (ff1's
+    gains are about 0.3 and 0.6 at the study's action scale)."""
     normalize_obs: bool = True
     """Running mean/std observation normalisation (SB3 ``VecNormalize``, saved with the
     model as ``vecnormalize.pkl`` and applied again at evaluation)."""
@@ -174,12 +181,26 @@ class TrainConfig:
         lsi = self.log_std_init
         if isinstance(lsi, bool) or not isinstance(lsi, int | float) or not -10 <= lsi <= 2:
             raise _err("log_std_init", f"must be a number in [-10, 2], got {lsi!r}")
+        if self.algo == "es":
+            if self.policy_arch != "ff1_gains":
+                raise _err(
+                    "algo",
+                    "'es' searches the gains of policy_arch 'ff1_gains'; set "
+                    f"policy_arch = 'ff1_gains', got {self.policy_arch!r}",
+                )
+            for name, low in (("es_popsize", 2), ("es_episodes", 1)):
+                v = getattr(self, name)
+                if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= 10_000:
+                    raise _err(name, f"must be an integer in [{low}, 10000], got {v!r}")
+            sig = self.es_sigma
+            if isinstance(sig, bool) or not isinstance(sig, int | float) or not 0 < sig <= 10:
+                raise _err("es_sigma", f"must be a number in (0, 10], got {sig!r}")
         if self.policy_arch == "mlp":
             return
-        if self.algo != "ppo" or self.group != "follower":
+        if self.algo not in ("ppo", "es") or self.group != "follower":
             raise _err(
                 "policy_arch",
-                f"'ff1_gains' is a follower policy for algo 'ppo', got algo {self.algo!r} "
+                f"'ff1_gains' is a follower policy for algo 'ppo' or 'es', got algo {self.algo!r} "
                 f"and group {self.group!r}",
             )
         if self.env.get("observation_layout") != "general":

@@ -139,7 +139,7 @@ def build_model(cfg: TrainConfig, venv, run_dir: Path):
         verbose=cfg.verbose,
         policy_kwargs={"net_arch": list(cfg.net_arch)},
     )
-    if cfg.algo in ("ppo", "mappo"):
+    if cfg.algo in ("ppo", "mappo", "es"):
         policy: Any = "MlpPolicy"
         if cfg.algo == "mappo":
             from .joint import is_joint, joint_policy_kwargs
@@ -229,7 +229,12 @@ def main(cfg: TrainConfig) -> RunResult:
     evaluator = SeededEvalCallback(cfg, run_dir, t0, verbose=cfg.verbose)
     if cfg.eval_freq:
         callbacks.append(evaluator)
-    if remaining:
+    if remaining and cfg.algo == "es":
+        from .es import train_es
+
+        evaluator.init_callback(model)
+        train_es(cfg, run_dir, model, evaluator if cfg.eval_freq else None, t0)
+    elif remaining:
         model.learn(
             remaining,
             callback=CallbackList(callbacks),

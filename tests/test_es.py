@@ -1,0 +1,112 @@
+"""CMA-ES on the follower law's gains (training.es, ``cplx-marl train --algo es``)."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+pytest.importorskip("cma")
+torch = pytest.importorskip("torch")
+
+from cplx_marl.training.config import TrainConfig, TrainConfigError  # noqa: E402
+from cplx_marl.training.es import train_seed  # noqa: E402
+from cplx_marl.training.evaluate import evaluate_many  # noqa: E402
+from cplx_marl.training.train import main  # noqa: E402
+
+ENV = {
+    "dt": 0.05,
+    "scenario": "paper_2d",
+    "observation_layout": "general",
+    "max_readers": 8,
+    "max_cycles": 30,
+    "reward_weights": {"tracking": 1, "residual": 0},
+}
+
+
+def _cfg(tmp_path, name: str, **kw) -> TrainConfig:
+    base = dict(
+        task="track",
+        group="follower",
+        algo="es",
+        policy_arch="ff1_gains",
+        normalize_obs=False,
+        total_timesteps=3000,
+        es_popsize=4,
+        es_episodes=2,
+        eval_freq=1000,
+        eval_episodes=2,
+        checkpoint_freq=0,
+        progress_bar=False,
+        output_dir=str(tmp_path),
+        run_name=name,
+        env=dict(ENV),
+    )
+    return TrainConfig(**{**base, **kw})
+
+
+def _generations(path) -> list[dict]:
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_es_run_saves_loads_and_improves_on_zero_gains(tmp_path) -> None:
+    res = main(_cfg(tmp_path, "es", total_timesteps=6000))
+    rows = _generations(tmp_path / "es" / "es.csv")
+    assert len(rows) >= 3 and int(rows[-1]["timesteps"]) == res.num_timesteps >= 6000
+    assert (tmp_path / "es" / "best_model.zip").is_file()
+    # the model file holds the CMA mean of the last generation
+    from stable_baselines3 import PPO
+
+    model = PPO.load(res.model_path, device="cpu")
+    g0 = model.policy.mlp_extractor.g0.detach().numpy().copy()
+    last = [float(rows[-1][k]) for k in ("g_v_re", "g_v_im", "g_p_re", "g_p_im")]
+    np.testing.assert_allclose(g0, last, rtol=1e-6)
+    # it loads as any run, and on seeds no generation saw (training seeds are >= 10**7) its
+    # error is below the zero law's it started from
+    table = evaluate_many([str(tmp_path / "es")], episodes=3, seed=0, best=False)
+    learned = table[str(tmp_path / "es")]["tracking_error_mean"]
+    from cplx_marl.training.evaluate import make_env, run_episodes
+
+    tap = make_env({"task": "track", "leaders": "scripted", "followers": "agents", **ENV})
+    with torch.no_grad():
+        model.policy.mlp_extractor.g0.zero_()
+    agents = [a for a in tap.possible_agents if a.startswith("follower")]
+    eps = run_episodes(tap, dict.fromkeys(agents, model), range(3))
+    zero = float(np.mean([e.error.mean() for e in eps]))
+    assert float(np.abs(g0).max()) > 0.05
+    assert learned < 0.8 * zero
+
+
+def test_es_is_deterministic_for_a_seed(tmp_path) -> None:
+    a = main(_cfg(tmp_path, "a", eval_freq=0))
+    b = main(_cfg(tmp_path, "b", eval_freq=0))
+    ra, rb = _generations(tmp_path / "a" / "es.csv"), _generations(tmp_path / "b" / "es.csv")
+    for x, y in zip(ra, rb, strict=True):
+        assert {k: v for k, v in x.items() if k != "wall_time"} == {
+            k: v for k, v in y.items() if k != "wall_time"
+        }
+    assert a.num_timesteps == b.num_timesteps
+
+
+def test_training_seeds_are_disjoint_from_evaluation_seeds() -> None:
+    seeds = train_seed(0, 0, 8) + train_seed(2, 999, 8)
+    assert min(seeds) >= 10**7 and len(set(seeds)) == len(seeds)
+    assert not set(train_seed(0, 1, 8)) & set(train_seed(1, 0, 8))
+
+
+@pytest.mark.parametrize(
+    "kw, words",
+    [
+        ({"policy_arch": "mlp", "normalize_obs": True}, "TrainConfig.algo: 'es' searches"),
+        ({"es_popsize": 1}, "TrainConfig.es_popsize: must be an integer in"),
+        ({"es_episodes": 0}, "TrainConfig.es_episodes"),
+        ({"es_sigma": 0.0}, "TrainConfig.es_sigma"),
+        ({"es_sigma": float("inf")}, "TrainConfig.es_sigma"),
+    ],
+)
+def test_bad_es_settings_name_the_field(tmp_path, kw, words) -> None:
+    with pytest.raises(TrainConfigError, match=words):
+        _cfg(tmp_path, "bad", **kw)

@@ -1,0 +1,163 @@
+r"""Evolution strategies for the follower law: CMA-ES on the constant gains of eq. (ff1)'s
+family, scored on the whole formation's error (``cplx-marl train --algo es``).
+
+Why not only PPO
+----------------
+A follower's velocity feed-forward pays off in its *neighbours'* errors a step later (a
+follower that keeps up moves the point its readers steer to), and along the graph that
+effect is amplified by the complex weights. PPO with a policy shared by the followers
+credits each action with the acting follower's own advantage, and the learned velocity gain
+stayed near 0 from zero and did not move from ff1's under a delay
+(docs/learned-followers.md, "A known delay"). Evolution strategies score a whole law by the
+whole formation's return: the credit assignment problem is gone, and so is the gradient
+estimate through the per-agent value function. For a law with a handful of parameters that
+is the standard tool (black-box policy search); CMA-ES (the ``cma`` package, Hansen's
+reference implementation) adapts the search distribution's covariance.
+
+What is searched
+----------------
+The four real numbers of :class:`~cplx_marl.training.gain_policy.FF1GainPolicy`'s constants
+``g0 = (g_v, g_p)`` (complex): the action mean ``g_v z_v + g_p z_p`` on the general
+follower observation, where per-agent eq. (ff1) is ``g_v = R / v_max``, ``g_p = a R /
+v_max``. The policy's MLP correction stays 0 (a law, not a network). ``gain_init`` sets the
+start: ``"zero"`` (the search must find the law) or ``"ff1"``.
+
+The score of a candidate
+------------------------
+Each generation draws ``es_episodes`` episode seeds (the same for every candidate of the
+generation: common random numbers) and runs the env of the config with the candidate's
+deterministic actions for every follower; the score is the episodes' mean return per
+follower (the env's rewards, summed over followers and steps, divided by their number).
+With ``reward_weights.tracking = 1`` it is minus the paper's error e_F summed over the
+episode, minus the collision penalty. Training seeds are ``10**7 + 10**6 seed + ...``,
+disjoint from the evaluation seeds (``eval_seed``, 100000 by default) and from the study's
+episodes (0, 1, ...).
+
+The run folder is the one :func:`cplx_marl.training.train.main` writes for PPO (an SB3
+``model.zip`` holding the policy with the CMA mean, ``best_model.zip`` from the seeded
+evaluations, ``eval.csv``, ``result.json``), so ``cplx-marl evaluate`` loads it as any run;
+``es.csv`` adds one row per generation (scores and the mean gains).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .config import TrainConfig
+
+#: Columns of ``es.csv``.
+ES_FIELDS = (
+    "generation",
+    "timesteps",
+    "wall_time",
+    "score_best",
+    "score_mean",
+    "g_v_re",
+    "g_v_im",
+    "g_p_re",
+    "g_p_im",
+    "sigma",
+)
+
+
+def _cma():
+    try:
+        import cma
+    except ImportError:  # pragma: no cover - exercised only without the extra
+        raise ImportError(
+            "--algo es needs the CMA-ES package: pip install 'cplx-marl[train]' "
+            "(or pip install cma)"
+        ) from None
+    return cma
+
+
+def train_seed(seed: int, generation: int, episodes: int) -> list[int]:
+    """Episode seeds of a generation (module docstring)."""
+    base = 10**7 + 10**6 * int(seed) + int(generation) * int(episodes)
+    return list(range(base, base + int(episodes)))
+
+
+class GainScorer:
+    """Scores gain vectors on episodes of the config's env (module docstring)."""
+
+    def __init__(self, cfg: TrainConfig, model) -> None:
+        from .evaluate import make_env
+
+        self.env = make_env(cfg.env_kwargs()).unwrapped
+        self.policy = model.policy
+        self.g0 = model.policy.mlp_extractor.g0
+        self.steps = 0
+
+    def set_gains(self, theta: np.ndarray) -> None:
+        import torch as th
+
+        with th.no_grad():
+            self.g0.copy_(th.as_tensor(np.asarray(theta, dtype=np.float32)))
+
+    def episode(self, seed: int) -> float:
+        """Return per follower of one episode with the current gains."""
+        env = self.env
+        obs, _ = env.reset(seed=seed)
+        followers = len(env.agents)
+        total = 0.0
+        while env.agents:
+            names = list(obs)
+            acts, _ = self.policy.predict(np.stack([obs[a] for a in names]), deterministic=True)
+            obs, rewards, *_ = env.step(dict(zip(names, acts, strict=True)))
+            total += float(sum(rewards.values()))
+            self.steps += len(names)
+        return total / followers
+
+    def score(self, theta: np.ndarray, seeds: list[int]) -> float:
+        self.set_gains(theta)
+        return float(np.mean([self.episode(s) for s in seeds]))
+
+
+def train_es(cfg: TrainConfig, run_dir: Path, model, evaluator, t0: float) -> int:
+    """Run CMA-ES until ``cfg.total_timesteps`` agent-steps; the model's gains end at the
+    CMA mean. Returns the agent-steps used. ``evaluator`` is the run's
+    :class:`~cplx_marl.training.callbacks.SeededEvalCallback` (or None)."""
+    cma = _cma()
+    scorer = GainScorer(cfg, model)
+    x0 = model.policy.mlp_extractor.g0.detach().numpy().astype(float)
+    es = cma.CMAEvolutionStrategy(
+        x0.tolist(),
+        cfg.es_sigma,
+        {"popsize": cfg.es_popsize, "seed": cfg.seed + 1, "verbose": -9},  # seed 0: random
+    )
+    path = run_dir / "es.csv"
+    next_eval = cfg.eval_freq
+    with open(path, "w", newline="") as fh:
+        out = csv.writer(fh)
+        out.writerow(ES_FIELDS)
+        generation = 0
+        while scorer.steps < cfg.total_timesteps:
+            seeds = train_seed(cfg.seed, generation, cfg.es_episodes)
+            xs = es.ask()
+            scores = [scorer.score(np.asarray(x), seeds) for x in xs]
+            es.tell(xs, [-s for s in scores])  # CMA minimises
+            mean = np.asarray(es.result.xfavorite)
+            out.writerow(
+                [generation, scorer.steps, time.time() - t0, max(scores), float(np.mean(scores))]
+                + [float(v) for v in mean]
+                + [float(es.sigma)]
+            )
+            fh.flush()
+            generation += 1
+            scorer.set_gains(mean)
+            if evaluator is not None and cfg.eval_freq and scorer.steps >= next_eval:
+                model.num_timesteps = evaluator.num_timesteps = scorer.steps
+                evaluator.evaluate_now()
+                next_eval = scorer.steps + cfg.eval_freq
+    model.num_timesteps = scorer.steps
+    if evaluator is not None:
+        evaluator.num_timesteps = scorer.steps
+    scorer.set_gains(np.asarray(es.result.xfavorite))
+    if not all(math.isfinite(v) for v in es.result.xfavorite):  # pragma: no cover
+        raise RuntimeError("CMA-ES diverged: the mean gains are not finite")
+    return scorer.steps
