@@ -29,3 +29,21 @@ def test_the_shipped_follower_converges_on_an_unseen_formation(formation, monkey
     assert learned["collision_episodes"] == 0
     assert learned["steady_state_error"] <= 2 * ff1["steady_state_error"]
     assert learned["success_rate"] == 1.0
+
+
+def test_the_shipped_es_follower_beats_ff1_under_a_delay(monkeypatch) -> None:
+    """models/track_follower_es (CMA-ES gains) under a known delay of 2 steps on the unseen
+    n = 12 formation, on seeds the study does not use (500..): lower mean e_F than per-agent
+    ff1, no collision."""
+    monkeypatch.chdir(MODELS.parent)
+    flags = {"task": "track", **GROUP_ENV["follower"]}
+    over = {
+        "scenario": str(MODELS / "unseen_random_n12.toml"),
+        "delay_steps": 2,
+        "message_dropout": 0.0,
+    }
+    run = str(MODELS / "track_follower_es")
+    rows = evaluate_many([run, "ff1"], flags, episodes=4, seed=500, env_overrides=over)
+    learned, ff1 = rows[run], rows["ff1"]
+    assert learned["collision_episodes"] == 0
+    assert learned["tracking_error_mean"] < 0.9 * ff1["tracking_error_mean"]
