@@ -72,6 +72,7 @@ import numpy as np
 
 from .batched import FormationBatch, StepResult
 from .config import ConfigError, FormationManeuverConfig
+from .nearest import nearest_others
 from .tasks import wall_features
 
 #: The arguments that ``formation_maneuver_v1`` adds to v0's.
@@ -265,31 +266,6 @@ def nearest_agents_block(x: np.ndarray, v: np.ndarray, m: int, k: int, radius: f
     """``(B, m, k (2 d + 1))``: for each leader its ``k`` nearest other agents within
     ``radius``, nearest first, ``[p_j - p_i, v_j - v_i, 1]``; empty slots are all 0."""
     return nearest_others(x, v, slice(0, m), k, radius)
-
-
-def nearest_others(x: np.ndarray, v: np.ndarray, rows: slice, k: int, radius: float) -> np.ndarray:
-    """:func:`nearest_agents_block` for the agents ``rows`` (a slice of ``0..n``): ``(B,
-    len(rows), k (2 d + 1))``; the followers' sensing block uses ``slice(m, None)``."""
-    B, n, d = x.shape
-    idx = np.arange(n)[rows]
-    m = len(idx)
-    if k == 0:
-        return np.zeros((B, m, 0))
-    rel = np.concatenate(
-        [x[:, None, :, :] - x[:, idx, None, :], v[:, None, :, :] - v[:, idx, None, :]], axis=-1
-    )  # (B, m, n, 2d)
-    d2 = np.einsum("bink,bink->bin", rel[..., :d], rel[..., :d])
-    d2[:, np.arange(m), idx] = np.inf
-    d2[d2 > radius * radius] = np.inf
-    kk = min(k, n - 1)
-    order = np.argsort(d2, axis=2, kind="stable")[:, :, :kk]  # (B, m, kk)
-    flat = (order + (np.arange(B * m) * n).reshape(B, m, 1)).reshape(-1)
-    mask = np.isfinite(d2.reshape(-1)[flat]).reshape(B, m, kk, 1)
-    near = rel.reshape(B * m * n, 2 * d)[flat].reshape(B, m, kk, 2 * d)
-    out = np.concatenate([near, np.ones((B, m, kk, 1))], axis=-1) * mask
-    if kk < k:
-        out = np.concatenate([out, np.zeros((B, m, k - kk, 2 * d + 1))], axis=2)
-    return out.reshape(B, m, -1)
 
 
 def wall_block(xl: np.ndarray, rects: np.ndarray) -> np.ndarray:

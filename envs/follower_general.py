@@ -63,6 +63,7 @@ from cplx_marl.dynamics import ff3_message_table, ff3_messages
 from cplx_marl.formation import Formation
 
 from .config import ConfigError
+from .nearest import nearest_others
 
 #: Default number of ff3 reader slots of the general layout.
 DEFAULT_MAX_READERS = 4
@@ -193,8 +194,6 @@ class GeneralFollowerObservation:
     def sensing_block(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         """The ``nearby``, ``own_velocity`` and ``sensing_scale`` blocks ``(B, n_f, 5 k +
         3)`` (module docstring, "Sensing")."""
-        from .cooperation import nearest_others
-
         S = self.sensing
         m = self.formation.m
         near = nearest_others(x, v, slice(m, None), S.k, S.radius)
