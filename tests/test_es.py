@@ -110,3 +110,14 @@ def test_training_seeds_are_disjoint_from_evaluation_seeds() -> None:
 def test_bad_es_settings_name_the_field(tmp_path, kw, words) -> None:
     with pytest.raises(TrainConfigError, match=words):
         _cfg(tmp_path, "bad", **kw)
+
+
+def test_a_resumed_es_run_continues_the_count(tmp_path) -> None:
+    first = main(_cfg(tmp_path, "first", eval_freq=0))
+    again = main(
+        _cfg(tmp_path, "again", eval_freq=0, total_timesteps=6000, resume=first.model_path)
+    )
+    rows = _generations(tmp_path / "again" / "es.csv")
+    assert int(rows[0]["timesteps"]) > first.num_timesteps
+    assert again.num_timesteps >= 6000
+    assert again.trained_timesteps == again.num_timesteps - first.num_timesteps

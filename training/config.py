@@ -79,7 +79,10 @@ class TrainConfig:
     algo: str = "ppo"
     """``"ppo"``, ``"sac"`` or ``"td3"`` (stable-baselines3), or ``"mappo"``: SB3's PPO with a
     centralised critic on the global state and decentralised actors shared by the group's
-    agents (:mod:`cplx_marl.training.mappo`; a group of several agents, ``sharing="shared"``)."""
+    agents (:mod:`cplx_marl.training.mappo`; a group of several agents, ``sharing="shared"``),
+    or ``"es"``: CMA-ES on the gains of ``policy_arch="ff1_gains"`` followers, scored on the
+    whole formation's return (:mod:`cplx_marl.training.es`; ``total_timesteps`` counts
+    agent-steps)."""
     sharing: str = "shared"
     """``"shared"``: one per-agent policy shared by the group's agents (sub-envs are
     (formation, agent) pairs); ``"joint"``: one policy over the whole leader group's joint

@@ -91,7 +91,7 @@ class GainScorer:
         self.env = make_env(cfg.env_kwargs()).unwrapped
         self.policy = model.policy
         self.g0 = model.policy.mlp_extractor.g0
-        self.steps = 0
+        self.steps = int(model.num_timesteps)  # a resumed run continues its count
 
     def set_gains(self, theta: np.ndarray) -> None:
         import torch as th
@@ -119,8 +119,9 @@ class GainScorer:
 
 
 def train_es(cfg: TrainConfig, run_dir: Path, model, evaluator, t0: float) -> int:
-    """Run CMA-ES until ``cfg.total_timesteps`` agent-steps; the model's gains end at the
-    CMA mean. Returns the agent-steps used. ``evaluator`` is the run's
+    """Run CMA-ES until ``cfg.total_timesteps`` agent-steps (counted from the model's, so a
+    resumed run starts a new search at its gains and continues the count); the model's gains
+    end at the CMA mean. Returns the agent-steps reached. ``evaluator`` is the run's
     :class:`~cplx_marl.training.callbacks.SeededEvalCallback` (or None)."""
     cma = _cma()
     scorer = GainScorer(cfg, model)
@@ -131,7 +132,7 @@ def train_es(cfg: TrainConfig, run_dir: Path, model, evaluator, t0: float) -> in
         {"popsize": cfg.es_popsize, "seed": cfg.seed + 1, "verbose": -9},  # seed 0: random
     )
     path = run_dir / "es.csv"
-    next_eval = cfg.eval_freq
+    next_eval = scorer.steps + cfg.eval_freq
     with open(path, "w", newline="") as fh:
         out = csv.writer(fh)
         out.writerow(ES_FIELDS)
