@@ -83,11 +83,12 @@ class CBFShield(BaseParallelWrapper):
             raise FormationError(
                 f"CBFShield: argument 'gamma' times dt must be < 1, got {gamma:g} x {rc.dt:g}"
             )
-        self.followers = [a for a in base.possible_agents if a.startswith("follower_")]
-        if not self.followers:
+        if not rc.follower_agents:
             raise FormationError("CBFShield: the env has no follower agents to shield")
+        #: Follower agent -> its row in the state (follower g is agent m + g).
+        self.rows = {a: rc.ch.m + g for g, a in enumerate(rc.follower_agents)}
         d_s = float(distance) * float(rc.safety_radius)
-        self.m, self.dt = rc.ch.m, float(rc.dt)
+        self.dt = float(rc.dt)
         self.max_speed = float(rc.max_follower_speed)
         self.filter = CBFSafetyFilter(d_s, float(gamma), sensing_radius=float(radius) * d_s)
         #: Actions the filter changed and actions it was asked about, since the last reset.
@@ -104,11 +105,11 @@ class CBFShield(BaseParallelWrapper):
     def shield(self, actions: dict[str, Any]) -> dict[str, Any]:
         """``actions`` with every live follower's action filtered."""
         base = self.env.unwrapped
-        names = [a for a in actions if a.startswith("follower_")]
+        names = [a for a in actions if a in self.rows]
         if not names:
             return actions
         acts = np.stack([np.asarray(actions[a], dtype=float) for a in names])
-        rows = np.array([self.m + int(a.rsplit("_", 1)[1]) for a in names])
+        rows = np.array([self.rows[a] for a in names])
         p = base.x[:, 0] + 1j * base.x[:, 1]
         v = base.v[:, 0] + 1j * base.v[:, 1]  # the leaders' velocities enter the QP
         u0 = (acts[:, 0] + 1j * acts[:, 1]) * self.max_speed

@@ -179,10 +179,14 @@ class GeneralFollowerObservation:
     def __call__(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Observations ``(B, n_f, size)`` float32 from world positions and velocities
         ``(B, n, 2)``."""
+        return self.with_sensing(self.links(x, v), x, v)
+
+    def links(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The blocks up to ``message_sum`` ``(B, n_f, link_size)`` of the world state: every
+        packet as its sender has it now (no delay, no loss)."""
         nb = self.formation.neighbors
         p = x[..., 0] + 1j * x[..., 1]
-        links = self.from_links(x[:, self.formation.m :], x[:, nb], v[:, nb], None, p)
-        return self.with_sensing(links, x, v)
+        return self.from_links(x[:, self.formation.m :], x[:, nb], v[:, nb], None, p)
 
     def with_sensing(self, links: np.ndarray, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         """``links`` (the blocks up to ``message_sum``, ``(B, n_f, link_size)``) followed by

@@ -266,9 +266,7 @@ class ObservationModel:
         if self.follower_info is not None:
             return self.follower_info.observe(x, v)
         if self.general is not None:  # without the sensing block (followers() adds it)
-            nb = self.neighbors
-            p = x[..., 0] + 1j * x[..., 1]
-            return self.general.from_links(x[:, self.ch.m :], x[:, nb], v[:, nb], None, p)
+            return self.general.links(x, v)
         return self._from_links(x, self.follower_links(x, v))
 
     # ------------------------------------------------------------ follower packets
@@ -294,7 +292,7 @@ class ObservationModel:
         return FollowerPackets(x[:, nb], v[:, nb], msg)
 
     def followers_from_links(
-        self, x: np.ndarray, links: FollowerPackets, v: np.ndarray | None = None
+        self, x: np.ndarray, links: FollowerPackets, v: np.ndarray
     ) -> np.ndarray:
         """Follower observations ``(B, n_f, size)`` float32 from the followers' own current
         positions (``x``, world ``(B, n, d)``) and the packets they hold (``links``); ``v``,
@@ -305,10 +303,6 @@ class ObservationModel:
             out = self.general.from_links(
                 x[:, self.ch.m :], links.positions, links.velocities, g[..., 0] + 1j * g[..., 1]
             )
-            if self.general.sensing is None:
-                return out
-            if v is None:
-                raise ValueError("followers_from_links: the sensing block needs v")
             return self.general.with_sensing(out, x, v)
         return self._from_links(x, links).astype(np.float32)
 

@@ -158,7 +158,7 @@ def train_es(cfg: TrainConfig, run_dir: Path, model, evaluator, t0: float) -> in
     model.num_timesteps = scorer.steps
     if evaluator is not None:
         evaluator.num_timesteps = scorer.steps
-    scorer.set_gains(np.asarray(es.result.xfavorite))
     if not all(math.isfinite(v) for v in es.result.xfavorite):  # pragma: no cover
         raise RuntimeError("CMA-ES diverged: the mean gains are not finite")
+    scorer.set_gains(np.asarray(es.result.xfavorite))
     return scorer.steps
