@@ -27,6 +27,7 @@ def make_baseline_policies(
     exact: bool = True,
     boundary_layer: float = 0.0,
     delay_compensation: int = 0,
+    age_compensation: bool = False,
 ) -> dict[str, object]:
     """One analytical policy per agent of a ``formation_maneuver_v0`` configuration.
 
@@ -41,7 +42,8 @@ def make_baseline_policies(
     env's).
 
     ``delay_compensation = k`` (ff1 only): the followers predict their neighbours over a known
-    packet delay of k steps (:class:`FollowerFF1Policy`, ``delay_steps``).
+    packet delay of k steps (:class:`FollowerFF1Policy`, ``delay_steps``);
+    ``age_compensation`` (ff1 only, an env with ``link_age``): over each held packet's age.
 
     Stateless policies (leaders in ``track``, followers) are one object shared by the agents
     of a kind, so a vector env evaluates the whole group in one vectorised ``predict``.
@@ -91,7 +93,9 @@ def make_baseline_policies(
             )
         else:
             if kind not in group:
-                group[kind] = _follower_policy(rc, law, boundary_layer, delay_compensation)
+                group[kind] = _follower_policy(
+                    rc, law, boundary_layer, delay_compensation, age_compensation
+                )
             out[a] = group[kind]
     return out
 
@@ -118,7 +122,9 @@ def complex_gain(rc: ResolvedConfig, law: str) -> float:
     return rc.scenario.alpha_1 if law == "ff1" else rc.scenario.alpha_2
 
 
-def _follower_policy(rc: ResolvedConfig, law: str, boundary_layer: float, delay: int = 0):
+def _follower_policy(
+    rc: ResolvedConfig, law: str, boundary_layer: float, delay: int = 0, age: bool = False
+):
     om, ch = rc.obs_model, rc.ch
     if law in REAL_LAPLACIAN_LAWS:
         cls = BarycentricFollowerPolicy if law.startswith("barycentric") else StressFollowerPolicy
@@ -133,10 +139,17 @@ def _follower_policy(rc: ResolvedConfig, law: str, boundary_layer: float, delay:
     L = om.follower_scale  # the general layout's length unit (1 for the default layout)
     if law == "ff1":
         return FollowerFF1Policy(
-            *args, alpha_1=complex_gain(rc, "ff1"), dt=rc.dt, length_scale=L, delay_steps=delay
+            *args,
+            alpha_1=complex_gain(rc, "ff1"),
+            dt=rc.dt,
+            length_scale=L,
+            delay_steps=delay,
+            age_compensation=age,
         )
-    if delay:
-        raise ValueError(f"delay_compensation is defined for eq. (ff1), not for {law!r}")
+    if delay or age:
+        raise ValueError(
+            f"delay_compensation and age_compensation are defined for eq. (ff1), not {law!r}"
+        )
     return FollowerFF3Policy(
         *args, alpha_2=complex_gain(rc, "ff3"), boundary_layer=boundary_layer, length_scale=L
     )

@@ -16,6 +16,10 @@ height axis with its real weights) is handled alike.
   predicts each neighbour over the k steps its packet is late, at the packet's velocity:
   ``d_j -> d_j + k dt v_j``, i.e. the velocity term gets the factor ``1 + a k dt``
   (docs/learned-followers.md, "A known delay"); ``k = 0`` is eq. (ff1) unchanged.
+  With ``age_compensation`` (an env with ``link_age``) it predicts each neighbour over the
+  age ``tau_j`` its held packet has, read from the observation: the factor ``1 + a tau_j``
+  per link, which is the known-delay factor under a pure delay and also covers packets
+  held after a loss (docs/learned-followers.md, "Packet age").
 * :class:`FollowerFF3Policy`, eq. (ff3): ``u_i = gamma_ijk + sum_g gamma_gil``,
   ``v_i = u_i + alpha_2 F(u_i)``. Explicit in time, so at step dt it chatters in a band of
   about ``alpha_2 dt`` (docs/paper-notes.md#explicit-schemes); analytical followers (the core's
@@ -108,8 +112,17 @@ class FollowerFF1Policy(_FollowerPolicy):
         dt: float,
         length_scale: float = 1.0,
         delay_steps: int = 0,
+        age_compensation: bool = False,
     ) -> None:
         super().__init__(ch, layout, max_speed, max_readers, length_scale)
+        if age_compensation and "link_age" not in self.b:
+            raise ValueError(
+                "age_compensation reads the follower observation's link_age block: build the "
+                "env with observation_layout='general' and link_age=True"
+            )
+        if age_compensation and delay_steps:
+            raise ValueError("age_compensation and delay_steps: the packet ages include the delay")
+        self.age = bool(age_compensation)
         if not alpha_1 > 0:
             raise ValueError(f"alpha_1 of eq. (ff1) must be > 0, got {alpha_1}")
         if isinstance(delay_steps, bool) or not isinstance(delay_steps, int) or delay_steps < 0:
@@ -121,9 +134,13 @@ class FollowerFF1Policy(_FollowerPolicy):
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         out = []
+        cj = ck = self.c
+        if self.age:  # per-link packet ages (s): predict each neighbour over its own
+            tau = obs[:, self.b["link_age"]]
+            cj, ck = 1.0 + self.a * tau[:, 0], 1.0 + self.a * tau[:, 1]
         for dj, dk, wj, wk, vj, vk, _, _ in self._parts(obs):
-            c, a = self.c, self.a
-            out.append((wj * (c * vj + a * dj) + wk * (c * vk + a * dk)) / (wj + wk))
+            a = self.a
+            out.append((wj * (cj * vj + a * dj) + wk * (ck * vk + a * dk)) / (wj + wk))
         return self.ch.join(out)
 
 

@@ -770,8 +770,9 @@ class FormationBatch:
             )
         if "follower" in self.counts:
             if self.link_state is not None:  # what the followers hold (.perturbations)
+                ls = self.link_state
                 obs["follower"] = self.obs_model.followers_from_links(
-                    x, self.link_state.packets[idx], self.v if whole else self.v[idx]
+                    x, ls.packets[idx], self.v if whole else self.v[idx], ls.age[idx]
                 )
                 if self.failures is not None and self.failures.repair:
                     self.failures.patch_observation(obs["follower"], idx)

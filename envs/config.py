@@ -381,6 +381,11 @@ class FormationManeuverConfig:
     follower_sensing_radius: float | None = None
     """Radius of ``follower_sensing``; default 4 ``safety_radius``; at most :data:`MAGNITUDE`
     R. Only with ``follower_sensing > 0``."""
+    link_age: bool = False
+    """``observation_layout="general"``: add the ``link_age`` block, the age of the packet
+    each follower holds from its neighbours j and k, in seconds (packets carry the time they
+    were sent; :mod:`~cplx_marl.envs.follower_general`, "Packet age"). False (default) keeps
+    the layout without it."""
 
     @classmethod
     def from_kwargs(cls, **kwargs: Any) -> FormationManeuverConfig:
@@ -537,6 +542,14 @@ class FormationManeuverConfig:
         if self.follower_sensing and self.observation_layout != "general":
             raise _err(
                 "follower_sensing",
+                "is a block of the general follower layout; set observation_layout='general', "
+                f"got observation_layout={self.observation_layout!r}",
+            )
+        if not isinstance(self.link_age, bool):
+            raise _err("link_age", f"must be a bool, got {self.link_age!r}")
+        if self.link_age and self.observation_layout != "general":
+            raise _err(
+                "link_age",
                 "is a block of the general follower layout; set observation_layout='general', "
                 f"got observation_layout={self.observation_layout!r}",
             )

@@ -27,6 +27,23 @@ Size ``16 + 3 K`` (28 for the default ``K = 4``), whatever n. The ``ff1_term`` i
 position part of eq. (ff1) (zero exactly when i sits at the point its neighbours define), so
 a policy can learn the law ``v_i = weighted v_j, v_k + a ff1_term``.
 
+Packet age
+----------
+Under a delay or message loss (:mod:`cplx_marl.envs.perturbations`) a follower's neighbour
+packets are old, and by how much changes from step to step under loss. Packets in networked
+control usually carry the time they were sent, so the receiver knows their age; eq. (ff1)
+does not use it. With ``link_age = True`` (env argument) the layout has one more block
+before the sensing block:
+
+======================  ====  ===============================================================
+link_age                2     the age of the held packet from j and from k, in seconds (steps
+                              since it was sent, times dt); 0 without delay and loss
+======================  ====  ===============================================================
+
+It is what a law needs to predict each neighbour over its own packet's age (the velocity
+in the packet times the age), which is the ``ff1-dc`` compensation of a known delay with the
+delay replaced by the age each link has (docs/learned-followers.md, "Packet age").
+
 Sensing
 -------
 The two neighbours say where a follower should be, not who is in its way: eq. (ff1) has no
@@ -91,11 +108,13 @@ class FollowerSensing:
 
 
 def general_follower_layout(
-    max_readers: int = DEFAULT_MAX_READERS, sensing: int = 0
+    max_readers: int = DEFAULT_MAX_READERS, sensing: int = 0, link_age: bool = False
 ) -> list[tuple[str, int]]:
     """``(name, size)`` blocks of the general follower observation (module docstring);
-    ``sensing`` = k sensed agents adds the ``nearby`` and ``sensing_scale`` blocks."""
+    ``sensing`` = k sensed agents adds the ``nearby`` and ``sensing_scale`` blocks,
+    ``link_age`` the ``link_age`` block."""
     K = _check_k(max_readers)
+    age = [("link_age", 2)] if link_age else []
     tail = (
         [("nearby", SENSED_SIZE * sensing), ("own_velocity", 2), ("sensing_scale", 1)]
         if sensing
@@ -111,6 +130,7 @@ def general_follower_layout(
         ("messages", 2 * K),
         ("message_mask", K),
         ("message_sum", 2),
+        *age,
         *tail,
     ]
 
@@ -140,6 +160,8 @@ class GeneralFollowerObservation:
         K, the number of message slots.
     sensing : FollowerSensing, optional
         Adds the sensing block (module docstring, "Sensing").
+    age_dt : float, optional
+        The env's step: adds the ``link_age`` block (module docstring, "Packet age").
 
     Raises
     ------
@@ -153,6 +175,7 @@ class GeneralFollowerObservation:
         formation: Formation,
         max_readers: int = DEFAULT_MAX_READERS,
         sensing: FollowerSensing | None = None,
+        age_dt: float | None = None,
     ) -> None:
         if not isinstance(formation, Formation):
             raise ConfigError(
@@ -171,9 +194,13 @@ class GeneralFollowerObservation:
         self.R = nominal_size(F)
         self.table = ff3_message_table(F)
         self.sensing = sensing
-        self.layout = general_follower_layout(K, sensing.k if sensing else 0)
+        self.age_dt = None if age_dt is None else float(age_dt)
+        self.layout = general_follower_layout(
+            K, sensing.k if sensing else 0, link_age=self.age_dt is not None
+        )
         self.size = sum(s for _, s in self.layout)
-        #: Size of the blocks before the sensing block (linear in positions and velocities).
+        #: Size of the blocks before the sensing block (linear in positions and velocities,
+        #: or, the packet ages, 0 for the world state).
         self.link_size = sum(s for name, s in self.layout if name not in SENSING_BLOCKS)
 
     def __call__(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -216,12 +243,14 @@ class GeneralFollowerObservation:
         vel: np.ndarray,
         messages: np.ndarray | None,
         p: np.ndarray | None = None,
+        age: np.ndarray | None = None,
     ) -> np.ndarray:
         """Observations from what each follower holds: its own position ``xf`` ``(B, n_f, 2)``,
         its neighbours' positions and velocities ``pos``, ``vel`` ``(B, n_f, 2, 2)`` (j, k)
         and the messages gamma_gil ``(B, n_f, >= R_F)`` complex (slots past K are dropped;
         None: computed from the positions ``p`` ``(B, n)`` complex, as the senders would).
-        Delayed or held packets enter here (:mod:`cplx_marl.envs.perturbations`). The blocks
+        Delayed or held packets enter here (:mod:`cplx_marl.envs.perturbations`), with their
+        ages ``age`` ``(B, n_f, 2)`` in steps (None: 0, fresh packets). The blocks
         up to ``message_sum`` only, ``(B, n_f, link_size)``: :meth:`with_sensing` adds the
         rest."""
         F, R, K = self.formation, self.R, self.K
@@ -254,5 +283,7 @@ class GeneralFollowerObservation:
         o += K
         # gamma_ijk of eq. (disj) (ff3_own_term) from the held neighbour positions
         own = np.conj(wj + wk) * (wj * dj + wk * dk)
-        put(o, R * own + msg.sum(axis=-1))
+        o = put(o, R * own + msg.sum(axis=-1))
+        if self.age_dt is not None and age is not None:
+            out[..., o : o + 2] = age * self.age_dt
         return out.astype(np.float32)

@@ -160,6 +160,9 @@ ff1_term                                 2          [w_ij (p_j - p_i) + w_ik (p_
 messages                                 2 K        L gamma_gil (eq. disj), zero in empty slots
 message_mask                             K          1 for a used slot
 message_sum                              2          L (gamma_ijk + sum_g gamma_gil) = -L zeta_i
+link_age (``link_age=True``)             2          age of the held packet from j and from k,
+                                                    in seconds: the delay plus the steps it
+                                                    was held after losses; 0 without either
 nearby (``follower_sensing`` = k > 0)    5 k        per sensed agent, nearest first within
                                                     ``follower_sensing_radius``: (p_a - p_i) /
                                                     r_s, (v_a - v_i) dt / r_s, 1; empty slots 0
@@ -265,8 +268,10 @@ the height the gap's shrink needs); 3-D passage only), ``terminate_on_collision`
 entries on every planar formation, lengths scaled by the nominal size; eqs. ff1, disj),
 ``max_readers`` (K = 4: message slots of the general layout; a follower with more readers
 is an error naming it), ``follower_sensing`` (k = 0: the general layout's sensing block of
-the k nearest agents; 0 leaves it out) and ``follower_sensing_radius`` (default 4
-``safety_radius``; only with k > 0).
+the k nearest agents; 0 leaves it out), ``follower_sensing_radius`` (default 4
+``safety_radius``; only with k > 0) and ``link_age`` (False: the general layout's block of
+packet ages, what a law needs to predict its neighbours over them; eq. ff1 does not read
+it).
 
 Perturbations (docs/env-perturbations.md; the semantics of the core's per-agent simulator,
 :mod:`cplx_marl.perturb`; every one at its default leaves the env identical, bit for bit):
@@ -344,7 +349,8 @@ Version history
   ``delay_steps``, ``message_dropout``, ``max_accel``, ``dynamics``, ``velocity_gain``
   (defaults: the unperturbed env); the failure arguments ``failures``, ``failure_window``,
   ``repair`` (default: no failures, the env unchanged); ``follower_sensing`` and
-  ``follower_sensing_radius`` (default 0: the general layout unchanged).
+  ``follower_sensing_radius`` (default 0: the general layout unchanged); ``link_age``
+  (default False: the general layout unchanged).
 * v1 (:mod:`cplx_marl.envs.formation_maneuver_v1`, a separate env; v0 is unchanged): leader
   observations for cooperation (the other leaders over a communication graph, the k nearest
   agents within a sensing radius with a mask, wall geometry relative to the leader) and the

@@ -292,16 +292,24 @@ class ObservationModel:
         return FollowerPackets(x[:, nb], v[:, nb], msg)
 
     def followers_from_links(
-        self, x: np.ndarray, links: FollowerPackets, v: np.ndarray
+        self,
+        x: np.ndarray,
+        links: FollowerPackets,
+        v: np.ndarray,
+        age: np.ndarray | None = None,
     ) -> np.ndarray:
         """Follower observations ``(B, n_f, size)`` float32 from the followers' own current
         positions (``x``, world ``(B, n, d)``) and the packets they hold (``links``); ``v``,
         the agents' last velocities, feeds the general layout's sensing block (direct, not
-        a packet)."""
+        a packet), ``age`` ``(B, n_f, 2)`` (steps) its ``link_age`` block."""
         if self.general is not None:
             g = links.messages
             out = self.general.from_links(
-                x[:, self.ch.m :], links.positions, links.velocities, g[..., 0] + 1j * g[..., 1]
+                x[:, self.ch.m :],
+                links.positions,
+                links.velocities,
+                g[..., 0] + 1j * g[..., 1],
+                age=age,
             )
             return self.general.with_sensing(out, x, v)
         return self._from_links(x, links).astype(np.float32)

@@ -96,6 +96,10 @@ class FollowerLinks:
         self.V = np.zeros((size, batch, n, d))
         self.rngs = [np.random.default_rng() for _ in range(batch)]
         self.packets: FollowerPackets | None = None
+        #: Age in steps of the neighbour packets each follower holds ``(B, n_f, 2)`` (j, k):
+        #: the general layout's ``link_age`` block (the delay, plus the steps a packet has
+        #: been held since it arrived).
+        self.age = np.zeros((batch, n - obs_model.ch.m, 2))
         #: Packets lost so far in each formation's episode (neighbour links and used slots).
         self.lost = np.zeros(batch, dtype=np.int64)
         self._used = obs_model.tables[0].mask > 0  # (n_f, R_F): reader slots that carry one
@@ -118,6 +122,7 @@ class FollowerLinks:
             if self._dropout_range is not None:
                 self.dropout[b] = self._level_rngs[b].uniform(*self._dropout_range)
         self.lost[idx] = 0
+        self.age[idx] = 0.0
         fresh = self.obs_model.follower_links(x, v)
         if self.packets is None:
             B = self.X.shape[1]
@@ -145,8 +150,11 @@ class FollowerLinks:
             if fl is None
             else fl.packets(self.obs_model, xd, vd)
         )
+        # a fresh packet is the state after step max(s - delay, 0): min(s, delay) steps old
+        fresh_age = np.minimum(steps, self.delay).astype(float)[:, None, None]
         if self.q == 0.0 and fl is None:
             self.packets = fresh
+            self.age[:] = fresh_age
             return
         held = self.packets
         n_f, R = fresh.messages.shape[1:3]
@@ -165,6 +173,7 @@ class FollowerLinks:
             lose_n = (lose_n | silent_n) & ~rewired[..., None]
             lose_s = (lose_s | silent_s) & ~rewired[..., None]
         keep_n = lose_n[..., None]
+        self.age = np.where(lose_n, self.age + 1.0, fresh_age)
         self.packets = FollowerPackets(
             np.where(keep_n, held.positions, fresh.positions),
             np.where(keep_n, held.velocities, fresh.velocities),

@@ -378,7 +378,9 @@ def resolve(config: FormationManeuverConfig) -> ResolvedConfig:
                 dt=dt,
                 max_speed=float(max_follower_speed),
             )
-        general = GeneralFollowerObservation(sc.formation, cfg.max_readers, sensing)
+        general = GeneralFollowerObservation(
+            sc.formation, cfg.max_readers, sensing, age_dt=dt if cfg.link_age else None
+        )
     obs_model = ObservationModel(
         ch,
         cfg.task,

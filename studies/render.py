@@ -245,7 +245,7 @@ def register(sub) -> argparse.ArgumentParser:
         "render",
         help="write a video (.gif, .mp4) of one episode of a run, model or baseline",
         description="Run one seeded episode of a trained run (folder or .zip) "
-        "or a baseline (scripted, ff1, ff1-dc, ff3, ff3-bl) and write the env's "
+        "or a baseline (scripted, ff1, ff1-dc, ff1-age, ff3, ff3-bl) and write the env's "
         "frames as a .gif (or .mp4 with ffmpeg).",
     )
     p.add_argument(

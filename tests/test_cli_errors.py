@@ -57,6 +57,8 @@ def _cases(f: dict[str, Path]) -> list[tuple[list[str], str]]:
         (["compare-laws", "--out", str(f["file"]), "--quick"], "--out"),
         (["evaluate", str(f["tmp"] / "no_such_model"), *ep], "no_such_model"),
         (["evaluate", "ff7", *track, *ep], "ff7"),
+        (["evaluate", "ff1-age", *track, *ep, "--set", "observation_layout=general"], "link_age"),
+        (["evaluate", "ff1", *track, *ep, "--set", "link_age=1"], "link_age"),
         (["evaluate", str(f["corrupt"]), *ep], "corrupt.zip"),
         (["evaluate", str(f["truncated"]), *ep], "truncated.zip"),
         (["evaluate", str(f["not_model"]), *ep], "not_model.zip"),

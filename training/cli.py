@@ -224,7 +224,7 @@ def add_evaluate_parser(sub) -> argparse.ArgumentParser:
         "evaluate",
         help="evaluate runs, models or baselines on fixed seeds",
         description="Evaluate trained runs (folders or .zip files) and "
-        "baselines (scripted, ff1, ff1-dc, ff3, ff3-bl) on the same env and seeds; "
+        "baselines (scripted, ff1, ff1-dc, ff1-age, ff3, ff3-bl) on the same env and seeds; "
         "prints a Markdown table and writes JSON with --json.",
     )
     p.add_argument(

@@ -13,7 +13,9 @@ trained model and an analytical baseline go through the same episode loop
   (per-agent follower laws eq. ff1 / ff3; ``ff3-bl`` with the boundary layer
   ``eps = alpha_2 dt lambda_max(D_ff)`` of :func:`cplx_marl.perturb.boundary_layer_width`);
   ``ff1-dc``: eq. ff1 with the env's packet delay ``delay_steps`` compensated (each
-  neighbour predicted over the delay at its packet's velocity; ff1 itself without a delay).
+  neighbour predicted over the delay at its packet's velocity; ff1 itself without a delay);
+  ``ff1-age``: eq. ff1 with each neighbour predicted over its held packet's age (an env with
+  ``link_age``; under a pure delay it is ``ff1-dc``, and it also covers lost packets).
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from cplx_marl.errors import FormationError
 from .config import TrainConfig
 
 #: Baseline policies by name (see module docstring).
-BASELINES = ("scripted", "ff1", "ff1-dc", "ff3", "ff3-bl")
+BASELINES = ("scripted", "ff1", "ff1-dc", "ff1-age", "ff3", "ff3-bl")
 
 
 class ModelEnvMismatchError(FormationError):
@@ -415,7 +417,7 @@ def _baselines_of(name: str, rc) -> dict[str, object]:
         if rc.follower_agents:
             raise ValueError(
                 "baseline 'scripted' drives leaders; this env's agents are "
-                "followers: use 'ff1', 'ff1-dc', 'ff3' or 'ff3-bl'"
+                "followers: use 'ff1', 'ff1-dc', 'ff1-age', 'ff3' or 'ff3-bl'"
             )
         return make_baseline_policies(rc)
     if name not in BASELINES:
@@ -430,6 +432,13 @@ def _baselines_of(name: str, rc) -> dict[str, object]:
             )
         k = int(hi)
         return make_baseline_policies(rc, follower_law="ff1", delay_compensation=k)
+    if name == "ff1-age":
+        if not rc.config.link_age:
+            raise FormationError(
+                "baseline 'ff1-age' reads the packet ages: the env's argument 'link_age' must "
+                "be true (with observation_layout='general')"
+            )
+        return make_baseline_policies(rc, follower_law="ff1", age_compensation=True)
     bl = 0.0
     if name == "ff3-bl":
         # boundary layer eps = alpha_2 dt lambda_max(D_ff) (cplx_marl.perturb, band in

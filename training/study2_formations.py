@@ -82,7 +82,13 @@ SWEEP_FORMATION = ("unseen n = 12", "unseen_random_n12.toml")
 BASELINE_ROWS = (("ff1 (per agent)", "ff1"), ("ff3 + boundary layer (per agent)", "ff3-bl"))
 #: The sweeps add ff1 with the known packet delay compensated (``ff1-dc``: eq. ff1 itself
 #: at delay 0), the law a control engineer would deploy when the delay is known.
-SWEEP_BASELINE_ROWS = (*BASELINE_ROWS, ("ff1 + delay compensation (per agent)", "ff1-dc"))
+#: ``ff1-age`` predicts each neighbour over its held packet's age, read from the
+#: ``link_age`` block (env argument added to its row: ``(label, name, env arguments)``).
+SWEEP_BASELINE_ROWS = (
+    *BASELINE_ROWS,
+    ("ff1 + delay compensation (per agent)", "ff1-dc"),
+    ("ff1 + packet-age compensation (per agent)", "ff1-age", {"link_age": True}),
+)
 #: The core's exact follower steps (references: they read the true state), ``(label, law)``.
 EXACT_ROWS = (("ff1 (core, exact step)", "ff1"), ("ff3 (core, implicit step)", "ff3"))
 
@@ -166,7 +172,7 @@ def evaluate_rows(
     overrides: dict[str, Any] | None = None,
     formations: Sequence[tuple[str, str]] = FORMATIONS,
     with_exact: bool = True,
-    baselines: Sequence[tuple[str, str]] = BASELINE_ROWS,
+    baselines: Sequence[tuple] = BASELINE_ROWS,
 ) -> dict[str, dict[str, Any]]:
     """``{formation: {"episodes": n, "rows": {row label: {"seeds": [per-seed summary]}}}}``
     (module docstring); ``episodes`` per formation label (default 20). ``with_exact`` adds
@@ -180,8 +186,9 @@ def evaluate_rows(
         kw = {**formation_env(base, scenario, models), **(overrides or {})}
         n_ep = episodes.get(label, 20)
         cell: dict[str, Any] = {}
-        for name, src in baselines:
-            cell[name] = {"seeds": [evaluate_source(src, kw, n_ep, seed)[0]]}
+        for name, src, *extra in baselines:  # a row's own env arguments: (label, src, kw)
+            kw_b = {**kw, **(extra[0] if extra else {})}
+            cell[name] = {"seeds": [evaluate_source(src, kw_b, n_ep, seed)[0]]}
         if with_exact and not overrides:
             for name, law in EXACT_ROWS:
                 ex = exact_env(kw, law)
