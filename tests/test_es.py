@@ -121,3 +121,18 @@ def test_a_resumed_es_run_continues_the_count(tmp_path) -> None:
     assert int(rows[0]["timesteps"]) > first.num_timesteps
     assert again.num_timesteps >= 6000
     assert again.trained_timesteps == again.num_timesteps - first.num_timesteps
+
+
+def test_with_link_age_the_search_includes_the_age_gain(tmp_path) -> None:
+    env = {**ENV, "link_age": True, "delay_steps": 2}
+    res = main(_cfg(tmp_path, "age", eval_freq=0, env=env))
+    rows = _generations(tmp_path / "age" / "es.csv")
+    from stable_baselines3 import PPO
+
+    model = PPO.load(res.model_path, device="cpu")
+    ex = model.policy.mlp_extractor
+    assert ex.age and ex.g0.numel() == 6
+    keys = ("g_v_re", "g_v_im", "g_p_re", "g_p_im", "g_a_re", "g_a_im")
+    last = [float(rows[-1][k]) for k in keys]
+    np.testing.assert_allclose(ex.g0.detach().numpy(), last, rtol=1e-6)
+    assert abs(last[4]) + abs(last[5]) > 0  # the search moved the age gain off its 0 start

@@ -19,8 +19,9 @@ What is searched
 The four real numbers of :class:`~cplx_marl.training.gain_policy.FF1GainPolicy`'s constants
 ``g0 = (g_v, g_p)`` (complex): the action mean ``g_v z_v + g_p z_p`` on the general
 follower observation, where per-agent eq. (ff1) is ``g_v = R / v_max``, ``g_p = a R /
-v_max``. The policy's MLP correction stays 0 (a law, not a network). ``gain_init`` sets the
-start: ``"zero"`` (the search must find the law) or ``"ff1"``.
+v_max``; six with the env's ``link_age`` (the packet-age gain ``g_a`` as well, which
+starts at 0). The policy's MLP correction stays 0 (a law, not a network). ``gain_init``
+sets the start: ``"zero"`` (the search must find the law) or ``"ff1"``.
 
 The score of a candidate
 ------------------------
@@ -63,6 +64,8 @@ ES_FIELDS = (
     "g_p_im",
     "sigma",
 )
+#: Extra columns of ``es.csv`` when the policy has the packet-age term (``link_age``).
+ES_AGE_FIELDS = ("g_a_re", "g_a_im")
 
 
 def _cma():
@@ -135,7 +138,8 @@ def train_es(cfg: TrainConfig, run_dir: Path, model, evaluator, t0: float) -> in
     next_eval = scorer.steps + cfg.eval_freq
     with open(path, "w", newline="") as fh:
         out = csv.writer(fh)
-        out.writerow(ES_FIELDS)
+        fields = ES_FIELDS[:-1] + (ES_AGE_FIELDS if x0.size == 6 else ()) + ES_FIELDS[-1:]
+        out.writerow(fields)
         generation = 0
         while scorer.steps < cfg.total_timesteps:
             seeds = train_seed(cfg.seed, generation, cfg.es_episodes)

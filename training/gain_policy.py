@@ -45,6 +45,17 @@ steers around. The term is 0 for agents that keep their distance, so the fixed p
 targets stays exact and the equivariance holds; its last layer starts at 0 (no avoidance at
 the start: it is learned from the collision reward).
 
+With ``age = True`` (the env's ``link_age``, the layout's ``link_age`` block of packet ages
+``tau_j``, ``tau_k`` in seconds) the action mean gets a third term ``g_a z_a`` with
+
+``z_a = (w_ij tau_j v_j + w_ik tau_k v_k) / (w_ij + w_ik) / R``,
+
+how far the neighbours have moved, at their packets' velocities, since they sent them. A
+learned complex constant ``g_a`` (it starts at 0) weighs it; ``g_a = g_p`` predicts each
+neighbour over its packet's age, the ``ff1-dc`` compensation with the age of each link in
+place of a known delay. The term is 0 for fresh packets and for a formation at rest, so
+the fixed point and the equivariance stay.
+
 The critic is SB3's MLP on the whole observation. The policy needs the raw (un-normalised)
 observation, so train it with ``normalize_obs = false`` (the general layout is already scaled
 by R); reward normalisation is unaffected.
@@ -82,6 +93,7 @@ class GainExtractor(nn.Module):
         feature_scale: float,
         gain_hidden: int = 32,
         sensing: int = 0,
+        age: bool = False,
     ) -> None:
         super().__init__()
         self.latent_dim_pi = 2
@@ -90,14 +102,18 @@ class GainExtractor(nn.Module):
         #: Start of the layout's ``nearby`` block (it, ``own_velocity`` and ``sensing_scale``
         #: end the layout).
         self.nearby_at = obs_dim - SENSED_SIZE * self.sensing - 3
+        self.age = bool(age)
+        #: Start of the ``link_age`` block (just before the sensing block, or last).
+        self.age_at = (self.nearby_at if self.sensing else obs_dim) - 2
         if self.sensing:
             self.avoid_net = nn.Sequential(
                 nn.Linear(3, gain_hidden), nn.Tanh(), nn.Linear(gain_hidden, 2)
             )
             nn.init.zeros_(self.avoid_net[-1].weight)
             nn.init.zeros_(self.avoid_net[-1].bias)
-        # g0 = (g_v, g_p), each complex: (re, im) pairs
-        self.g0 = nn.Parameter(th.tensor([g0[0], 0.0, g0[1], 0.0], dtype=th.float32))
+        # g0 = (g_v, g_p[, g_a]), each complex: (re, im) pairs; g_a starts at 0
+        start = [g0[0], 0.0, g0[1], 0.0] + ([0.0, 0.0] if self.age else [])
+        self.g0 = nn.Parameter(th.tensor(start, dtype=th.float32))
         self.gain_net = nn.Sequential(
             nn.Linear(4, gain_hidden), nn.Tanh(), nn.Linear(gain_hidden, 4)
         )
@@ -134,13 +150,29 @@ class GainExtractor(nn.Module):
             ],
             dim=1,
         )
-        g = self.g0 + self.gain_net(th.tanh(q))
+        g = self.g0[:4] + self.gain_net(th.tanh(q))
         ar, ai = _cmul(g[:, 0], g[:, 1], zvr, zvi)
         br, bi = _cmul(g[:, 2], g[:, 3], zpr, zpi)
         mean = th.stack([ar + br, ai + bi], dim=1)
+        if self.age:
+            zar, zai = self.age_term(obs)
+            cr, ci = _cmul(self.g0[4], self.g0[5], zar, zai)
+            mean = mean + th.stack([cr, ci], dim=1)
         if self.sensing:
             mean = mean + self.avoidance(obs)
         return mean
+
+    def age_term(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """``(Re z_a, Im z_a)``: the neighbours' motion over their packets' ages (module
+        docstring)."""
+        tj, tk = obs[:, self.age_at], obs[:, self.age_at + 1]
+        wjr, wji, wkr, wki = (obs[:, i] for i in (W_J, W_J + 1, W_K, W_K + 1))
+        nr, ni = _cmul(wjr, wji, tj * obs[:, V_J], tj * obs[:, V_J + 1])
+        mr, mi = _cmul(wkr, wki, tk * obs[:, V_K], tk * obs[:, V_K + 1])
+        nr, ni = nr + mr, ni + mi
+        dr, di = wjr + wkr, wji + wki
+        den = dr * dr + di * di
+        return _cmul(nr, ni, dr / den, -di / den)
 
     def avoidance(self, obs: th.Tensor) -> th.Tensor:
         """The sensing term of the action mean (module docstring), ``(N, 2)``."""
@@ -169,7 +201,8 @@ class FF1GainPolicy(ActorCriticPolicy):
 
     Extra keyword arguments (``policy_kwargs``): ``g0`` (the initial ``(g_v, g_p)``, real),
     ``feature_scale``, ``gain_hidden``, ``sensing`` (k slots of the layout's ``nearby``
-    block; 0: no avoidance term).
+    block; 0: no avoidance term), ``age`` (the layout has the ``link_age`` block: the
+    packet-age term).
     """
 
     def __init__(
@@ -179,12 +212,14 @@ class FF1GainPolicy(ActorCriticPolicy):
         feature_scale: float = 10.0,
         gain_hidden: int = 32,
         sensing: int = 0,
+        age: bool = False,
         **kwargs: Any,
     ) -> None:
         self._g0 = (float(g0[0]), float(g0[1]))
         self._feature_scale = float(feature_scale)
         self._gain_hidden = int(gain_hidden)
         self._sensing = int(sensing)
+        self._age = bool(age)
         kwargs.setdefault("ortho_init", False)  # GainExtractor initialises itself
         super().__init__(*args, **kwargs)
 
@@ -192,7 +227,13 @@ class FF1GainPolicy(ActorCriticPolicy):
         arch = self.net_arch
         vf = arch.get("vf", [64, 64]) if isinstance(arch, dict) else list(arch)
         self.mlp_extractor = GainExtractor(
-            self.features_dim, vf, self._g0, self._feature_scale, self._gain_hidden, self._sensing
+            self.features_dim,
+            vf,
+            self._g0,
+            self._feature_scale,
+            self._gain_hidden,
+            self._sensing,
+            self._age,
         )
 
     def _build(self, lr_schedule) -> None:
@@ -210,6 +251,7 @@ class FF1GainPolicy(ActorCriticPolicy):
             feature_scale=self._feature_scale,
             gain_hidden=self._gain_hidden,
             sensing=self._sensing,
+            age=self._age,
         )
         return data
 

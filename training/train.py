@@ -126,6 +126,7 @@ def gain_policy_kwargs(cfg: TrainConfig, venv) -> dict:
         "g0": g0,
         "log_std_init": cfg.log_std_init,
         "sensing": sensing,
+        "age": bool(cfg.env.get("link_age", False)),
     }
 
 
