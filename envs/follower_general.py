@@ -199,8 +199,8 @@ class GeneralFollowerObservation:
             K, sensing.k if sensing else 0, link_age=self.age_dt is not None
         )
         self.size = sum(s for _, s in self.layout)
-        #: Size of the blocks before the sensing block (linear in positions and velocities,
-        #: or, the packet ages, 0 for the world state).
+        #: Size of the blocks before the sensing block (linear in positions and velocities;
+        #: the packet ages are 0 in the world state).
         self.link_size = sum(s for name, s in self.layout if name not in SENSING_BLOCKS)
 
     def __call__(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:

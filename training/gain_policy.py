@@ -127,15 +127,20 @@ class GainExtractor(nn.Module):
         self.value_net = nn.Sequential(*layers)
         self.latent_dim_vf = last
 
-    def terms(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
-        """``(Re z_v, Im z_v, Re z_p, Im z_p)`` of the observation rows."""
+    @staticmethod
+    def _weighted(obs: th.Tensor, sj: th.Tensor, sk: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """``(w_ij sj v_j + w_ik sk v_k) / (w_ij + w_ik)`` (real, imaginary part) of the
+        observation rows, ``sj``, ``sk`` real factors per row."""
         wjr, wji, wkr, wki = (obs[:, i] for i in (W_J, W_J + 1, W_K, W_K + 1))
-        nr, ni = _cmul(wjr, wji, obs[:, V_J], obs[:, V_J + 1])
-        mr, mi = _cmul(wkr, wki, obs[:, V_K], obs[:, V_K + 1])
-        nr, ni = nr + mr, ni + mi
+        nr, ni = _cmul(wjr, wji, sj * obs[:, V_J], sj * obs[:, V_J + 1])
+        mr, mi = _cmul(wkr, wki, sk * obs[:, V_K], sk * obs[:, V_K + 1])
         dr, di = wjr + wkr, wji + wki
         den = dr * dr + di * di  # |w_ij + w_ik|^2 > 0 for a localizable formation
-        zvr, zvi = _cmul(nr, ni, dr / den, -di / den)
+        return _cmul(nr + mr, ni + mi, dr / den, -di / den)
+
+    def terms(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        """``(Re z_v, Im z_v, Re z_p, Im z_p)`` of the observation rows."""
+        zvr, zvi = self._weighted(obs, 1.0, 1.0)
         return zvr, zvi, obs[:, Z_P], obs[:, Z_P + 1]
 
     def forward_actor(self, obs: th.Tensor) -> th.Tensor:
@@ -165,14 +170,7 @@ class GainExtractor(nn.Module):
     def age_term(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """``(Re z_a, Im z_a)``: the neighbours' motion over their packets' ages (module
         docstring)."""
-        tj, tk = obs[:, self.age_at], obs[:, self.age_at + 1]
-        wjr, wji, wkr, wki = (obs[:, i] for i in (W_J, W_J + 1, W_K, W_K + 1))
-        nr, ni = _cmul(wjr, wji, tj * obs[:, V_J], tj * obs[:, V_J + 1])
-        mr, mi = _cmul(wkr, wki, tk * obs[:, V_K], tk * obs[:, V_K + 1])
-        nr, ni = nr + mr, ni + mi
-        dr, di = wjr + wkr, wji + wki
-        den = dr * dr + di * di
-        return _cmul(nr, ni, dr / den, -di / den)
+        return self._weighted(obs, obs[:, self.age_at], obs[:, self.age_at + 1])
 
     def avoidance(self, obs: th.Tensor) -> th.Tensor:
         """The sensing term of the action mean (module docstring), ``(N, 2)``."""
