@@ -123,17 +123,24 @@ def sensitivity(
     ylabel: str,
     title: str,
 ) -> Path:
-    """One line per policy of a metric against a swept parameter (log y)."""
+    """One line per policy of a metric against a swept parameter (log y); the legend beside
+    the axes. The colour cycle has 10 colours: later lines are dashed with square markers, so
+    no two lines look alike."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 3.8))
-    for name, ys in series.items():
-        ax.plot(xs, np.maximum(np.asarray(ys, float), 1e-9), marker="o", label=name)
+    wide = len(series) > 6
+    fig, ax = plt.subplots(figsize=(9.5 if wide else 6, 3.8))
+    for i, (name, ys) in enumerate(series.items()):
+        style = {"marker": "o"} if i < 10 else {"marker": "s", "linestyle": "--"}
+        ax.plot(xs, np.maximum(np.asarray(ys, float), 1e-9), label=name, **style)
     ax.set_yscale("log")
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
+    if wide:
+        ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
+    else:
+        ax.legend(fontsize=8)
     return _save(plt, fig, path)
 
 
