@@ -539,20 +539,16 @@ class FormationManeuverConfig:
                 "follower_sensing_radius", self.follower_sensing_radius, low=0.0, optional=True
             ),
         )
-        if self.follower_sensing and self.observation_layout != "general":
-            raise _err(
-                "follower_sensing",
-                "is a block of the general follower layout; set observation_layout='general', "
-                f"got observation_layout={self.observation_layout!r}",
-            )
         if not isinstance(self.link_age, bool):
             raise _err("link_age", f"must be a bool, got {self.link_age!r}")
-        if self.link_age and self.observation_layout != "general":
-            raise _err(
-                "link_age",
-                "is a block of the general follower layout; set observation_layout='general', "
-                f"got observation_layout={self.observation_layout!r}",
-            )
+        for name in ("follower_sensing", "link_age"):  # blocks of the general layout only
+            if getattr(self, name) and self.observation_layout != "general":
+                raise _err(
+                    name,
+                    "is a block of the general follower layout; set "
+                    f"observation_layout='general', got observation_layout="
+                    f"{self.observation_layout!r}",
+                )
         if self.follower_sensing_radius is not None and not self.follower_sensing:
             raise _err(
                 "follower_sensing_radius",

@@ -31,29 +31,9 @@ def test_the_shipped_follower_converges_on_an_unseen_formation(formation, monkey
     assert learned["success_rate"] == 1.0
 
 
-def test_the_shipped_es_follower_beats_ff1_under_a_delay(monkeypatch) -> None:
-    """models/track_follower_es (CMA-ES gains) under a known delay of 2 steps on the unseen
-    n = 12 formation, on seeds the study does not use (500..): lower mean e_F than per-agent
-    ff1, no collision."""
-    monkeypatch.chdir(MODELS.parent)
-    flags = {"task": "track", **GROUP_ENV["follower"]}
-    over = {
-        "scenario": str(MODELS / "unseen_random_n12.toml"),
-        "delay_steps": 2,
-        "message_dropout": 0.0,
-    }
-    run = str(MODELS / "track_follower_es")
-    rows = evaluate_many([run, "ff1"], flags, episodes=4, seed=500, env_overrides=over)
-    learned, ff1 = rows[run], rows["ff1"]
-    assert learned["collision_episodes"] == 0
-    assert learned["tracking_error_mean"] < 0.9 * ff1["tracking_error_mean"]
-
-
-@pytest.mark.parametrize("level", [{"delay_steps": 2}, {"message_dropout": 0.6}])
-def test_the_shipped_packet_age_follower_beats_ff1_under_delay_and_loss(level, monkeypatch) -> None:
-    """models/track_follower_es_age (CMA-ES gains with the packet-age term) on the unseen
-    n = 12 formation, on seeds the study does not use (500..): lower mean e_F than per-agent
-    ff1 under a delay of 2 steps and under a loss probability of 0.6, no collision."""
+def _against_ff1_on_n12(run: Path, level: dict, monkeypatch) -> tuple[dict, dict]:
+    """``(learned, ff1)`` summaries on the unseen n = 12 formation at ``level`` (no other
+    perturbation), 4 episodes on seeds the study does not use (500..)."""
     monkeypatch.chdir(MODELS.parent)
     flags = {"task": "track", **GROUP_ENV["follower"]}
     over = {
@@ -62,8 +42,25 @@ def test_the_shipped_packet_age_follower_beats_ff1_under_delay_and_loss(level, m
         "message_dropout": 0.0,
         **level,
     }
-    run = str(MODELS / "track_follower_es_age")
-    rows = evaluate_many([run, "ff1"], flags, episodes=4, seed=500, env_overrides=over)
-    learned, ff1 = rows[run], rows["ff1"]
+    rows = evaluate_many([str(run), "ff1"], flags, episodes=4, seed=500, env_overrides=over)
+    return rows[str(run)], rows["ff1"]
+
+
+def test_the_shipped_es_follower_beats_ff1_under_a_delay(monkeypatch) -> None:
+    """models/track_follower_es (CMA-ES gains) under a known delay of 2 steps: lower mean e_F
+    than per-agent ff1, no collision."""
+    learned, ff1 = _against_ff1_on_n12(
+        MODELS / "track_follower_es", {"delay_steps": 2}, monkeypatch
+    )
+    assert learned["collision_episodes"] == 0
+    assert learned["tracking_error_mean"] < 0.9 * ff1["tracking_error_mean"]
+
+
+@pytest.mark.parametrize("level", [{"delay_steps": 2}, {"message_dropout": 0.6}])
+def test_the_shipped_packet_age_follower_beats_ff1_under_delay_and_loss(level, monkeypatch) -> None:
+    """models/track_follower_es_age (CMA-ES gains with the packet-age term): lower mean e_F
+    than per-agent ff1 under a delay of 2 steps and under a loss probability of 0.6, no
+    collision."""
+    learned, ff1 = _against_ff1_on_n12(MODELS / "track_follower_es_age", level, monkeypatch)
     assert learned["collision_episodes"] == 0
     assert learned["tracking_error_mean"] < 0.9 * ff1["tracking_error_mean"]

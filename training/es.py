@@ -138,7 +138,8 @@ def train_es(cfg: TrainConfig, run_dir: Path, model, evaluator, t0: float) -> in
     next_eval = scorer.steps + cfg.eval_freq
     with open(path, "w", newline="") as fh:
         out = csv.writer(fh)
-        fields = ES_FIELDS[:-1] + (ES_AGE_FIELDS if x0.size == 6 else ()) + ES_FIELDS[-1:]
+        age = ES_AGE_FIELDS if model.policy.mlp_extractor.age else ()
+        fields = ES_FIELDS[:-1] + age + ES_FIELDS[-1:]
         out.writerow(fields)
         generation = 0
         while scorer.steps < cfg.total_timesteps:
