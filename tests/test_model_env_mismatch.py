@@ -94,3 +94,12 @@ def test_load_run_rejects_statistics_of_another_run(tmp_path):
         r"model takes observations of shape \(15,\)",
     ):
         load_run(run)
+
+
+def test_follower_model_without_its_layout_option_names_the_option(monkeypatch):
+    """A run trained with ``link_age`` on an env without it: the cause is that argument
+    (the run's random-formation env cannot be resolved to one formation to compare)."""
+    monkeypatch.chdir(MODELS.parent)
+    over = {"scenario": str(MODELS / "unseen_random_n12.toml"), "link_age": False}
+    msg = _mismatch("track_follower_es_age", over)
+    assert "likely cause: another link_age (True in training, False here)" in msg

@@ -20,6 +20,7 @@ trained model and an analytical baseline go through the same episode loop
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import pickle
 from dataclasses import dataclass
@@ -317,7 +318,7 @@ def _likely_cause(run: LoadedRun, env) -> str:
 
         old = resolve(FormationManeuverConfig.from_kwargs(**run.config.env_kwargs()))
     except (FormationError, TypeError, OSError):
-        return generic
+        return "; ".join(_layout_causes(run, env)) or generic
     new = env.resolved
     causes = []
     if old.dim != new.dim:
@@ -345,7 +346,27 @@ def _likely_cause(run: LoadedRun, env) -> str:
         )
     if old.commander and new.commander and old.shape_actions != new.shape_actions:
         causes.append("max_shape_rate differs (shape actions on or off)")
+    causes += _layout_causes(run, env)
     return "; ".join(causes) if causes else generic
+
+
+#: Env arguments that add or resize blocks of the follower observation.
+LAYOUT_OPTIONS = ("observation_layout", "max_readers", "follower_sensing", "link_age")
+
+
+def _layout_causes(run: LoadedRun, env) -> list[str]:
+    """The follower-layout options that differ between the run's env and ``env`` (read from
+    the run's arguments: a random-formation run cannot be resolved to one formation)."""
+    from cplx_marl.envs.config import FormationManeuverConfig
+
+    kw = run.config.env_kwargs()
+    defaults = {f.name: f.default for f in dataclasses.fields(FormationManeuverConfig)}
+    out = []
+    for name in LAYOUT_OPTIONS:
+        a, b = kw.get(name, defaults[name]), getattr(env.resolved.config, name)
+        if a != b:
+            out.append(f"another {name} ({a!r} in training, {b!r} here)")
+    return out
 
 
 def _same_graph(a, b) -> bool:
