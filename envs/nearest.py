@@ -1,8 +1,8 @@
 """The k nearest other agents of a set of agents, as a range sensor reports them.
 
-Shared by the v1 leaders' cooperation block (:mod:`cplx_marl.envs.cooperation`), the general
-follower layout's sensing block (:mod:`cplx_marl.envs.follower_general`) and the CBF shield;
-its own module so that none of them imports another.
+Shared by the v1 leaders' cooperation block (:mod:`cplx_marl.envs.cooperation`) and the
+general follower layout's sensing block (:mod:`cplx_marl.envs.follower_general`); its own
+module so that neither imports the other.
 """
 
 from __future__ import annotations

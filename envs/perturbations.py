@@ -98,8 +98,10 @@ class FollowerLinks:
         self.packets: FollowerPackets | None = None
         #: Age in steps of the neighbour packets each follower holds ``(B, n_f, 2)`` (j, k):
         #: the general layout's ``link_age`` block (the delay, plus the steps a packet has
-        #: been held since it arrived).
+        #: been held since it arrived). Kept only when the layout has that block; else 0.
         self.age = np.zeros((batch, n - obs_model.ch.m, 2))
+        general = obs_model.general
+        self._track_age = general is not None and general.age_dt is not None
         #: Packets lost so far in each formation's episode (neighbour links and used slots).
         self.lost = np.zeros(batch, dtype=np.int64)
         self._used = obs_model.tables[0].mask > 0  # (n_f, R_F): reader slots that carry one
@@ -150,11 +152,12 @@ class FollowerLinks:
             if fl is None
             else fl.packets(self.obs_model, xd, vd)
         )
-        # a fresh packet is the state after step max(s - delay, 0): min(s, delay) steps old
-        fresh_age = np.minimum(steps, self.delay).astype(float)[:, None, None]
+        if self._track_age:  # a fresh packet is the state after step max(s - delay, 0)
+            fresh_age = np.minimum(steps, self.delay).astype(float)[:, None, None]
         if self.q == 0.0 and fl is None:
             self.packets = fresh
-            self.age[:] = fresh_age
+            if self._track_age:
+                self.age[:] = fresh_age
             return
         held = self.packets
         n_f, R = fresh.messages.shape[1:3]
@@ -173,7 +176,8 @@ class FollowerLinks:
             lose_n = (lose_n | silent_n) & ~rewired[..., None]
             lose_s = (lose_s | silent_s) & ~rewired[..., None]
         keep_n = lose_n[..., None]
-        self.age = np.where(lose_n, self.age + 1.0, fresh_age)
+        if self._track_age:
+            self.age = np.where(lose_n, self.age + 1.0, fresh_age)
         self.packets = FollowerPackets(
             np.where(keep_n, held.positions, fresh.positions),
             np.where(keep_n, held.velocities, fresh.velocities),
