@@ -84,12 +84,17 @@ V1_ARGUMENTS = (
     "clearance_weight",
     "clearance_distance",
     "clearance_region",
+    "progress_potential",
 )
 COMM_GRAPHS = ("complete", "ring", "none")
 #: Where ``reward_clearance`` counts: at every step, or only once the whole formation is past
 #: the passage walls (the observed failure of the learned leaders: a formation left shrunk
 #: after the gap), so that the squeeze through the gap is not penalised.
 CLEARANCE_REGIONS = ("everywhere", "after_gap")
+#: What the passage ``progress`` reward's potential measures: the centroid's path to the goal
+#: through the gap centre (v0), or the mean over agents of each agent's path through the
+#: part of the opening it can use (:meth:`~cplx_marl.envs.tasks.MissionArrays.agent_potential`).
+PROGRESS_POTENTIALS = ("centroid", "agents")
 
 
 def _err(name: str, message: str) -> ConfigError:
@@ -199,6 +204,9 @@ class CooperationConfig:
     clearance_region: str = "everywhere"
     """``"everywhere"`` or ``"after_gap"`` (:data:`CLEARANCE_REGIONS`; the latter ``passage``
     only): where ``reward_clearance`` counts."""
+    progress_potential: str = "centroid"
+    """``"centroid"`` or ``"agents"`` (:data:`PROGRESS_POTENTIALS`; the latter ``passage``
+    only): the potential whose increase is the ``progress`` reward."""
 
     def __post_init__(self) -> None:
         reward_sharing_weight(self.reward_sharing)
@@ -224,6 +232,12 @@ class CooperationConfig:
                 "clearance_region",
                 f"must be one of {', '.join(map(repr, CLEARANCE_REGIONS))}, "
                 f"got {self.clearance_region!r}",
+            )
+        if self.progress_potential not in PROGRESS_POTENTIALS:
+            raise _err(
+                "progress_potential",
+                f"must be one of {', '.join(map(repr, PROGRESS_POTENTIALS))}, "
+                f"got {self.progress_potential!r}",
             )
 
     @property
@@ -535,6 +549,12 @@ class CooperativeBatch(FormationBatch):
                 f"'after_gap' needs task='passage' (walls and a gap), "
                 f"got task={self.config.task!r}",
             )
+        self.agent_progress = coop.progress_potential == "agents"
+        if self.agent_progress and self.config.task != "passage":
+            raise _err(
+                "progress_potential",
+                f"'agents' needs task='passage' (walls and a gap), got task={self.config.task!r}",
+            )
         self.coop_layout = cooperation_layout(
             self.m, self.dim, self.k_nearest, self.config.task == "passage"
         )
@@ -582,6 +602,20 @@ class CooperativeBatch(FormationBatch):
         if self.clearance_weight > 0:
             extra += ("reward_clearance",)
         return keys[:i] + extra + keys[i:]
+
+    agent_progress = False
+
+    def _mission_terms(self) -> tuple[np.ndarray, np.ndarray]:
+        """v0's potential and success, or (``progress_potential="agents"``) the mean over all
+        agents of :meth:`~cplx_marl.envs.tasks.MissionArrays.agent_potential` (margin: the
+        agent radius, at which an agent touches the wall) with the centroid's success."""
+        if not self.agent_progress:
+            return super()._mission_terms()
+        if self._mission_at[0] != self._version:
+            success = self.missions.potential_and_success(self.centroids())[1]
+            per_agent = self.missions.agent_potential(self.x, self.agent_radius)
+            self._mission_at = (self._version, (per_agent.mean(axis=1), success))
+        return self._mission_at[1]
 
     def _score(self, acts: dict[str, np.ndarray]) -> StepResult:
         res = super()._score(acts)

@@ -18,6 +18,12 @@ tasks, follower and commander observations, ``state()``), with these changes:
   ``clearance_distance``, as a fraction of it
   (:func:`~cplx_marl.envs.cooperation.clearance_penalty`); with ``clearance_region =
   "after_gap"`` (``passage`` only) only at steps at which every agent is past the walls;
+* ``progress_potential`` ("centroid" | "agents", default "centroid"; ``passage`` only for
+  "agents"): the potential whose increase is the ``progress`` reward. "centroid" is v0's
+  (the centroid's path to the goal through the gap centre); "agents" is the mean over all
+  agents of each agent's own path through the part of the gap (and window) its centre can
+  use (:meth:`~cplx_marl.envs.tasks.MissionArrays.agent_potential`), so that an agent
+  heading for the wall beside the gap gains less than one heading into it;
 * with ``reward_sharing`` other than "individual", every leader and follower agent has the
   info key ``reward_team_collision`` (the weighted team collision term) beside its weighted
   individual ``reward_collision``.
@@ -37,6 +43,7 @@ Version history
 * v1 (later, same version: the default is off, so existing v1 rewards and infos are
   unchanged): ``clearance_weight`` / ``clearance_distance``, the ``reward_clearance`` term.
 * v1 (later, same version, default unchanged): ``clearance_region``.
+* v1 (later, same version, default unchanged): ``progress_potential``.
 """
 
 from __future__ import annotations

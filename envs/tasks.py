@@ -563,6 +563,46 @@ class MissionArrays:
         success = d_goal <= self.mission[:, 2] if k == 2 else self.success(c)
         return potential, success
 
+    def agent_potential(self, x: np.ndarray, margin: float) -> np.ndarray:
+        """``(B, n)``: minus each agent's path length to the goal through the part of the
+        opening its centre can use (the gap, and the window if any, narrowed by ``margin``
+        on every side).
+
+        Before the walls the path runs straight to the nearest point ``q`` of that opening on
+        the walls' entry face, through the wall along x to ``e`` on the exit face, then
+        straight to the goal; between the faces it starts at ``e``; past the walls it is the
+        straight distance to the goal (x-y, or x-y-z once a row has a window, as
+        :meth:`potential`). It is continuous along every path that does not enter the wall,
+        and an agent outside the usable opening before the walls gains potential by moving
+        sideways into it: the shaping signal for shrinking through the gap that the
+        centroid's potential cannot give (the centroid can be on the gap's centre line with
+        the outer agents heading for the wall).
+        """
+        k = self._k
+        x0, x1 = self._x_range  # (B, 1): entry and exit face
+        half = np.maximum(0.5 * self.mission[:, 0:1] - margin, 0.0)
+        gy = self.gap_center[:, 1:2]
+        px = x[..., 0]
+        q = [np.broadcast_to(x1, px.shape), np.clip(x[..., 1], gy - half, gy + half)]
+        if k == 3:
+            z_bot, z_top = self._z_edges  # (B, 1), infinite without a window
+            lo, hi = z_bot + margin, z_top - margin
+            narrow = lo > hi  # a window lower than 2 margins: its centre height only
+            if narrow.any():
+                mid = 0.5 * (z_bot + z_top)
+                lo, hi = np.where(narrow, mid, lo), np.where(narrow, mid, hi)
+            q.append(np.clip(x[..., 2], lo, hi))
+        e = np.stack(q, axis=-1)  # (B, n, k): the exit-face point
+        goal = self.goal[:, None, :k]
+        exit_to_goal = np.linalg.norm(e - goal, axis=-1)
+        p = x[..., :k]
+        inside = np.linalg.norm(p - e, axis=-1) + exit_to_goal
+        entry = e.copy()
+        entry[..., 0] = np.broadcast_to(x0, px.shape)
+        before = np.linalg.norm(p - entry, axis=-1) + (x1 - x0) + exit_to_goal
+        after = np.linalg.norm(p - goal, axis=-1)
+        return -np.where(px < x0, before, np.where(px < x1, inside, after))
+
     def success(self, c: np.ndarray) -> np.ndarray:
         """Centroids ``(B, d)`` inside their goal regions (x-y), ``(B,)`` bool."""
         to_goal = c[:, :2] - self.goal[:, :2]

@@ -50,6 +50,7 @@ def _cases(f: dict[str, Path]) -> list[tuple[list[str], str]]:
     """(argv, text the one-line message must contain)."""
     ep = ["--episodes", "1"]
     track = ["--task", "track", "--group", "follower"]
+    train_v1 = "train --task passage --group leader --env-version 1 --total-timesteps 64".split()
     return [
         (["simulate", "paper_2d", "--out", str(f["file"])], "--out"),
         (["simulate", "paper_2d", "--out", str(f["file"] / "below")], "--out"),
@@ -59,6 +60,7 @@ def _cases(f: dict[str, Path]) -> list[tuple[list[str], str]]:
         (["evaluate", "ff7", *track, *ep], "ff7"),
         (["evaluate", "ff1-age", *track, *ep, "--set", "observation_layout=general"], "link_age"),
         (["evaluate", "ff1", *track, *ep, "--set", "link_age=1"], "link_age"),
+        ([*train_v1, "--set", "progress_potential=nearest"], "progress_potential"),
         (["evaluate", str(f["corrupt"]), *ep], "corrupt.zip"),
         (["evaluate", str(f["truncated"]), *ep], "truncated.zip"),
         (["evaluate", str(f["not_model"]), *ep], "not_model.zip"),
