@@ -36,6 +36,7 @@ STUDY1_ROWS = (
     ("IPPO leaders, v0 obs (PPO, shared)", "passage_leader", "leaders"),
     ("IPPO leaders, v1 obs + team reward (PPO, shared)", "passage_leader_v1", "leaders"),
     ("MAPPO leaders", "passage_leaders_mappo", "leaders"),
+    ("MAPPO leaders, entropy 0.01", "passage_leaders_mappo_ent01", "leaders"),
     ("MAPPO leaders + learned followers", "passage_leaders_mappo_joint", "leaders"),
 )
 #: The 3-D rows (``paper_3d``; the window height comes from the model's env).
