@@ -538,13 +538,15 @@ class FormationBatch:
     def _mission_terms(self) -> tuple[np.ndarray, np.ndarray]:
         """passage: the potential ``(B,)`` and success ``(B,)`` of the state, once per state."""
         if self._mission_at[0] != self._version:
-            self._mission_at = (
-                self._version,
-                self.missions.potential_and_success(self.centroids()),
-            )
+            self._mission_at = (self._version, self._potential_and_success())
         return self._mission_at[1]
 
     _mission_at: tuple[int, Any] = (-1, None)
+
+    def _potential_and_success(self) -> tuple[np.ndarray, np.ndarray]:
+        """The progress potential and success of the current state, uncached (a subclass
+        may measure the potential otherwise): the centroid's path via the gap centre."""
+        return self.missions.potential_and_success(self.centroids())
 
     def diagnostics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """Minimum pairwise distance ``(B,)``, per-agent collision flags ``(B, n)``, success."""

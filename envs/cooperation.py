@@ -605,17 +605,14 @@ class CooperativeBatch(FormationBatch):
 
     agent_progress = False
 
-    def _mission_terms(self) -> tuple[np.ndarray, np.ndarray]:
+    def _potential_and_success(self) -> tuple[np.ndarray, np.ndarray]:
         """v0's potential and success, or (``progress_potential="agents"``) the mean over all
         agents of :meth:`~cplx_marl.envs.tasks.MissionArrays.agent_potential` (margin: the
         agent radius, at which an agent touches the wall) with the centroid's success."""
         if not self.agent_progress:
-            return super()._mission_terms()
-        if self._mission_at[0] != self._version:
-            success = self.missions.potential_and_success(self.centroids())[1]
-            per_agent = self.missions.agent_potential(self.x, self.agent_radius)
-            self._mission_at = (self._version, (per_agent.mean(axis=1), success))
-        return self._mission_at[1]
+            return super()._potential_and_success()
+        per_agent = self.missions.agent_potential(self.x, self.agent_radius)
+        return per_agent.mean(axis=1), self.missions.success(self.centroids())
 
     def _score(self, acts: dict[str, np.ndarray]) -> StepResult:
         res = super()._score(acts)
