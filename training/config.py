@@ -160,7 +160,13 @@ class TrainConfig:
     progress_bar: bool = True
     """Show SB3's progress bar (needs ``tqdm`` and ``rich``)."""
     torch_threads: int = 1
-    """``torch.set_num_threads``; 1 is fastest on small shared CPUs."""
+    """``torch.set_num_threads``; 1 is fastest on small shared CPUs (2 for a run alone on
+    two cores: docs/training-speed.md)."""
+    fused_adam: bool = False
+    """Adam with ``fused=True``: the same update computed in one pass over all parameters.
+    Its rounding differs, so a run is deterministic for its seed but not equal to the
+    unfused run; SB3 trainers only (not ``algo="es"``); a resumed run keeps its
+    checkpoint's setting, and giving the other one is an error."""
     device: str = "cpu"
     """Torch device (``"cpu"``, ``"cuda"``, ``"auto"``)."""
     verbose: int = 0
@@ -313,7 +319,7 @@ class TrainConfig:
                 f"must be a non-empty list of positive layer sizes, got {self.net_arch!r}",
             )
         self.net_arch = list(self.net_arch)
-        for name in ("normalize_obs", "normalize_reward", "progress_bar"):
+        for name in ("normalize_obs", "normalize_reward", "progress_bar", "fused_adam"):
             if not isinstance(getattr(self, name), bool):
                 raise _err(name, f"must be true or false, got {getattr(self, name)!r}")
         for name in ("output_dir", "device"):
@@ -323,6 +329,8 @@ class TrainConfig:
             not isinstance(self.run_name, str) or not self.run_name or "/" in self.run_name
         ):
             raise _err("run_name", f"must be a folder name without '/', got {self.run_name!r}")
+        if self.fused_adam and self.algo == "es":
+            raise _err("fused_adam", "algo 'es' has no gradient optimizer to fuse")
         if self.resume is not None and not Path(self.resume).is_file():
             raise _err("resume", f"checkpoint {self.resume!r} does not exist")
         self._validate_env()

@@ -130,6 +130,32 @@ def gain_policy_kwargs(cfg: TrainConfig, venv) -> dict:
     }
 
 
+def optimizer_policy_kwargs(cfg: TrainConfig) -> dict[str, Any]:
+    """``policy_kwargs`` entries for the optimizer: none by default (SB3's Adam), or fused
+    Adam with SB3's own defaults kept (PPO's ``eps=1e-5``, which SB3 only sets when
+    ``optimizer_kwargs`` is not given)."""
+    if not cfg.fused_adam:
+        return {}
+    kwargs: dict[str, Any] = {"fused": True}
+    if cfg.algo in ("ppo", "mappo"):
+        kwargs["eps"] = 1e-5
+    return {"optimizer_kwargs": kwargs}
+
+
+def _check_resume_optimizer(cfg: TrainConfig, model) -> None:
+    """A resumed model rebuilds its optimizer from the checkpoint's ``policy_kwargs``: a
+    ``fused_adam`` that disagrees with them would be silently ignored, so it is an error."""
+    saved = bool((model.policy_kwargs.get("optimizer_kwargs") or {}).get("fused", False))
+    if saved != cfg.fused_adam:
+        from .config import _err
+
+        raise _err(
+            "fused_adam",
+            f"the checkpoint {cfg.resume!r} was trained with fused_adam={str(saved).lower()}; "
+            f"resume it with the same setting (got {str(cfg.fused_adam).lower()})",
+        )
+
+
 def build_model(cfg: TrainConfig, venv, run_dir: Path):
     """A new SB3 model for ``cfg`` on ``venv``."""
     common = dict(
@@ -140,6 +166,7 @@ def build_model(cfg: TrainConfig, venv, run_dir: Path):
         verbose=cfg.verbose,
         policy_kwargs={"net_arch": list(cfg.net_arch)},
     )
+    extra_policy_kwargs = optimizer_policy_kwargs(cfg)
     if cfg.algo in ("ppo", "mappo", "es"):
         policy: Any = "MlpPolicy"
         if cfg.algo == "mappo":
@@ -156,6 +183,7 @@ def build_model(cfg: TrainConfig, venv, run_dir: Path):
             policy, common["policy_kwargs"] = FF1GainPolicy, gain_policy_kwargs(cfg, venv)
         else:
             common["policy_kwargs"]["log_std_init"] = cfg.log_std_init
+        common["policy_kwargs"].update(extra_policy_kwargs)
         return PPO(
             policy,
             venv,
@@ -166,6 +194,7 @@ def build_model(cfg: TrainConfig, venv, run_dir: Path):
             gae_lambda=cfg.gae_lambda,
             **common,
         )
+    common["policy_kwargs"].update(extra_policy_kwargs)
     off = dict(
         buffer_size=cfg.buffer_size,
         learning_starts=cfg.learning_starts,
@@ -208,6 +237,7 @@ def main(cfg: TrainConfig) -> RunResult:
 
     if cfg.resume:
         model = ALGORITHMS[cfg.algo].load(cfg.resume, env=venv, device=cfg.device)
+        _check_resume_optimizer(cfg, model)
     else:
         model = build_model(cfg, venv, run_dir)
     model.set_logger(
