@@ -37,6 +37,7 @@ STUDY1_ROWS = (
     ("IPPO leaders, v1 obs + team reward (PPO, shared)", "passage_leader_v1", "leaders"),
     ("MAPPO leaders", "passage_leaders_mappo", "leaders"),
     ("MAPPO leaders, entropy 0.01", "passage_leaders_mappo_ent01", "leaders"),
+    ("MAPPO leaders, entropy 0.01, fused Adam", "passage_leaders_mappo_fast", "leaders"),
     ("MAPPO leaders + learned followers", "passage_leaders_mappo_joint", "leaders"),
 )
 #: The 3-D rows (``paper_3d``; the window height comes from the model's env).
