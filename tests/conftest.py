@@ -37,3 +37,34 @@ def paper_2d():
 @pytest.fixture
 def paper_3d():
     return paper_formation_3d()
+
+
+@pytest.fixture
+def tiny_mappo(tmp_path):
+    """A factory of tiny MAPPO ``TrainConfig`` objects (passage leaders, v1, team reward,
+    a few hundred timesteps, output in ``tmp_path``); keyword arguments override fields."""
+    from cplx_marl.training.config import TrainConfig
+
+    def make(**kw):
+        base = dict(
+            task="passage",
+            group="leader",
+            algo="mappo",
+            env_version=1,
+            total_timesteps=384,
+            num_envs=2,
+            n_steps=64,
+            batch_size=64,
+            n_epochs=2,
+            eval_freq=192,
+            eval_episodes=1,
+            checkpoint_freq=0,
+            progress_bar=False,
+            output_dir=str(tmp_path),
+            net_arch=[16],
+            env={"dt": 0.1, "max_cycles": 20, "reward_sharing": "team"},
+        )
+        base.update(kw)
+        return TrainConfig(**base)
+
+    return make

@@ -20,28 +20,6 @@ from cplx_marl.training.train import main, optimizer_policy_kwargs  # noqa: E402
 torch.set_num_threads(1)
 
 
-def tiny(tmp_path, **kw) -> TrainConfig:
-    base = dict(
-        task="passage",
-        group="leader",
-        algo="mappo",
-        env_version=1,
-        total_timesteps=384,
-        num_envs=2,
-        n_steps=64,
-        batch_size=64,
-        n_epochs=2,
-        eval_freq=0,
-        checkpoint_freq=0,
-        progress_bar=False,
-        output_dir=str(tmp_path),
-        net_arch=[16],
-        env={"dt": 0.1, "max_cycles": 20, "reward_sharing": "team"},
-    )
-    base.update(kw)
-    return TrainConfig(**base)
-
-
 def _adam_groups(path):
     return PPO.load(path, device="cpu").policy.optimizer.param_groups
 
@@ -75,9 +53,9 @@ def test_fused_adam_with_es_is_an_error_naming_it():
 
 
 @pytest.mark.slow
-def test_fused_run_builds_a_fused_optimizer_and_is_deterministic(tmp_path):
-    main(tiny(tmp_path, run_name="a", fused_adam=True))
-    main(tiny(tmp_path, run_name="b", fused_adam=True))
+def test_fused_run_builds_a_fused_optimizer_and_is_deterministic(tmp_path, tiny_mappo):
+    main(tiny_mappo(run_name="a", fused_adam=True, eval_freq=0))
+    main(tiny_mappo(run_name="b", fused_adam=True, eval_freq=0))
     groups = _adam_groups(tmp_path / "a" / "model.zip")
     assert all(g["fused"] and g["eps"] == 1e-5 for g in groups)
     pa = PPO.load(tmp_path / "a" / "model.zip", device="cpu").policy.state_dict()
@@ -85,9 +63,9 @@ def test_fused_run_builds_a_fused_optimizer_and_is_deterministic(tmp_path):
     assert all(torch.equal(pa[k], pb[k]) for k in pa)
     # a resume continues with the checkpoint's fused optimizer ...
     main(
-        tiny(
-            tmp_path,
+        tiny_mappo(
             run_name="c",
+            eval_freq=0,
             fused_adam=True,
             total_timesteps=768,
             resume=str(tmp_path / "a" / "model.zip"),
@@ -97,9 +75,9 @@ def test_fused_run_builds_a_fused_optimizer_and_is_deterministic(tmp_path):
     # ... and the other setting would be silently ignored: an error naming the option
     with pytest.raises(TrainConfigError, match="fused_adam.*fused_adam=true"):
         main(
-            tiny(
-                tmp_path,
+            tiny_mappo(
                 run_name="d",
+                eval_freq=0,
                 total_timesteps=768,
                 resume=str(tmp_path / "a" / "model.zip"),
             )

@@ -25,7 +25,7 @@ from cplx_marl.envs.cooperation import (  # noqa: E402
     share_collision,
     wall_block,
 )
-from cplx_marl.training.config import TrainConfig, TrainConfigError  # noqa: E402
+from cplx_marl.training.config import TrainConfigError  # noqa: E402
 from cplx_marl.training.mappo import (  # noqa: E402
     MAPPOActor,
     MAPPOPolicy,
@@ -45,33 +45,10 @@ LEADERS = {
 }
 
 
-def tiny(tmp_path, **kw) -> TrainConfig:
-    base = dict(
-        task="passage",
-        group="leader",
-        algo="mappo",
-        env_version=1,
-        total_timesteps=384,
-        num_envs=2,
-        n_steps=64,
-        batch_size=64,
-        n_epochs=2,
-        eval_freq=192,
-        eval_episodes=1,
-        checkpoint_freq=0,
-        progress_bar=False,
-        output_dir=str(tmp_path),
-        net_arch=[16],
-        env={"dt": 0.1, "max_cycles": 20, "reward_sharing": "team"},
-    )
-    base.update(kw)
-    return TrainConfig(**base)
-
-
 # ---------------------------------------------------------------------- MAPPO runs
 @pytest.mark.slow
-def test_tiny_mappo_run_saves_loads_and_predicts_from_local_obs(tmp_path):
-    result = main(tiny(tmp_path, run_name="m"))
+def test_tiny_mappo_run_saves_loads_and_predicts_from_local_obs(tmp_path, tiny_mappo):
+    result = main(tiny_mappo(run_name="m"))
     run = load_run(tmp_path / "m", best=False)
     assert isinstance(run.policy.model.policy, MAPPOPolicy)
     env = formation_maneuver_v1.parallel_env(**run.config.env_kwargs())
@@ -151,20 +128,20 @@ def test_vec_env_state_columns_are_the_engines_global_state():
 
 
 # ---------------------------------------------------------------------- bad options
-def test_mappo_on_a_one_agent_group_or_joint_is_an_error_naming_algo(tmp_path):
+def test_mappo_on_a_one_agent_group_or_joint_is_an_error_naming_algo(tiny_mappo):
     with pytest.raises(TrainConfigError, match=r"TrainConfig\.algo.*several agents"):
-        tiny(tmp_path, group="commander")
+        tiny_mappo(group="commander")
     with pytest.raises(TrainConfigError, match=r"TrainConfig\.algo.*sharing='joint'"):
-        tiny(tmp_path, sharing="joint")
+        tiny_mappo(sharing="joint")
     with pytest.raises(ValueError, match="algo 'mappo'"):
         make_mappo_vec_env("commander", 1, task="passage")
 
 
-def test_v1_arguments_need_env_version_1(tmp_path):
+def test_v1_arguments_need_env_version_1(tiny_mappo):
     with pytest.raises(TrainConfigError, match=r"TrainConfig\.env.*reward_sharing.*env_version"):
-        tiny(tmp_path, env_version=0)
+        tiny_mappo(env_version=0)
     with pytest.raises(TrainConfigError, match=r"TrainConfig\.env_version"):
-        tiny(tmp_path, env_version=2)
+        tiny_mappo(env_version=2)
 
 
 @pytest.mark.parametrize(
@@ -191,9 +168,9 @@ def test_every_v1_argument_is_range_checked_by_name(kw, name):
         formation_maneuver_v1.parallel_env(**LEADERS, **kw)
 
 
-def test_v1_argument_errors_reach_train_config(tmp_path):
+def test_v1_argument_errors_reach_train_config(tiny_mappo):
     with pytest.raises(TrainConfigError, match=r"TrainConfig\.env.*'k_nearest'"):
-        tiny(tmp_path, env={"k_nearest": -2})
+        tiny_mappo(env={"k_nearest": -2})
 
 
 # ---------------------------------------------------------------------- v1 env
