@@ -142,10 +142,15 @@ def optimizer_policy_kwargs(cfg: TrainConfig) -> dict[str, Any]:
     return {"optimizer_kwargs": kwargs}
 
 
-def _check_resume_optimizer(cfg: TrainConfig, model) -> None:
+def _check_resume_optimizer(cfg: TrainConfig) -> None:
     """A resumed model rebuilds its optimizer from the checkpoint's ``policy_kwargs``: a
-    ``fused_adam`` that disagrees with them would be silently ignored, so it is an error."""
-    saved = bool((model.policy_kwargs.get("optimizer_kwargs") or {}).get("fused", False))
+    ``fused_adam`` that disagrees with them would be silently ignored, so it is an error,
+    raised from the checkpoint's saved data before a run folder or an env is made."""
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    data, _, _ = load_from_zip_file(cfg.resume, load_data=True, device="cpu")
+    policy_kwargs = (data or {}).get("policy_kwargs") or {}
+    saved = bool((policy_kwargs.get("optimizer_kwargs") or {}).get("fused", False))
     if saved != cfg.fused_adam:
         from .config import _err
 
@@ -226,6 +231,8 @@ def main(cfg: TrainConfig) -> RunResult:
 
     torch.set_num_threads(cfg.torch_threads)
     set_random_seed(cfg.seed)
+    if cfg.resume:
+        _check_resume_optimizer(cfg)
     run_dir = make_run_dir(cfg)
     cfg.save(run_dir)
     norm_file = checkpoint_vecnormalize(cfg.resume) if cfg.resume else None
@@ -237,7 +244,6 @@ def main(cfg: TrainConfig) -> RunResult:
 
     if cfg.resume:
         model = ALGORITHMS[cfg.algo].load(cfg.resume, env=venv, device=cfg.device)
-        _check_resume_optimizer(cfg, model)
     else:
         model = build_model(cfg, venv, run_dir)
     model.set_logger(
