@@ -44,6 +44,15 @@ Both parts count because the learned passage leaders failed on both: a wall clip
 gap's mouth, and -- more often -- a formation left shrunk after the gap until two agents
 touched. The key ``reward_clearance`` is in the infos only with ``clearance_weight > 0``.
 
+``wall_clearance_weight`` (>= 0, default 0: off; ``passage`` only) and
+``wall_clearance_distance`` (> 0, default 0.15) add a second team term,
+``reward_wall_clearance``, of the same ramp on the wall margin alone,
+``min_i dist(p_i, walls) - agent_radius``, at every step. It exists beside the first so that
+one run can ask for both: the formation to open up after the gap (``clearance_region =
+"after_gap"``) and to keep off the walls at the gap's mouth, the last failure of the learned
+leaders (models/README.md, study 1c), without the pairwise margin, which must shrink in the squeeze,
+counting before the gap. Its key is in the infos only with ``wall_clearance_weight > 0``.
+
 The v1 arguments (each range-checked, the error naming it):
 
 * ``reward_sharing`` -- ``"individual"`` (default), ``"team"`` or a mix weight in [0, 1];
@@ -54,7 +63,11 @@ The v1 arguments (each range-checked, the error naming it):
 * ``clearance_weight`` -- weight of ``reward_clearance``, finite >= 0 (default 0: off);
 * ``clearance_distance`` -- margin below which ``reward_clearance`` is nonzero, finite > 0
   (default 0.25);
-* ``clearance_region`` -- ``"everywhere"`` (default) or ``"after_gap"`` (``passage`` only).
+* ``clearance_region`` -- ``"everywhere"`` (default) or ``"after_gap"`` (``passage`` only);
+* ``wall_clearance_weight`` -- weight of ``reward_wall_clearance``, finite >= 0 (default 0:
+  off; > 0 needs ``passage``);
+* ``wall_clearance_distance`` -- wall margin below which ``reward_wall_clearance`` is
+  nonzero, finite > 0 (default 0.15).
 
 Everything here is a pure function of arrays (batch axis first) plus
 :class:`CooperativeBatch`, the batched engine with these blocks and rewards and a cheap
@@ -84,6 +97,8 @@ V1_ARGUMENTS = (
     "clearance_weight",
     "clearance_distance",
     "clearance_region",
+    "wall_clearance_weight",
+    "wall_clearance_distance",
     "progress_potential",
 )
 COMM_GRAPHS = ("complete", "ring", "none")
@@ -204,6 +219,10 @@ class CooperationConfig:
     clearance_region: str = "everywhere"
     """``"everywhere"`` or ``"after_gap"`` (:data:`CLEARANCE_REGIONS`; the latter ``passage``
     only): where ``reward_clearance`` counts."""
+    wall_clearance_weight: float = 0.0
+    """Weight of the team term ``reward_wall_clearance`` (>= 0, finite; 0: off)."""
+    wall_clearance_distance: float = 0.15
+    """Wall margin below which ``reward_wall_clearance`` is nonzero (> 0, finite)."""
     progress_potential: str = "centroid"
     """``"centroid"`` or ``"agents"`` (:data:`PROGRESS_POTENTIALS`; the latter ``passage``
     only): the potential whose increase is the ``progress`` reward."""
@@ -233,6 +252,8 @@ class CooperationConfig:
                 f"must be one of {', '.join(map(repr, CLEARANCE_REGIONS))}, "
                 f"got {self.clearance_region!r}",
             )
+        _finite_number("wall_clearance_weight", self.wall_clearance_weight, positive=False)
+        _finite_number("wall_clearance_distance", self.wall_clearance_distance, positive=True)
         if self.progress_potential not in PROGRESS_POTENTIALS:
             raise _err(
                 "progress_potential",
@@ -549,6 +570,13 @@ class CooperativeBatch(FormationBatch):
                 f"'after_gap' needs task='passage' (walls and a gap), "
                 f"got task={self.config.task!r}",
             )
+        self.wall_clearance_weight = float(coop.wall_clearance_weight)
+        self.wall_clearance_distance = float(coop.wall_clearance_distance)
+        if self.wall_clearance_weight > 0 and self.config.task != "passage":
+            raise _err(
+                "wall_clearance_weight",
+                f"> 0 needs task='passage' (walls), got task={self.config.task!r}",
+            )
         self.agent_progress = coop.progress_potential == "agents"
         if self.agent_progress and self.config.task != "passage":
             raise _err(
@@ -601,6 +629,8 @@ class CooperativeBatch(FormationBatch):
         extra = ("reward_team_collision",)
         if self.clearance_weight > 0:
             extra += ("reward_clearance",)
+        if self.wall_clearance_weight > 0:
+            extra += ("reward_wall_clearance",)
         return keys[:i] + extra + keys[i:]
 
     agent_progress = False
@@ -633,6 +663,17 @@ class CooperativeBatch(FormationBatch):
             if self.clearance_after_gap:
                 clear = np.where(self.missions.past_walls(self.x), clear, 0.0)
             clear = clear[:, None]
+        wall_clear = None
+        if self.wall_clearance_weight > 0:
+            # the same ramp with no pair margin: min(inf, wall margin) is the wall margin
+            wall_clear = clearance_penalty(
+                np.full(self.B, np.inf),
+                self.missions.obstacle_distance(self.x),
+                self.safety_radius,
+                self.agent_radius,
+                self.wall_clearance_weight,
+                self.wall_clearance_distance,
+            )[:, None]
         for kind in self.kinds:
             if kind == "commander":  # already counts every agent's collision
                 continue
@@ -647,6 +688,9 @@ class CooperativeBatch(FormationBatch):
             if clear is not None:
                 shaped = clear.repeat(own.shape[1], axis=1)
                 reward += shaped
+            if wall_clear is not None:
+                wall_shaped = wall_clear.repeat(own.shape[1], axis=1)
+                reward += wall_shaped
             res.rewards[kind] = reward
             new = {}
             for name, val in terms.items():
@@ -655,6 +699,8 @@ class CooperativeBatch(FormationBatch):
                     new["reward_team_collision"] = team
                     if clear is not None:
                         new["reward_clearance"] = shaped
+                    if wall_clear is not None:
+                        new["reward_wall_clearance"] = wall_shaped
             res.terms[kind] = new
         res.joint = None  # the kinds' rewards and terms were rewritten: the joint block is stale
         return res

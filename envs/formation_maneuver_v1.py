@@ -11,13 +11,18 @@ tasks, follower and commander observations, ``state()``), with these changes:
   (>= 0, default 3) and ``comm_graph`` ("complete" | "ring" | "none" | list of leader index
   pairs, default "complete"), ``clearance_weight`` (>= 0, default 0: off) and
   ``clearance_distance`` (> 0, default 0.25) and ``clearance_region`` ("everywhere" |
-  "after_gap", default "everywhere"), each range-checked with an error naming it;
+  "after_gap", default "everywhere"), ``wall_clearance_weight`` (>= 0, default 0: off) and
+  ``wall_clearance_distance`` (> 0, default 0.15), each range-checked with an error naming it;
 * with ``clearance_weight > 0`` every leader and follower agent also gets the team shaping
   term ``reward_clearance`` (info key of the same name): ``-clearance_weight`` times how far
   the formation's smallest margin to a collision (agent pairs and walls) is below
   ``clearance_distance``, as a fraction of it
   (:func:`~cplx_marl.envs.cooperation.clearance_penalty`); with ``clearance_region =
   "after_gap"`` (``passage`` only) only at steps at which every agent is past the walls;
+* with ``wall_clearance_weight > 0`` (``passage`` only) every leader and follower agent also
+  gets ``reward_wall_clearance``: the same ramp on the wall margin alone (the formation's
+  smallest distance to a wall minus the agent radius) below ``wall_clearance_distance``, at
+  every step, so that it can be combined with an after-gap ``reward_clearance``;
 * ``progress_potential`` ("centroid" | "agents", default "centroid"; ``passage`` only for
   "agents"): the potential whose increase is the ``progress`` reward. "centroid" is v0's
   (the centroid's path to the goal through the gap centre); "agents" is the mean over all
@@ -44,6 +49,8 @@ Version history
   unchanged): ``clearance_weight`` / ``clearance_distance``, the ``reward_clearance`` term.
 * v1 (later, same version, default unchanged): ``clearance_region``.
 * v1 (later, same version, default unchanged): ``progress_potential``.
+* v1 (later, same version, default off): ``wall_clearance_weight`` /
+  ``wall_clearance_distance``, the ``reward_wall_clearance`` term.
 """
 
 from __future__ import annotations

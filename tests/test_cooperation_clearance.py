@@ -54,6 +54,12 @@ def test_clearance_arguments_are_v1_arguments():
         ({"clearance_distance": None}, "clearance_distance"),
         ({"clearance_region": "before_gap"}, "clearance_region"),
         ({"clearance_region": None}, "clearance_region"),
+        ({"wall_clearance_weight": -1.0}, "wall_clearance_weight"),
+        ({"wall_clearance_weight": float("nan")}, "wall_clearance_weight"),
+        ({"wall_clearance_weight": "1"}, "wall_clearance_weight"),
+        ({"wall_clearance_distance": 0}, "wall_clearance_distance"),
+        ({"wall_clearance_distance": float("inf")}, "wall_clearance_distance"),
+        ({"wall_clearance_distance": False}, "wall_clearance_distance"),
     ],
 )
 def test_clearance_arguments_are_range_checked_by_name(kw, name):
@@ -172,3 +178,59 @@ def test_clearance_argument_errors_reach_train_config(tmp_path):
             output_dir=str(tmp_path),
             env={"reward_sharing": "team", "clearance_distance": -0.5},
         )
+
+
+def test_wall_clearance_is_the_ramp_on_the_wall_margin_alone_and_sums_into_the_reward():
+    kw = {**LEADERS, "gap_width": 2.4, "wall_clearance_weight": 2.0, "wall_clearance_distance": 0.3}
+    env = formation_maneuver_v1.parallel_env(**kw)
+    env.reset(seed=0)
+    eng = env.engine
+    seen = []
+    while env.agents:  # straight towards the wall, as above
+        _, rew, _, _, infos = env.step({a: np.array([1.0, 0.4]) for a in env.agents})
+        margin = _wall_distance(eng.x[0], eng.missions.rects[0]).min() - 0.375
+        want = -2.0 * min(max(1.0 - margin / 0.3, 0.0), 1.0)
+        for a, r in rew.items():
+            assert infos[a]["reward_wall_clearance"] == pytest.approx(want, abs=1e-12)
+            assert "reward_clearance" not in infos[a]  # the pairwise term stays off
+            terms = [val for key, val in infos[a].items() if key.startswith("reward_")]
+            assert sum(terms) == pytest.approx(r)
+        seen.append(want)
+    assert seen[0] == 0.0 and min(seen) == -2.0
+
+
+def test_wall_clearance_ignores_the_pairwise_margin_and_adds_to_the_after_gap_term():
+    from cplx_marl.envs.cooperation import CooperativeBatch
+
+    kw = {
+        **LEADERS,
+        "clearance_weight": 1.0,
+        "clearance_distance": 50.0,
+        "wall_clearance_weight": 1.0,
+        "wall_clearance_distance": 0.5,
+    }
+    env = formation_maneuver_v1.parallel_env(**kw)
+    cfg, coop = env.unwrapped.config, env.unwrapped.coop
+    B = 2
+    eng = CooperativeBatch(cfg, B, coop)
+    eng.reset(None, [0, 1])
+    eng.x[0, 1] = eng.x[0, 0] + [0.1, 0.0]  # formation 0: two agents touching, walls far
+    eng.x[1, :, 0] -= eng.x[1, :, 0].max() - (eng.missions.rects[1, 0, 0] - 0.375 - 0.25)
+    zero = {k: np.zeros((B, eng.counts[k], eng.action_sizes[k])) for k in eng.kinds}
+    res = eng.step(zero)
+    terms = res.terms["leader"]
+    walls = eng.missions.obstacle_distance(eng.x).min(axis=1) - 0.375
+    want = -np.clip(1.0 - walls / 0.5, 0.0, 1.0)
+    np.testing.assert_allclose(terms["reward_wall_clearance"][:, 0], want, atol=1e-12)
+    assert want[0] == 0.0 and -1.0 < want[1] < 0.0  # formation 1: one agent 0.25 off the wall
+    assert terms["reward_clearance"][0, 0] < 0  # the pair counts there, not in the wall term
+    keys = eng.reward_keys
+    assert keys.index("reward_clearance") + 1 == keys.index("reward_wall_clearance")
+
+
+def test_wall_clearance_needs_the_passage_walls():
+    with pytest.raises(ConfigError, match="'wall_clearance_weight'.*passage"):
+        formation_maneuver_v1.parallel_env(
+            task="track", reward_sharing="team", wall_clearance_weight=1.0
+        )
+    formation_maneuver_v1.parallel_env(task="track", wall_clearance_distance=0.2)  # off: fine
