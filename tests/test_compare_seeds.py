@@ -252,7 +252,7 @@ def test_study1_without_models_skips_learned_rows_with_notes(tmp_path):
     for _, name, _ in study1.STUDY1_ROWS:
         assert f"model `{name}` not found" in md
     assert "| scripted leaders (vi2 on plan) | 100 % |" in md
-    assert "failure figure: `passage_leaders_mappo` not found" in md
+    assert "failure figure: `passage_leaders_mappo_fast` not found" in md
     assert "### Study 1 in 3-D" in md and "passage_leaders_mappo_3d" in md
     assert "scripted rows only" in md
     assert "no `seeds.toml`" in md

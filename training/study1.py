@@ -36,6 +36,7 @@ STUDY1_ROWS = (
     ("IPPO leaders, v0 obs (PPO, shared)", "passage_leader", "leaders"),
     ("IPPO leaders, v1 obs + team reward (PPO, shared)", "passage_leader_v1", "leaders"),
     ("MAPPO leaders", "passage_leaders_mappo", "leaders"),
+    ("MAPPO leaders, round 4 (after-gap clearance)", "passage_leaders_mappo_round4", "leaders"),
     ("MAPPO leaders, entropy 0.01", "passage_leaders_mappo_ent01", "leaders"),
     ("MAPPO leaders, entropy 0.01, fused Adam", "passage_leaders_mappo_fast", "leaders"),
     ("MAPPO leaders + learned followers", "passage_leaders_mappo_joint", "leaders"),
@@ -45,8 +46,10 @@ STUDY1_3D_ROWS = (("MAPPO leaders (3-D)", "passage_leaders_mappo_3d"),)
 #: First episode seed of study 1: held out from training, whose evaluations use seeds
 #: 100000.. (``TrainConfig.eval_seed``) and whose episodes draw from the training seed.
 HELDOUT_SEED = 1000
-#: The row whose first failing held-out episode is drawn (followers ff3).
-FAILURE_ROW = "passage_leaders_mappo"
+#: The row whose first failing held-out episode is drawn (followers ff3): the shipped MAPPO
+#: model's stage 1 and round-6 stage 2, whose failures (a wall clipped at the gap's mouth)
+#: are the ones the shipped model's clearance stage removes.
+FAILURE_ROW = "passage_leaders_mappo_fast"
 #: Env arguments that the learning group sets (left out where a report lists a run's env).
 GROUP_KEYS = ("leaders", "followers", "leader_action")
 #: Success thresholds of the time-to-success table.
