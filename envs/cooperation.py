@@ -265,6 +265,27 @@ class CooperationConfig:
     def team_weight(self) -> float:
         return reward_sharing_weight(self.reward_sharing)
 
+    def check_task(self, task: str) -> None:
+        """A :class:`ConfigError` naming the first argument set to an option that needs the
+        ``passage`` walls when ``task`` is another task (called by the engine and by
+        ``TrainConfig``, so that a training run is refused before its folder is made)."""
+        if task == "passage":
+            return
+        if self.clearance_region == "after_gap":
+            raise _err(
+                "clearance_region",
+                f"'after_gap' needs task='passage' (walls and a gap), got task={task!r}",
+            )
+        if self.wall_clearance_weight > 0:
+            raise _err(
+                "wall_clearance_weight", f"> 0 needs task='passage' (walls), got task={task!r}"
+            )
+        if self.progress_potential == "agents":
+            raise _err(
+                "progress_potential",
+                f"'agents' needs task='passage' (walls and a gap), got task={task!r}",
+            )
+
     @classmethod
     def from_kwargs(cls, **kwargs: Any) -> CooperationConfig:
         unknown = sorted(set(kwargs) - set(V1_ARGUMENTS))
@@ -564,25 +585,10 @@ class CooperativeBatch(FormationBatch):
         self.clearance_weight = float(coop.clearance_weight)
         self.clearance_distance = float(coop.clearance_distance)
         self.clearance_after_gap = coop.clearance_region == "after_gap"
-        if self.clearance_after_gap and self.config.task != "passage":
-            raise _err(
-                "clearance_region",
-                f"'after_gap' needs task='passage' (walls and a gap), "
-                f"got task={self.config.task!r}",
-            )
         self.wall_clearance_weight = float(coop.wall_clearance_weight)
         self.wall_clearance_distance = float(coop.wall_clearance_distance)
-        if self.wall_clearance_weight > 0 and self.config.task != "passage":
-            raise _err(
-                "wall_clearance_weight",
-                f"> 0 needs task='passage' (walls), got task={self.config.task!r}",
-            )
         self.agent_progress = coop.progress_potential == "agents"
-        if self.agent_progress and self.config.task != "passage":
-            raise _err(
-                "progress_potential",
-                f"'agents' needs task='passage' (walls and a gap), got task={self.config.task!r}",
-            )
+        coop.check_task(self.config.task)
         self.coop_layout = cooperation_layout(
             self.m, self.dim, self.k_nearest, self.config.task == "passage"
         )

@@ -35,9 +35,13 @@ def _wall_distance(p: np.ndarray, rects: np.ndarray) -> np.ndarray:
 
 
 def test_clearance_arguments_are_v1_arguments():
-    assert {"clearance_weight", "clearance_distance"} <= set(V1_ARGUMENTS)
+    names = {"clearance_weight", "clearance_distance", "clearance_region"}
+    assert names | {"wall_clearance_weight", "wall_clearance_distance"} <= set(V1_ARGUMENTS)
     c = CooperationConfig(clearance_weight=2, clearance_distance=0.5)
     assert (c.clearance_weight, c.clearance_distance) == (2, 0.5)
+    w = CooperationConfig(wall_clearance_weight=3, wall_clearance_distance=0.2)
+    assert (w.wall_clearance_weight, w.wall_clearance_distance) == (3, 0.2)
+    assert CooperationConfig().wall_clearance_weight == 0.0  # off by default
 
 
 @pytest.mark.parametrize(
@@ -57,6 +61,9 @@ def test_clearance_arguments_are_v1_arguments():
         ({"wall_clearance_weight": -1.0}, "wall_clearance_weight"),
         ({"wall_clearance_weight": float("nan")}, "wall_clearance_weight"),
         ({"wall_clearance_weight": "1"}, "wall_clearance_weight"),
+        ({"wall_clearance_weight": float("inf")}, "wall_clearance_weight"),
+        ({"wall_clearance_weight": True}, "wall_clearance_weight"),
+        ({"wall_clearance_weight": None}, "wall_clearance_weight"),
         ({"wall_clearance_distance": 0}, "wall_clearance_distance"),
         ({"wall_clearance_distance": float("inf")}, "wall_clearance_distance"),
         ({"wall_clearance_distance": False}, "wall_clearance_distance"),
@@ -199,7 +206,7 @@ def test_wall_clearance_is_the_ramp_on_the_wall_margin_alone_and_sums_into_the_r
     assert seen[0] == 0.0 and min(seen) == -2.0
 
 
-def test_wall_clearance_ignores_the_pairwise_margin_and_adds_to_the_after_gap_term():
+def test_wall_clearance_ignores_the_pairwise_margin_and_adds_to_the_clearance_term():
     from cplx_marl.envs.cooperation import CooperativeBatch
 
     kw = {
@@ -226,11 +233,28 @@ def test_wall_clearance_ignores_the_pairwise_margin_and_adds_to_the_after_gap_te
     assert terms["reward_clearance"][0, 0] < 0  # the pair counts there, not in the wall term
     keys = eng.reward_keys
     assert keys.index("reward_clearance") + 1 == keys.index("reward_wall_clearance")
+    # both terms are in the reward, as every other term: the terms still sum to it
+    total = sum(terms[k] for k in keys if k in terms)
+    np.testing.assert_allclose(total, res.rewards["leader"], atol=1e-12)
 
 
-def test_wall_clearance_needs_the_passage_walls():
+def test_wall_clearance_needs_the_passage_walls(tmp_path):
+    from cplx_marl.training.config import TrainConfig, TrainConfigError
+
     with pytest.raises(ConfigError, match="'wall_clearance_weight'.*passage"):
         formation_maneuver_v1.parallel_env(
             task="track", reward_sharing="team", wall_clearance_weight=1.0
         )
     formation_maneuver_v1.parallel_env(task="track", wall_clearance_distance=0.2)  # off: fine
+    # a training run is refused by its config, before a run folder exists
+    for bad in ({"wall_clearance_weight": 1.0}, {"clearance_region": "after_gap"}):
+        with pytest.raises(TrainConfigError, match=f"TrainConfig\\.env.*'{next(iter(bad))}'"):
+            TrainConfig(
+                task="track",
+                group="follower",
+                algo="ppo",
+                env_version=1,
+                output_dir=str(tmp_path),
+                env={"reward_sharing": "team", **bad},
+            )
+    assert not any(tmp_path.iterdir())

@@ -363,7 +363,7 @@ class TrainConfig:
             )
         try:
             FormationManeuverConfig.from_kwargs(**v0)
-            CooperationConfig.from_kwargs(**v1)
+            CooperationConfig.from_kwargs(**v1).check_task(self.task)
         except FormationError as exc:
             raise _err("env", str(exc)) from None
 

@@ -7,7 +7,7 @@ v1 observations, MAPPO leaders, MAPPO leaders with learned followers). A learned
 seed group in ``models/seeds.toml`` (:mod:`cplx_marl.training.seed_groups`) also gets mean ±
 std across its training seeds; every learned row gets the time its learning curve first
 reached 90 / 95 % success and a learning-curve figure per row family (mean line, min-max band
-over seeds); the first failing held-out episode of the MAPPO leaders is drawn with its
+over seeds); the first failing held-out episode of :data:`FAILURE_ROW` is drawn with its
 collision point; a 3-D section runs the scripted rows (and the 3-D MAPPO leaders when
 shipped) on ``paper_3d``.
 """
