@@ -84,25 +84,42 @@ def test_clearance_penalty_is_a_linear_ramp_on_the_smaller_margin():
     np.testing.assert_allclose(clearance_penalty(dmin[2:3], None, 0.75, 0.375, 2.0, 0.2), [0.0])
 
 
-def test_clearance_reward_matches_the_distances_and_infos_sum_to_the_reward():
-    kw = {**LEADERS, "gap_width": 2.4, "clearance_weight": 1.5, "clearance_distance": 0.4}
-    env = formation_maneuver_v1.parallel_env(**kw)
+@pytest.mark.parametrize(
+    ("key", "args", "pairs"),
+    [
+        ("reward_clearance", {"clearance_weight": 1.5, "clearance_distance": 0.4}, True),
+        (
+            "reward_wall_clearance",
+            {"wall_clearance_weight": 2.0, "wall_clearance_distance": 0.3},
+            False,
+        ),
+    ],
+)
+def test_clearance_reward_matches_the_distances_and_infos_sum_to_the_reward(key, args, pairs):
+    # reward_clearance ramps on min(pair margin, wall margin), reward_wall_clearance on the
+    # wall margin alone; each the only shaping term on, the other's key absent
+    (weight, distance) = args.values()
+    env = formation_maneuver_v1.parallel_env(**LEADERS, gap_width=2.4, **args)
     env.reset(seed=0)
     eng = env.engine
+    other = "reward_wall_clearance" if pairs else "reward_clearance"
     seen = []
     while env.agents:  # straight towards the wall: the margin shrinks, then a collision
         _, rew, _, _, infos = env.step({a: np.array([1.0, 0.4]) for a in env.agents})
         x = eng.x[0]
-        D = np.linalg.norm(x[:, None] - x[None], axis=-1)[np.triu_indices(eng.n, 1)]
-        c = min(D.min() - eng.safety_radius, _wall_distance(x, eng.missions.rects[0]).min() - 0.375)
-        want = -1.5 * min(max(1.0 - c / 0.4, 0.0), 1.0)
+        c = _wall_distance(x, eng.missions.rects[0]).min() - 0.375
+        if pairs:
+            D = np.linalg.norm(x[:, None] - x[None], axis=-1)[np.triu_indices(eng.n, 1)]
+            c = min(D.min() - eng.safety_radius, c)
+        want = -weight * min(max(1.0 - c / distance, 0.0), 1.0)
         for a, r in rew.items():
-            assert infos[a]["reward_clearance"] == pytest.approx(want, abs=1e-12)
-            terms = [val for key, val in infos[a].items() if key.startswith("reward_")]
+            assert infos[a][key] == pytest.approx(want, abs=1e-12)
+            assert other not in infos[a]
+            terms = [val for k, val in infos[a].items() if k.startswith("reward_")]
             assert sum(terms) == pytest.approx(r)
         seen.append(want)
     assert eng.agent_radius == 0.375
-    assert seen[0] == 0.0 and min(seen) == -1.5  # far at first, full weight at contact
+    assert seen[0] == 0.0 and min(seen) == -weight  # far at first, full weight at contact
 
 
 def test_clearance_off_by_default_leaves_the_rewards_unchanged():
@@ -173,37 +190,25 @@ def test_clearance_after_gap_needs_the_passage_walls():
         )
 
 
+def _v1_train_config(tmp_path, task: str, group: str, algo: str, **env):
+    """A ``TrainConfig`` of a v1 run with the team reward and ``env`` (the check under test)."""
+    from cplx_marl.training.config import TrainConfig
+
+    return TrainConfig(
+        task=task,
+        group=group,
+        algo=algo,
+        env_version=1,
+        output_dir=str(tmp_path),
+        env={"reward_sharing": "team", **env},
+    )
+
+
 def test_clearance_argument_errors_reach_train_config(tmp_path):
-    from cplx_marl.training.config import TrainConfig, TrainConfigError
+    from cplx_marl.training.config import TrainConfigError
 
     with pytest.raises(TrainConfigError, match=r"TrainConfig\.env.*'clearance_distance'"):
-        TrainConfig(
-            task="passage",
-            group="leader",
-            algo="mappo",
-            env_version=1,
-            output_dir=str(tmp_path),
-            env={"reward_sharing": "team", "clearance_distance": -0.5},
-        )
-
-
-def test_wall_clearance_is_the_ramp_on_the_wall_margin_alone_and_sums_into_the_reward():
-    kw = {**LEADERS, "gap_width": 2.4, "wall_clearance_weight": 2.0, "wall_clearance_distance": 0.3}
-    env = formation_maneuver_v1.parallel_env(**kw)
-    env.reset(seed=0)
-    eng = env.engine
-    seen = []
-    while env.agents:  # straight towards the wall, as above
-        _, rew, _, _, infos = env.step({a: np.array([1.0, 0.4]) for a in env.agents})
-        margin = _wall_distance(eng.x[0], eng.missions.rects[0]).min() - 0.375
-        want = -2.0 * min(max(1.0 - margin / 0.3, 0.0), 1.0)
-        for a, r in rew.items():
-            assert infos[a]["reward_wall_clearance"] == pytest.approx(want, abs=1e-12)
-            assert "reward_clearance" not in infos[a]  # the pairwise term stays off
-            terms = [val for key, val in infos[a].items() if key.startswith("reward_")]
-            assert sum(terms) == pytest.approx(r)
-        seen.append(want)
-    assert seen[0] == 0.0 and min(seen) == -2.0
+        _v1_train_config(tmp_path, "passage", "leader", "mappo", clearance_distance=-0.5)
 
 
 def test_wall_clearance_ignores_the_pairwise_margin_and_adds_to_the_clearance_term():
@@ -239,7 +244,7 @@ def test_wall_clearance_ignores_the_pairwise_margin_and_adds_to_the_clearance_te
 
 
 def test_wall_clearance_needs_the_passage_walls(tmp_path):
-    from cplx_marl.training.config import TrainConfig, TrainConfigError
+    from cplx_marl.training.config import TrainConfigError
 
     with pytest.raises(ConfigError, match="'wall_clearance_weight'.*passage"):
         formation_maneuver_v1.parallel_env(
@@ -249,12 +254,5 @@ def test_wall_clearance_needs_the_passage_walls(tmp_path):
     # a training run is refused by its config, before a run folder exists
     for bad in ({"wall_clearance_weight": 1.0}, {"clearance_region": "after_gap"}):
         with pytest.raises(TrainConfigError, match=f"TrainConfig\\.env.*'{next(iter(bad))}'"):
-            TrainConfig(
-                task="track",
-                group="follower",
-                algo="ppo",
-                env_version=1,
-                output_dir=str(tmp_path),
-                env={"reward_sharing": "team", **bad},
-            )
+            _v1_train_config(tmp_path, "track", "follower", "ppo", **bad)
     assert not any(tmp_path.iterdir())
