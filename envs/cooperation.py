@@ -535,7 +535,7 @@ def share_collision(
 
 
 def clearance_penalty(
-    dmin: np.ndarray,
+    dmin: np.ndarray | None,
     wall_distance: np.ndarray | None,
     safety_radius: float,
     agent_radius: float,
@@ -544,11 +544,16 @@ def clearance_penalty(
 ) -> np.ndarray:
     """The weighted team clearance term ``(B,)`` (module docstring): ``-weight * clip(1 - c /
     distance, 0, 1)`` with the clearance ``c = min(dmin - safety_radius, min_i wall_distance
-    - agent_radius)``; ``dmin`` ``(B,)`` is the minimum pairwise distance, ``wall_distance``
-    ``(B, n)`` each agent's distance to the nearest wall (None: no walls)."""
-    c = dmin - safety_radius
-    if wall_distance is not None:
-        c = np.minimum(c, wall_distance.min(axis=1) - agent_radius)
+    - agent_radius)``; ``dmin`` ``(B,)`` is the minimum pairwise distance (None: the wall
+    margin alone, ``reward_wall_clearance``), ``wall_distance`` ``(B, n)`` each agent's
+    distance to the nearest wall (None: no walls). One of the two must be given."""
+    walls = None if wall_distance is None else wall_distance.min(axis=1) - agent_radius
+    if dmin is None:
+        c = walls
+    else:
+        c = dmin - safety_radius
+        if walls is not None:
+            c = np.minimum(c, walls)
     return -float(weight) * np.clip(1.0 - c / float(distance), 0.0, 1.0) + 0.0
 
 
@@ -655,9 +660,14 @@ class CooperativeBatch(FormationBatch):
         if self.coop is None:
             return res
         wc = self.config.reward_weights.collision
-        clear = None
+        # the shaping terms (B, 1), in reward_keys order; the wall distances are found once
+        shaping: dict[str, np.ndarray] = {}
+        walls = None
+        if self.missions is not None and (
+            self.clearance_weight > 0 or self.wall_clearance_weight > 0
+        ):
+            walls = self.missions.obstacle_distance(self.x)
         if self.clearance_weight > 0:
-            walls = None if self.missions is None else self.missions.obstacle_distance(self.x)
             clear = clearance_penalty(
                 res.min_pairwise_distance,
                 walls,
@@ -668,13 +678,11 @@ class CooperativeBatch(FormationBatch):
             )
             if self.clearance_after_gap:
                 clear = np.where(self.missions.past_walls(self.x), clear, 0.0)
-            clear = clear[:, None]
-        wall_clear = None
+            shaping["reward_clearance"] = clear[:, None]
         if self.wall_clearance_weight > 0:
-            # the same ramp with no pair margin: min(inf, wall margin) is the wall margin
-            wall_clear = clearance_penalty(
-                np.full(self.B, np.inf),
-                self.missions.obstacle_distance(self.x),
+            shaping["reward_wall_clearance"] = clearance_penalty(
+                None,
+                walls,
                 self.safety_radius,
                 self.agent_radius,
                 self.wall_clearance_weight,
@@ -691,22 +699,16 @@ class CooperativeBatch(FormationBatch):
             if self.team_weight != 1.0:  # else own is 0
                 reward += own
             reward += team
-            if clear is not None:
-                shaped = clear.repeat(own.shape[1], axis=1)
-                reward += shaped
-            if wall_clear is not None:
-                wall_shaped = wall_clear.repeat(own.shape[1], axis=1)
-                reward += wall_shaped
+            shaped = {key: term.repeat(own.shape[1], axis=1) for key, term in shaping.items()}
+            for term in shaped.values():
+                reward += term
             res.rewards[kind] = reward
             new = {}
             for name, val in terms.items():
                 new[name] = own if name == "reward_collision" else val
                 if name == "reward_collision":
                     new["reward_team_collision"] = team
-                    if clear is not None:
-                        new["reward_clearance"] = shaped
-                    if wall_clear is not None:
-                        new["reward_wall_clearance"] = wall_shaped
+                    new.update(shaped)
             res.terms[kind] = new
         res.joint = None  # the kinds' rewards and terms were rewritten: the joint block is stale
         return res
