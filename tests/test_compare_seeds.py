@@ -303,6 +303,34 @@ def test_seed_group_row_is_the_mean_of_the_live_shipped_seed_and_the_summaries(t
     assert (tmp_path / "study1_curves_leaders.png").stat().st_size > 1000
 
 
+def test_the_3d_section_has_its_own_seed_rows_and_curves(tmp_path):
+    """The shipped 3-D model (live, 2 episodes, ff3) and two summary seeds: the 3-D section
+    gets the ff3 seed table (mean ± std of the three) and a curve figure; no ff1 table, since
+    the 3-D section runs ff3 only."""
+    models = tmp_path / "models"
+    shutil.copytree(MODELS / "passage_leaders_mappo_3d", models / "passage_leaders_mappo_3d")
+    for name, succ in (("s1", 0.5), ("s2", 1.0)):
+        folder = models / "passage_leaders_mappo_3d" / "seeds" / name
+        row = dict(success_rate=succ, collision_episodes=1 - succ, return_mean=0.0)
+        _write_heldout(folder, "ff3", 2, 1000, **row, time_to_goal=9.0)
+        _write_eval(folder, [(1e6, 60.0, 0.0), (2e6, 120.0, succ)])
+    (models / "seeds.toml").write_text(
+        "[heldout]\nepisodes = 2\nseed = 1000\n[groups.passage_leaders_mappo_3d]\nruns = ["
+        '"passage_leaders_mappo_3d", "passage_leaders_mappo_3d/seeds/s1", '
+        '"passage_leaders_mappo_3d/seeds/s2"]\n'
+    )
+    md = "\n".join(study1.study1_3d(models, tmp_path, 2, 1000, {"task": "passage"}))
+    live = json.loads((tmp_path / "study1_3d_ff3.json").read_text())["rows"]
+    succ = [live["MAPPO leaders (3-D)"]["success_rate"], 0.5, 1.0]
+    cell = seed_groups.fmt_pm(*seed_groups.mean_std(succ), percent=True)
+    rows = [ln for ln in md.splitlines() if ln.startswith("| MAPPO leaders (3-D) |")]
+    assert len(rows) == 2  # the live table and the seed table
+    assert "(n = 3) | seed 0 |" in rows[1] and f"| {cell} |" in rows[1]
+    assert "Across training seeds (3-D), followers ff3" in md
+    assert "followers ff1" not in md
+    assert (tmp_path / "study1_curves_leaders_3d.png").stat().st_size > 1000
+
+
 def test_scripted_rows_run_on_v0_even_beside_a_v1_model():
     kw = study1._env(
         {"task": "passage", "dt": 0.1, "reward_sharing": "team", "max_leader_speed": 4},

@@ -9,7 +9,7 @@ std across its training seeds; every learned row gets the time its learning curv
 reached 90 / 95 % success and a learning-curve figure per row family (mean line, min-max band
 over seeds); the first failing held-out episode of :data:`FAILURE_ROW` is drawn with its
 collision point; a 3-D section runs the scripted rows (and the 3-D MAPPO leaders when
-shipped) on ``paper_3d``.
+shipped, with their training seeds) on ``paper_3d``.
 """
 
 from __future__ import annotations
@@ -163,10 +163,10 @@ def study1(models: Path, out: Path, episodes: int, seed: int) -> list[str]:
     return md
 
 
-def _seed_section(learned, folders, groups, tables, episodes, seed) -> list[str]:
+def _seed_section(learned, folders, groups, tables, episodes, seed, where="") -> list[str]:
     """Mean ± std over training seeds of each learned row with a seed group (held-out
     evaluation of the manifest; the shipped seed reuses the live row when its episodes
-    match)."""
+    match); ``where`` is added to the headings (the 3-D section's)."""
     if not groups:
         return [f"_no `{seed_groups.MANIFEST}` in the models folder: no seed groups._", ""]
     md: list[str] = []
@@ -234,7 +234,7 @@ def _seed_section(learned, folders, groups, tables, episodes, seed) -> list[str]
             )
         if len(lines) > 2 and held is not None:
             md += [
-                f"### Across training seeds, followers {law}: mean ± std (sample) of "
+                f"### Across training seeds{where}, followers {law}: mean ± std (sample) of "
                 f"{held[0]} held-out episodes per seed (seeds {held[1]}..{held[1] + held[0] - 1})",
                 "",
                 *lines,
@@ -347,14 +347,15 @@ def study1_3d(
     models: Path, out: Path, episodes: int, seed: int, base_env: dict[str, Any]
 ) -> list[str]:
     """The 3-D passage (``paper_3d``, the 3-D model's env when it is shipped): scripted rows
-    and the 3-D MAPPO leaders, followers ff3."""
+    and the 3-D MAPPO leaders, followers ff3; a 3-D row with a seed group gets its seed
+    table and learning-curve figure as the 2-D rows do."""
     notes: list[str] = []
     md = ["### Study 1 in 3-D (`paper_3d`)", ""]
-    learned = {}
+    learned, folders = {}, {}
     for label, name in STUDY1_3D_ROWS:
         run = _try_load(models, name, notes)
         if run is not None:
-            learned[label] = run
+            learned[label], folders[label] = run, name
     if learned:
         env3 = next(iter(learned.values())).config.env_kwargs()
     else:
@@ -384,8 +385,7 @@ def study1_3d(
     (out / "study1_3d_ff3.json").write_text(
         to_json(table, episodes=episodes, seed=seed, follower_law="ff3") + "\n"
     )
-    return [
-        *md,
+    md += [
         *[f"_{n}_" for n in notes],
         "",
         f"Followers ff3, {episodes} episodes (seeds {seed}..{seed + episodes - 1}); env: "
@@ -394,6 +394,26 @@ def study1_3d(
         to_markdown(table, STUDY1_COLUMNS),
         "",
     ]
+    groups = seed_groups.load_manifest(models)
+    grouped = {k: v for k, v in learned.items() if folders[k] in groups}
+    if grouped:  # the 3-D rows' training seeds: the same table and curves as in 2-D
+        md += _seed_section(
+            grouped, folders, groups, {"ff1": {}, "ff3": table}, episodes, seed, " (3-D)"
+        )
+        curves = {
+            k: [c for c in map(seed_groups.read_curve, groups[folders[k]].runs) if c is not None]
+            for k in grouped
+        }
+        curves = {k: v for k, v in curves.items() if v}
+        if curves:
+            fig = plots.seed_learning_curves(
+                curves,
+                out / "study1_curves_leaders_3d.png",
+                "Study 1 in 3-D: success on the training-eval seeds "
+                "(line: mean over training seeds, band: min-max)",
+            )
+            md += [f"![learning curves, 3-D]({fig.name})", ""]
+    return md
 
 
 def _env(base: dict[str, Any], group: str, law: str) -> dict[str, Any]:
