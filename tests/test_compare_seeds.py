@@ -187,6 +187,11 @@ def test_config_differences_ignore_only_per_seed_fields(tmp_path):
     (b / "config.json").write_text(json.dumps({**base, "env": {"dt": 0.05}}))
     assert seed_groups.config_differences(a, b) == ["env: {'dt': 0.1} -> {'dt': 0.05}"]
     assert seed_groups.config_differences(a, tmp_path / "none") == []
+    # a field an older run did not write counts as its default, not as a difference
+    (b / "config.json").write_text(json.dumps({**base, "fused_adam": False}))
+    assert seed_groups.config_differences(a, b) == []
+    (b / "config.json").write_text(json.dumps({**base, "fused_adam": True}))
+    assert seed_groups.config_differences(a, b) == ["fused_adam: False -> True"]
 
 
 # ---------------------------------------------------------------------- failure

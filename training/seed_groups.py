@@ -32,6 +32,7 @@ common grid (:func:`band`).
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import tomllib
@@ -157,8 +158,25 @@ def config_differences(shipped: Path, folder: Path) -> list[str]:
     if not (a.is_file() and b.is_file()):
         return []
     ca, cb = json.loads(a.read_text()), json.loads(b.read_text())
-    keys = sorted((set(ca) | set(cb)) - SEED_FREE_FIELDS)
-    return [f"{k}: {ca.get(k)!r} -> {cb.get(k)!r}" for k in keys if ca.get(k) != cb.get(k)]
+    # A field that a run of an older version did not write had its default: options are
+    # added with the default that keeps the earlier behaviour.
+    defaults = _train_defaults()
+    ca, cb = ({k: c.get(k, defaults.get(k)) for k in set(ca) | set(cb)} for c in (ca, cb))
+    keys = sorted(set(ca) - SEED_FREE_FIELDS)
+    return [f"{k}: {ca[k]!r} -> {cb[k]!r}" for k in keys if ca[k] != cb[k]]
+
+
+def _train_defaults() -> dict[str, object]:
+    """``TrainConfig``'s field defaults as its ``config.json`` writes them."""
+    from .config import TrainConfig
+
+    out: dict[str, object] = {}
+    for f in dataclasses.fields(TrainConfig):
+        if f.default is not dataclasses.MISSING:
+            out[f.name] = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            out[f.name] = f.default_factory()
+    return json.loads(json.dumps(out, default=str))
 
 
 # ---------------------------------------------------------------------- math
