@@ -313,7 +313,11 @@ def test_the_3d_section_has_its_own_seed_rows_and_curves(tmp_path):
     gets the ff3 seed table (mean ± std of the three) and a curve figure; no ff1 table, since
     the 3-D section runs ff3 only."""
     models = tmp_path / "models"
-    shutil.copytree(MODELS / "passage_leaders_mappo_3d", models / "passage_leaders_mappo_3d")
+    shutil.copytree(
+        MODELS / "passage_leaders_mappo_3d",
+        models / "passage_leaders_mappo_3d",
+        ignore=shutil.ignore_patterns("seeds"),
+    )
     for name, succ in (("s1", 0.5), ("s2", 1.0)):
         folder = models / "passage_leaders_mappo_3d" / "seeds" / name
         row = dict(success_rate=succ, collision_episodes=1 - succ, return_mean=0.0)
@@ -330,7 +334,8 @@ def test_the_3d_section_has_its_own_seed_rows_and_curves(tmp_path):
     cell = seed_groups.fmt_pm(*seed_groups.mean_std(succ), percent=True)
     rows = [ln for ln in md.splitlines() if ln.startswith("| MAPPO leaders (3-D) |")]
     assert len(rows) == 2  # the live table and the seed table
-    assert "(n = 3) | seed 0 |" in rows[1] and f"| {cell} |" in rows[1]
+    shipped = seed_groups.training_seed(models / "passage_leaders_mappo_3d")
+    assert f"(n = 3) | seed {shipped} |" in rows[1] and f"| {cell} |" in rows[1]
     assert "Across training seeds (3-D), followers ff3" in md
     assert "followers ff1" not in md
     assert (tmp_path / "study1_curves_leaders_3d.png").stat().st_size > 1000
