@@ -323,6 +323,11 @@ def test_the_3d_section_has_its_own_seed_rows_and_curves(tmp_path):
         row = dict(success_rate=succ, collision_episodes=1 - succ, return_mean=0.0)
         _write_heldout(folder, "ff3", 2, 1000, **row, time_to_goal=9.0)
         _write_eval(folder, [(1e6, 60.0, 0.0), (2e6, 120.0, succ)])
+    config = json.loads((models / "passage_leaders_mappo_3d" / "config.json").read_text())
+    config["total_timesteps"] += 1
+    (models / "passage_leaders_mappo_3d" / "seeds" / "s1" / "config.json").write_text(
+        json.dumps(config)
+    )
     (models / "seeds.toml").write_text(
         "[heldout]\nepisodes = 2\nseed = 1000\n[groups.passage_leaders_mappo_3d]\nruns = ["
         '"passage_leaders_mappo_3d", "passage_leaders_mappo_3d/seeds/s1", '
@@ -337,6 +342,8 @@ def test_the_3d_section_has_its_own_seed_rows_and_curves(tmp_path):
     shipped = seed_groups.training_seed(models / "passage_leaders_mappo_3d")
     assert f"(n = 3) | seed {shipped} |" in rows[1] and f"| {cell} |" in rows[1]
     assert "Across training seeds (3-D), followers ff3" in md
+    # s1's recipe differs from the shipped one: named once, although 3-D has no ff1 table
+    assert md.count("`s1` differs from the shipped run in total_timesteps") == 1
     assert "followers ff1" not in md
     assert (tmp_path / "study1_curves_leaders_3d.png").stat().st_size > 1000
 

@@ -206,7 +206,8 @@ def _seed_section(learned, folders, groups, tables, episodes, seed, where="") ->
                 per_seed.append(row)
                 seeds.append(seed_groups.training_seed(folder))
                 diff = seed_groups.config_differences(run.path.parent, folder)
-                if diff and law == "ff1":  # once per seed, not per law
+                # once per seed, under the first law that has the row (the 3-D one: ff3)
+                if diff and law == next(k for k in ("ff1", "ff3") if label in tables[k]):
                     notes.append(
                         f"{label}: `{folder.name}` differs from the shipped run in "
                         + "; ".join(diff)
