@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import json
 import math
 import tomllib
@@ -166,6 +167,7 @@ def config_differences(shipped: Path, folder: Path) -> list[str]:
     return [f"{k}: {ca[k]!r} -> {cb[k]!r}" for k in keys if ca[k] != cb[k]]
 
 
+@functools.cache
 def _train_defaults() -> dict[str, object]:
     """``TrainConfig``'s field defaults as its ``config.json`` writes them."""
     from .config import TrainConfig

@@ -134,20 +134,12 @@ def study1(models: Path, out: Path, episodes: int, seed: int) -> list[str]:
     md += _seed_section(learned, folders, groups, tables, episodes, seed)
     md += _time_to_success(runs_of)
     for fam in dict.fromkeys(family.values()):
-        members = {k: runs_of[k] for k in learned if family[k] == fam}
-        curves = {
-            k: [c for c in map(seed_groups.read_curve, v) if c is not None]
-            for k, v in members.items()
-        }
-        curves = {k: v for k, v in curves.items() if v}
-        if curves:
-            fig = plots.seed_learning_curves(
-                curves,
-                out / f"study1_curves_{fam}.png",
-                f"Study 1, {fam} rows: success on the training-eval seeds "
-                "(line: mean over training seeds, band: min-max)",
-            )
-            md += [f"![learning curves, {fam}]({fig.name})", ""]
+        md += _curve_figure(
+            {k: runs_of[k] for k in learned if family[k] == fam},
+            out / f"study1_curves_{fam}.png",
+            f"Study 1, {fam} rows",
+            f"learning curves, {fam}",
+        )
     md += wall_times(learned)
     geo_env = _geometry(_env(base_env, "commander", "ff1"), seed)
     traj = {k: v[0] for k, v in all_eps["ff1"].items()}
@@ -160,8 +152,25 @@ def study1(models: Path, out: Path, episodes: int, seed: int) -> list[str]:
     )
     md += [f"![trajectories]({fig.name})", ""]
     md += _failure(learned, all_eps["ff3"], out)
-    md += study1_3d(models, out, episodes, seed, base_env)
+    md += study1_3d(models, out, episodes, seed, base_env, groups)
     return md
+
+
+def _curve_figure(runs_of: dict[str, list[Path]], path: Path, what: str, alt: str) -> list[str]:
+    """The learning-curve figure of some rows (``runs_of``: each row's training-seed run
+    folders) at ``path``, as Markdown lines; none when no run has an ``eval.csv``."""
+    curves = {
+        k: [c for c in map(seed_groups.read_curve, v) if c is not None] for k, v in runs_of.items()
+    }
+    curves = {k: v for k, v in curves.items() if v}
+    if not curves:
+        return []
+    title = (
+        f"{what}: success on the training-eval seeds "
+        "(line: mean over training seeds, band: min-max)"
+    )
+    fig = plots.seed_learning_curves(curves, path, title)
+    return [f"![{alt}]({fig.name})", ""]
 
 
 def _seed_section(learned, folders, groups, tables, episodes, seed, where="") -> list[str]:
@@ -183,6 +192,8 @@ def _seed_section(learned, folders, groups, tables, episodes, seed, where="") ->
             g = groups.get(folders[label])
             if g is None or label not in tables[law]:
                 continue
+            # recipe differences once per seed, under the first law that has the row (3-D: ff3)
+            note_law = next(k for k in ("ff1", "ff3") if label in tables[k])
             held = (g.episodes, g.seed)
             per_seed, seeds = [], []
             for folder in g.runs:
@@ -206,8 +217,7 @@ def _seed_section(learned, folders, groups, tables, episodes, seed, where="") ->
                 per_seed.append(row)
                 seeds.append(seed_groups.training_seed(folder))
                 diff = seed_groups.config_differences(run.path.parent, folder)
-                # once per seed, under the first law that has the row (the 3-D one: ff3)
-                if diff and law == next(k for k in ("ff1", "ff3") if label in tables[k]):
+                if diff and law == note_law:
                     notes.append(
                         f"{label}: `{folder.name}` differs from the shipped run in "
                         + "; ".join(diff)
@@ -346,11 +356,17 @@ def describe_failure(ep: EpisodeMetrics, geometry, safety_radius: float, m: int,
 
 
 def study1_3d(
-    models: Path, out: Path, episodes: int, seed: int, base_env: dict[str, Any]
+    models: Path,
+    out: Path,
+    episodes: int,
+    seed: int,
+    base_env: dict[str, Any],
+    groups: dict[str, seed_groups.SeedGroup] | None = None,
 ) -> list[str]:
     """The 3-D passage (``paper_3d``, the 3-D model's env when it is shipped): scripted rows
     and the 3-D MAPPO leaders, followers ff3; a 3-D row with a seed group gets its seed
-    table and learning-curve figure as the 2-D rows do."""
+    table and learning-curve figure as the 2-D rows do (``groups``: the models folder's
+    manifest, read here when not given)."""
     notes: list[str] = []
     md = ["### Study 1 in 3-D (`paper_3d`)", ""]
     learned, folders = {}, {}
@@ -396,25 +412,18 @@ def study1_3d(
         to_markdown(table, STUDY1_COLUMNS),
         "",
     ]
-    groups = seed_groups.load_manifest(models)
+    groups = seed_groups.load_manifest(models) if groups is None else groups
     grouped = {k: v for k, v in learned.items() if folders[k] in groups}
     if grouped:  # the 3-D rows' training seeds: the same table and curves as in 2-D
         md += _seed_section(
             grouped, folders, groups, {"ff1": {}, "ff3": table}, episodes, seed, " (3-D)"
         )
-        curves = {
-            k: [c for c in map(seed_groups.read_curve, groups[folders[k]].runs) if c is not None]
-            for k in grouped
-        }
-        curves = {k: v for k, v in curves.items() if v}
-        if curves:
-            fig = plots.seed_learning_curves(
-                curves,
-                out / "study1_curves_leaders_3d.png",
-                "Study 1 in 3-D: success on the training-eval seeds "
-                "(line: mean over training seeds, band: min-max)",
-            )
-            md += [f"![learning curves, 3-D]({fig.name})", ""]
+        md += _curve_figure(
+            {k: list(groups[folders[k]].runs) for k in grouped},
+            out / "study1_curves_leaders_3d.png",
+            "Study 1 in 3-D",
+            "learning curves, 3-D",
+        )
     return md
 
 
