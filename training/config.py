@@ -156,7 +156,12 @@ class TrainConfig:
     checkpoint_freq: int = 50_000
     """Timesteps between checkpoints in ``checkpoints/`` (0: none)."""
     resume: str | None = None
-    """Checkpoint (``.zip``) to continue from; the step count continues from its steps."""
+    """Checkpoint (``.zip``) to continue from; the step count continues from its steps. The
+    resumed run trains with this config's hyperparameters (``learning_rate``, ``lr_schedule``,
+    ``ent_coef``, ``n_steps``, ``batch_size``, ``n_epochs``, ``gamma``, ``gae_lambda``; SAC/TD3:
+    ``batch_size``, ``buffer_size``, ``learning_starts``). The network is the checkpoint's, so
+    ``net_arch``, ``policy_arch``, ``gain_init``, ``log_std_init`` and ``fused_adam`` must
+    match it (an error naming the option otherwise)."""
     progress_bar: bool = True
     """Show SB3's progress bar (needs ``tqdm`` and ``rich``)."""
     torch_threads: int = 1

@@ -142,23 +142,60 @@ def optimizer_policy_kwargs(cfg: TrainConfig) -> dict[str, Any]:
     return {"optimizer_kwargs": kwargs}
 
 
-def _check_resume_optimizer(cfg: TrainConfig) -> None:
-    """A resumed model rebuilds its optimizer from the checkpoint's ``policy_kwargs``: a
-    ``fused_adam`` that disagrees with them would be silently ignored, so it is an error,
+def _check_resume(cfg: TrainConfig) -> None:
+    """A resumed model keeps its checkpoint's network and optimizer (SB3 rebuilds them from the
+    saved ``policy_kwargs``): a ``fused_adam``, ``net_arch``, ``log_std_init``, ``policy_arch``
+    or ``gain_init`` that disagrees with them would be silently ignored, so it is an error,
     raised from the checkpoint's saved data before a run folder or an env is made."""
     from stable_baselines3.common.save_util import load_from_zip_file
 
-    data, _, _ = load_from_zip_file(cfg.resume, load_data=True, device="cpu")
-    policy_kwargs = (data or {}).get("policy_kwargs") or {}
-    saved = bool((policy_kwargs.get("optimizer_kwargs") or {}).get("fused", False))
-    if saved != cfg.fused_adam:
-        from .config import _err
+    from .config import _err
 
-        raise _err(
-            "fused_adam",
-            f"the checkpoint {cfg.resume!r} was trained with fused_adam={str(saved).lower()}; "
-            f"resume it with the same setting (got {str(cfg.fused_adam).lower()})",
+    data, _, _ = load_from_zip_file(cfg.resume, load_data=True, device="cpu")
+    kw = (data or {}).get("policy_kwargs") or {}
+    policy_class = getattr((data or {}).get("policy_class"), "__name__", "")
+    saved: dict[str, Any] = {
+        "fused_adam": bool((kw.get("optimizer_kwargs") or {}).get("fused", False)),
+        "policy_arch": "ff1_gains" if policy_class == "FF1GainPolicy" else "mlp",
+    }
+    if "net_arch" in kw:
+        saved["net_arch"] = list(kw["net_arch"])
+    if "log_std_init" in kw:
+        saved["log_std_init"] = float(kw["log_std_init"])
+    if "g0" in kw:  # FF1GainPolicy: the gains it started from are zero unless gain_init="ff1"
+        saved["gain_init"] = "zero" if tuple(kw["g0"]) == (0.0, 0.0) else "ff1"
+    for name, value in saved.items():
+        asked = getattr(cfg, name)
+        if asked != value:
+            shown = str(value).lower() if isinstance(value, bool) else value
+            got = str(asked).lower() if isinstance(asked, bool) else asked
+            raise _err(
+                name,
+                f"the checkpoint {cfg.resume!r} was trained with {name}={shown}; resume it "
+                f"with the same setting (got {got})",
+            )
+
+
+def resume_hyperparameters(cfg: TrainConfig) -> dict[str, Any]:
+    """The training hyperparameters of ``cfg``, given to SB3's ``load`` on a resume: ``load``
+    keeps the checkpoint's otherwise, and the run is what its config says (a fine-tune at a
+    lower ``learning_rate`` or ``ent_coef`` is a resume with those set)."""
+    kw: dict[str, Any] = {"learning_rate": learning_rate(cfg), "gamma": cfg.gamma}
+    if cfg.algo in ("ppo", "mappo", "es"):
+        kw.update(
+            n_steps=cfg.n_steps,
+            batch_size=cfg.batch_size,
+            n_epochs=cfg.n_epochs,
+            ent_coef=cfg.ent_coef,
+            gae_lambda=cfg.gae_lambda,
         )
+    else:
+        kw.update(
+            batch_size=cfg.batch_size,
+            buffer_size=cfg.buffer_size,
+            learning_starts=cfg.learning_starts,
+        )
+    return kw
 
 
 def build_model(cfg: TrainConfig, venv, run_dir: Path):
@@ -232,7 +269,7 @@ def main(cfg: TrainConfig) -> RunResult:
     torch.set_num_threads(cfg.torch_threads)
     set_random_seed(cfg.seed)
     if cfg.resume:
-        _check_resume_optimizer(cfg)
+        _check_resume(cfg)
     run_dir = make_run_dir(cfg)
     cfg.save(run_dir)
     norm_file = checkpoint_vecnormalize(cfg.resume) if cfg.resume else None
@@ -243,7 +280,9 @@ def main(cfg: TrainConfig) -> RunResult:
     _check_rollout(cfg, venv)
 
     if cfg.resume:
-        model = ALGORITHMS[cfg.algo].load(cfg.resume, env=venv, device=cfg.device)
+        model = ALGORITHMS[cfg.algo].load(
+            cfg.resume, env=venv, device=cfg.device, **resume_hyperparameters(cfg)
+        )
     else:
         model = build_model(cfg, venv, run_dir)
     model.set_logger(
