@@ -36,7 +36,16 @@ def files(tmp_path: Path) -> dict[str, Path]:
     bad_models = tmp_path / "bad_models"
     bad_models.mkdir()
     (bad_models / "seeds.toml").write_text('[followers.f]\nruns = ["missing_run"]\n')
+    no_config = tmp_path / "no_config"  # a model file copied without its run's config.json
+    no_config.mkdir()
+    (no_config / "model.zip").write_bytes((MODEL / "model.zip").read_bytes())
+    no_stats = tmp_path / "no_stats"  # ... or without the observation statistics it needs
+    no_stats.mkdir()
+    for name in ("model.zip", "config.json"):
+        (no_stats / name).write_bytes((MODEL / name).read_bytes())
     return {
+        "no_config": no_config / "model.zip",
+        "no_stats": no_stats / "model.zip",
         "bad_models": bad_models,
         "file": a_file,
         "corrupt": corrupt,
@@ -64,6 +73,8 @@ def _cases(f: dict[str, Path]) -> list[tuple[list[str], str]]:
         (["evaluate", str(f["corrupt"]), *ep], "corrupt.zip"),
         (["evaluate", str(f["truncated"]), *ep], "truncated.zip"),
         (["evaluate", str(f["not_model"]), *ep], "not_model.zip"),
+        (["evaluate", str(f["no_config"]), *ep], "config.json missing"),
+        (["evaluate", str(f["no_stats"]), *ep], "VecNormalize file"),
         (["evaluate", "ff1", *track, *ep, "--json", str(f["file"] / "x.json")], "--json"),
         (["evaluate", "ff1", *track, "--episodes", "0"], "--episodes"),
         (["evaluate", "ff1", "--task", "track", *ep], "--group"),

@@ -89,6 +89,26 @@ def test_resume_continues_the_step_count(tmp_path):
     assert second.trained_timesteps < 384
 
 
+def test_a_checkpoint_loads_from_its_run_with_its_own_observation_statistics(tmp_path):
+    import pickle
+
+    result = main(tiny(tmp_path, algo="ppo", total_timesteps=384, eval_freq=0))
+    run_dir = tmp_path / result.run_dir.split("/")[-1]
+    ckpt = sorted((run_dir / "checkpoints").glob("model_*_steps.zip"))[0]
+    steps = ckpt.stem.split("_")[1]
+    run = load_run(ckpt)
+    assert run.path == ckpt and run.config == load_run(run_dir).config
+    with open(run_dir / "checkpoints" / f"model_vecnormalize_{steps}_steps.pkl", "rb") as fh:
+        own = pickle.load(fh).obs_rms.mean
+    with open(run_dir / "vecnormalize.pkl", "rb") as fh:
+        final = pickle.load(fh).obs_rms.mean
+    np.testing.assert_array_equal(run.policy.obs_rms.mean, own)
+    assert not np.array_equal(own, final)
+    from cplx_marl.studies.cli import main as cli
+
+    assert cli(["evaluate", str(ckpt), "--episodes", "1"]) == 0
+
+
 def test_baseline_evaluation_repeats_on_the_same_seeds():
     env = {
         "task": "passage",

@@ -311,7 +311,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 def _check_policy_argument(name: str, best: bool) -> None:
     """A baseline name, an RLlib run, or an SB3 run folder / model file that loads."""
-    from .policies import BASELINES, find_model, is_baseline
+    from .policies import BASELINES, is_baseline, run_files
 
     if is_baseline(name):
         return
@@ -327,7 +327,7 @@ def _check_policy_argument(name: str, best: bool) -> None:
         if is_rllib_run(p):
             return
     try:
-        model, _, _ = find_model(p, best)
+        model, _, _, _ = run_files(p, best)
     except FileNotFoundError as exc:
         raise ArgumentError(f"policy {name!r}: {exc}") from None
     model_zip(model, f"policy {name!r}:")

@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import pickle
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -474,10 +475,25 @@ def _baselines_of(name: str, rc) -> dict[str, object]:
     return make_baseline_policies(rc, follower_law=law, boundary_layer=bl)
 
 
+def model_vecnormalize(model: str | Path) -> Path | None:
+    """The ``VecNormalize`` file saved with a model file, if any: a checkpoint's
+    ``model_vecnormalize_{steps}_steps.pkl`` beside it, ``best_vecnormalize.pkl`` for
+    ``best_model.zip``, else ``vecnormalize.pkl`` (a final model's)."""
+    p = Path(model)
+    m = re.fullmatch(r"(.*)_(\d+)_steps\.zip", p.name)
+    if m:  # a checkpoint's statistics are its own, never the final model's
+        cands = [p.with_name(f"{m.group(1)}_vecnormalize_{m.group(2)}_steps.pkl")]
+    else:
+        stem = p.name.removesuffix(".zip").removesuffix("_model")
+        cands = [p.with_name(f"{stem}_vecnormalize.pkl"), p.with_name("vecnormalize.pkl")]
+    return next((c for c in cands if c.is_file()), None)
+
+
 def find_model(path: str | Path, best: bool = True) -> tuple[Path, Path | None, Path]:
     """``(model.zip, vecnormalize.pkl or None, run folder)`` for a run folder or a model file.
 
-    In a run folder, ``best_model.zip`` is preferred (``best=True``), else ``model.zip``.
+    In a run folder, ``best_model.zip`` is preferred (``best=True``), else ``model.zip``. A
+    checkpoint in a run's ``checkpoints/`` belongs to the run folder above it.
     """
     p = Path(path)
     if p.is_dir():
@@ -486,19 +502,33 @@ def find_model(path: str | Path, best: bool = True) -> tuple[Path, Path | None, 
         if model is None:
             raise FileNotFoundError(f"{p}: no model.zip or best_model.zip in this run folder")
         run = p
-    elif p.is_file():
-        model, run = p, p.parent
-    elif p.with_suffix(".zip").is_file():
-        model, run = p.with_suffix(".zip"), p.parent
+    elif p.is_file() or p.with_suffix(".zip").is_file():
+        model = p if p.is_file() else p.with_suffix(".zip")
+        run = model.parent
+        if run.name == "checkpoints" and not (run / "config.json").is_file():
+            run = run.parent
     else:
         raise FileNotFoundError(
             f"{path}: no such run folder or model file, and not a "
             f"baseline name ({', '.join(BASELINES)})"
         )
-    stem = model.name.removesuffix(".zip").removesuffix("_model")
-    candidates = [run / f"{stem}_vecnormalize.pkl", run / "vecnormalize.pkl"]
-    norm = next((c for c in candidates if c.is_file()), None)
-    return model, norm, run
+    return model, model_vecnormalize(model), run
+
+
+def run_files(path: str | Path, best: bool = True) -> tuple[Path, Path | None, Path, dict]:
+    """:func:`find_model` and the run's ``config.json`` data; a ``FileNotFoundError`` that
+    names what is missing: the config, or the observation statistics of a model trained with
+    ``normalize_obs`` (without them it would act on unnormalised observations)."""
+    model, norm, run = find_model(path, best)
+    cfg_file = run / "config.json"
+    if not cfg_file.is_file():
+        raise FileNotFoundError(f"{run}: config.json missing (needed to rebuild the env)")
+    data = json.loads(cfg_file.read_text())
+    if norm is None and data.get("normalize_obs", True):
+        raise FileNotFoundError(
+            f"{model}: trained with normalize_obs, but its VecNormalize file is not beside it"
+        )
+    return model, norm, run, data
 
 
 def load_run(path: str | Path, best: bool = True, env=None) -> LoadedRun:
@@ -511,11 +541,7 @@ def load_run(path: str | Path, best: bool = True, env=None) -> LoadedRun:
     """
     from .algorithms import ALGORITHMS
 
-    model_path, norm_path, run = find_model(path, best)
-    cfg_file = run / "config.json"
-    if not cfg_file.is_file():
-        raise FileNotFoundError(f"{run}: config.json missing (needed to rebuild the env)")
-    data = json.loads(cfg_file.read_text())
+    model_path, norm_path, run, data = run_files(path, best)
     data["resume"] = None  # the checkpoint of a finished run need not exist any more
     from .joint import config_from_dict
 

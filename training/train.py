@@ -29,7 +29,6 @@ A run writes ``{output_dir}/{task}_{group}__{algo}__{seed}__{YYYYmmdd-HHMMSS}/``
 from __future__ import annotations
 
 import json
-import re
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -46,6 +45,7 @@ from .algorithms import ALGORITHMS
 from .callbacks import SeededEvalCallback
 from .config import TrainConfig
 from .envs import make_train_env
+from .policies import model_vecnormalize
 
 #: SB3 algorithm classes by ``TrainConfig.algo``.
 
@@ -79,18 +79,6 @@ def make_run_dir(cfg: TrainConfig) -> Path:
         path, k = base.with_name(f"{base.name}-{k}"), k + 1
     path.mkdir(parents=True, exist_ok=cfg.run_name is not None)
     return path
-
-
-def checkpoint_vecnormalize(checkpoint: str | Path) -> Path | None:
-    """The ``VecNormalize`` file saved with a checkpoint or a final/best model, if any."""
-    p = Path(checkpoint)
-    m = re.fullmatch(r"(.*)_(\d+)_steps\.zip", p.name)
-    if m:
-        cands = [p.with_name(f"{m.group(1)}_vecnormalize_{m.group(2)}_steps.pkl")]
-    else:
-        stem = p.name.removesuffix(".zip").removesuffix("_model")
-        cands = [p.with_name(f"{stem}_vecnormalize.pkl"), p.with_name("vecnormalize.pkl")]
-    return next((c for c in cands if c.is_file()), None)
 
 
 def learning_rate(cfg: TrainConfig):
@@ -272,7 +260,7 @@ def main(cfg: TrainConfig) -> RunResult:
         _check_resume(cfg)
     run_dir = make_run_dir(cfg)
     cfg.save(run_dir)
-    norm_file = checkpoint_vecnormalize(cfg.resume) if cfg.resume else None
+    norm_file = model_vecnormalize(cfg.resume) if cfg.resume else None
     from .joint import is_joint, make_joint_train_env
 
     make_env = make_joint_train_env if is_joint(cfg) else make_train_env
