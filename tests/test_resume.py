@@ -51,7 +51,12 @@ def first(tmp_path):
 
 def test_a_resume_trains_with_its_own_hyperparameters(tmp_path, first):
     changed = dict(
-        learning_rate=1e-5, ent_coef=0.05, n_steps=16, batch_size=16, n_epochs=3, gamma=0.9,
+        learning_rate=1e-5,
+        ent_coef=0.05,
+        n_steps=16,
+        batch_size=16,
+        n_epochs=3,
+        gamma=0.9,
         gae_lambda=0.8,
     )
     main(config(tmp_path, run_name="second", total_timesteps=256, resume=first, **changed))
@@ -68,7 +73,8 @@ def test_a_resume_trains_with_its_own_hyperparameters(tmp_path, first):
     [("net_arch", [16]), ("log_std_init", -1.0), ("fused_adam", True)],
 )
 def test_an_option_the_checkpoint_fixes_is_refused_by_name(tmp_path, first, option, value):
-    with pytest.raises(TrainConfigError, match=rf"^TrainConfig\.{option}: the checkpoint .* was trained with"):
+    refused = rf"^TrainConfig\.{option}: the checkpoint .* was trained with"
+    with pytest.raises(TrainConfigError, match=refused):
         main(config(tmp_path, run_name="refused", resume=first, **{option: value}))
     assert not (tmp_path / "refused").exists()
 
