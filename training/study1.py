@@ -24,6 +24,7 @@ from cplx_marl.errors import FormationError
 
 from . import plots, seed_groups
 from .evaluate import EpisodeMetrics, evaluate_source, make_env, to_json, to_markdown
+from .goal_offset import offset_table
 from .policies import LoadedRun, load_run
 from .study_rows import Row, load_model, run_rows
 
@@ -116,6 +117,7 @@ def study1(models: Path, out: Path, episodes: int, seed: int) -> list[str]:
         failed: list[str] = []
         table, eps = run_rows(rows, episodes, seed, failed)
         tables[law], all_eps[law] = table, eps
+        envs_of = {r.label: r.env for r in rows}
         md += [
             f"### Followers analytical {law}, {episodes} episodes (seeds {seed}.."
             f"{seed + episodes - 1}), shipped models",
@@ -151,6 +153,7 @@ def study1(models: Path, out: Path, episodes: int, seed: int) -> list[str]:
         f"Passage, seed {seed}, followers ff1 (blue: leaders, red dotted: followers)",
     )
     md += [f"![trajectories]({fig.name})", ""]
+    md += ["Followers ff3.", "", *offset_table(all_eps["ff3"], envs_of)]
     md += _failure(learned, all_eps["ff3"], out)
     md += study1_3d(models, out, episodes, seed, base_env, groups)
     return md
@@ -397,7 +400,7 @@ def study1_3d(
     ]  # _env drops the v1 arguments of a v1 model's env: the scripted rows run on v0
     rows += [Row(label, run, _learned_env(run, "ff3")) for label, run in learned.items()]
     try:
-        table, _ = run_rows(rows, episodes, seed, notes)
+        table, eps = run_rows(rows, episodes, seed, notes)
     except FormationError as exc:
         return [*md, f"_3-D section skipped: {exc}_", ""]
     (out / "study1_3d_ff3.json").write_text(
@@ -411,6 +414,7 @@ def study1_3d(
         "",
         to_markdown(table, STUDY1_COLUMNS),
         "",
+        *offset_table(eps, {r.label: r.env for r in rows}),
     ]
     groups = seed_groups.load_manifest(models) if groups is None else groups
     grouped = {k: v for k, v in learned.items() if folders[k] in groups}

@@ -1,0 +1,56 @@
+"""Success by the goal's lateral offset from the gap (study 1's failure breakdown)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cplx_marl.training.evaluate import EpisodeMetrics
+from cplx_marl.training.goal_offset import EDGES, goal_offsets, offset_table, success_by_offset
+from cplx_marl.training.study1 import _geometry
+
+ENV = {"task": "passage", "dt": 0.1, "leaders": "agents", "leader_action": "maneuver"}
+
+
+def test_success_is_counted_per_bin():
+    cells = success_by_offset([True, False, True, True, False], [0.1, 0.2, 0.3, 0.7, 0.9])
+    assert cells == [(0.5, 2), (1.0, 1), (0.5, 2)]
+    assert math.isnan(success_by_offset([True], [0.1])[2][0])
+    with pytest.raises(ValueError, match="shape"):
+        success_by_offset([True, False], [0.1])
+
+
+def test_offsets_are_the_episode_geometry_in_units_of_the_formation_size():
+    seeds = [3, 11, 1000]
+    got = goal_offsets(ENV, seeds)
+    for s, o in zip(seeds, got, strict=True):
+        g = _geometry(ENV, s).task.geometry
+        R = 2 * g.goal_radius  # the goal region's radius is R / 2
+        assert o == pytest.approx(abs(g.goal[1] - g.gap_y) / R)
+    # goal and gap heights are drawn within +-R/2 of the start: the offset is at most R
+    many = goal_offsets(ENV, range(200))
+    assert many.min() >= 0 and many.max() <= 1.0 and many.max() > EDGES[2]
+
+
+def _episode(seed: int, success: bool) -> EpisodeMetrics:
+    z = np.zeros(1)
+    return EpisodeMetrics(seed, 0.0, 1, success, 0, 1.0, 1.0, z, z, np.zeros((1, 1, 2)))
+
+
+def test_the_table_has_a_row_per_policy_whose_bins_hold_every_episode():
+    seeds = range(20)
+    offsets = goal_offsets(ENV, seeds)
+    eps = [_episode(s, o < EDGES[1]) for s, o in zip(seeds, offsets, strict=True)]
+    md = offset_table({"a": eps, "b": eps[:10]}, {"a": ENV, "b": ENV})
+    rows = {
+        ln.split(" | ")[0][2:]: ln for ln in md if ln.startswith("| a |") or ln.startswith("| b |")
+    }
+    assert set(rows) == {"a", "b"}
+    counts = [int(c.split("(")[1].split(")")[0]) for c in rows["a"].split(" | ")[1:] if "(" in c]
+    assert sum(counts) == 20
+    assert rows["a"].split(" | ")[1].startswith("100 %")  # every near-gap goal succeeded
+    assert all(
+        c.strip(" |").startswith("0 %") or c.strip(" |") == "-" for c in rows["a"].split(" | ")[2:]
+    )
