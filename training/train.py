@@ -164,10 +164,11 @@ def _check_resume(cfg: TrainConfig) -> None:
             )
 
 
-def resume_hyperparameters(cfg: TrainConfig) -> dict[str, Any]:
-    """The training hyperparameters of ``cfg``, given to SB3's ``load`` on a resume: ``load``
-    keeps the checkpoint's otherwise, and the run is what its config says (a fine-tune at a
-    lower ``learning_rate`` or ``ent_coef`` is a resume with those set)."""
+def hyperparameters(cfg: TrainConfig) -> dict[str, Any]:
+    """The training hyperparameters of ``cfg`` as SB3 keyword arguments: given to a new
+    model, and to SB3's ``load`` on a resume, which keeps the checkpoint's otherwise (the run
+    is what its config says: a fine-tune at a lower ``learning_rate`` or ``ent_coef`` is a
+    resume with those set)."""
     kw: dict[str, Any] = {"learning_rate": learning_rate(cfg), "gamma": cfg.gamma}
     if cfg.algo in ("ppo", "mappo", "es"):
         kw.update(
@@ -189,8 +190,7 @@ def resume_hyperparameters(cfg: TrainConfig) -> dict[str, Any]:
 def build_model(cfg: TrainConfig, venv, run_dir: Path):
     """A new SB3 model for ``cfg`` on ``venv``."""
     common = dict(
-        learning_rate=learning_rate(cfg),
-        gamma=cfg.gamma,
+        **hyperparameters(cfg),
         seed=cfg.seed,
         device=cfg.device,
         verbose=cfg.verbose,
@@ -214,28 +214,13 @@ def build_model(cfg: TrainConfig, venv, run_dir: Path):
         else:
             common["policy_kwargs"]["log_std_init"] = cfg.log_std_init
         common["policy_kwargs"].update(extra_policy_kwargs)
-        return PPO(
-            policy,
-            venv,
-            n_steps=cfg.n_steps,
-            batch_size=cfg.batch_size,
-            n_epochs=cfg.n_epochs,
-            ent_coef=cfg.ent_coef,
-            gae_lambda=cfg.gae_lambda,
-            **common,
-        )
+        return PPO(policy, venv, **common)
     common["policy_kwargs"].update(extra_policy_kwargs)
-    off = dict(
-        buffer_size=cfg.buffer_size,
-        learning_starts=cfg.learning_starts,
-        batch_size=cfg.batch_size,
-        **common,
-    )
     if cfg.algo == "sac":
-        return SAC("MlpPolicy", venv, **off)
+        return SAC("MlpPolicy", venv, **common)
     n_act = venv.action_space.shape[0]
     noise = NormalActionNoise(np.zeros(n_act), 0.1 * np.ones(n_act))
-    return TD3("MlpPolicy", venv, action_noise=noise, **off)
+    return TD3("MlpPolicy", venv, action_noise=noise, **common)
 
 
 def _check_rollout(cfg: TrainConfig, venv) -> None:
@@ -269,7 +254,7 @@ def main(cfg: TrainConfig) -> RunResult:
 
     if cfg.resume:
         model = ALGORITHMS[cfg.algo].load(
-            cfg.resume, env=venv, device=cfg.device, **resume_hyperparameters(cfg)
+            cfg.resume, env=venv, device=cfg.device, **hyperparameters(cfg)
         )
     else:
         model = build_model(cfg, venv, run_dir)
