@@ -79,6 +79,13 @@ def test_an_option_the_checkpoint_fixes_is_refused_by_name(tmp_path, first, opti
     assert not (tmp_path / "refused").exists()
 
 
+def test_a_checkpoint_without_its_observation_statistics_is_refused(tmp_path, first):
+    (tmp_path / "first" / "vecnormalize.pkl").unlink()
+    with pytest.raises(TrainConfigError, match=r"^TrainConfig\.resume: .*no VecNormalize file"):
+        main(config(tmp_path, run_name="refused", resume=first))
+    assert not (tmp_path / "refused").exists()
+
+
 def test_the_gain_policy_keeps_its_architecture_and_start_across_a_resume(tmp_path):
     gains = dict(
         task="track",

@@ -161,7 +161,8 @@ class TrainConfig:
     ``ent_coef``, ``n_steps``, ``batch_size``, ``n_epochs``, ``gamma``, ``gae_lambda``; SAC/TD3:
     ``batch_size``, ``buffer_size``, ``learning_starts``). The network is the checkpoint's, so
     ``net_arch``, ``policy_arch``, ``gain_init``, ``log_std_init`` and ``fused_adam`` must
-    match it (an error naming the option otherwise)."""
+    match it (an error naming the option otherwise), and with ``normalize_obs`` its
+    VecNormalize file must be beside it."""
     progress_bar: bool = True
     """Show SB3's progress bar (needs ``tqdm`` and ``rich``)."""
     torch_threads: int = 1

@@ -132,9 +132,10 @@ def optimizer_policy_kwargs(cfg: TrainConfig) -> dict[str, Any]:
 
 def _check_resume(cfg: TrainConfig) -> None:
     """A resumed model keeps its checkpoint's network and optimizer (SB3 rebuilds them from the
-    saved ``policy_kwargs``): a ``fused_adam``, ``net_arch``, ``log_std_init``, ``policy_arch``
-    or ``gain_init`` that disagrees with them would be silently ignored, so it is an error,
-    raised from the checkpoint's saved data before a run folder or an env is made."""
+    saved ``policy_kwargs``) and observation statistics: a ``fused_adam``, ``net_arch``,
+    ``log_std_init``, ``policy_arch`` or ``gain_init`` that disagrees with them, or missing
+    statistics, would be silently ignored, so it is an error, raised from the checkpoint's
+    files before a run folder or an env is made."""
     from stable_baselines3.common.save_util import load_from_zip_file
 
     from .config import _err
@@ -152,6 +153,12 @@ def _check_resume(cfg: TrainConfig) -> None:
         saved["log_std_init"] = float(kw["log_std_init"])
     if "g0" in kw:  # FF1GainPolicy: the gains it started from are zero unless gain_init="ff1"
         saved["gain_init"] = "zero" if tuple(kw["g0"]) == (0.0, 0.0) else "ff1"
+    if cfg.normalize_obs and model_vecnormalize(cfg.resume) is None:
+        raise _err(
+            "resume",
+            f"the checkpoint {cfg.resume!r} has no VecNormalize file beside it, so the run "
+            f"would restart its observation statistics under normalize_obs=true",
+        )
     for name, value in saved.items():
         asked = getattr(cfg, name)
         if asked != value:
