@@ -108,6 +108,7 @@ def study1(models: Path, out: Path, episodes: int, seed: int) -> list[str]:
     md += [*(f"_{n}_" for n in notes), ""]
     all_eps: dict[str, dict[str, list[EpisodeMetrics]]] = {}
     tables: dict[str, dict[str, dict]] = {}
+    envs_of: dict[str, dict[str, dict[str, Any]]] = {}  # each law's row envs (goal offsets)
     for law in ("ff1", "ff3"):
         rows = [
             Row("scripted leaders (vi2 on plan)", "scripted", _env(base_env, "leader", law)),
@@ -116,8 +117,7 @@ def study1(models: Path, out: Path, episodes: int, seed: int) -> list[str]:
         rows += [Row(label, run, _learned_env(run, law)) for label, run in learned.items()]
         failed: list[str] = []
         table, eps = run_rows(rows, episodes, seed, failed)
-        tables[law], all_eps[law] = table, eps
-        envs_of = {r.label: r.env for r in rows}
+        tables[law], all_eps[law], envs_of[law] = table, eps, {r.label: r.env for r in rows}
         md += [
             f"### Followers analytical {law}, {episodes} episodes (seeds {seed}.."
             f"{seed + episodes - 1}), shipped models",
@@ -153,7 +153,7 @@ def study1(models: Path, out: Path, episodes: int, seed: int) -> list[str]:
         f"Passage, seed {seed}, followers ff1 (blue: leaders, red dotted: followers)",
     )
     md += [f"![trajectories]({fig.name})", ""]
-    md += ["Followers ff3.", "", *offset_table(all_eps["ff3"], envs_of)]
+    md += ["Followers ff3.", "", *offset_table(all_eps["ff3"], envs_of["ff3"])]
     md += _failure(learned, all_eps["ff3"], out)
     md += study1_3d(models, out, episodes, seed, base_env, groups)
     return md

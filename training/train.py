@@ -130,8 +130,10 @@ def optimizer_policy_kwargs(cfg: TrainConfig) -> dict[str, Any]:
     return {"optimizer_kwargs": kwargs}
 
 
-def _check_resume(cfg: TrainConfig) -> None:
-    """A resumed model keeps its checkpoint's network and optimizer (SB3 rebuilds them from the
+def _check_resume(cfg: TrainConfig) -> Path | None:
+    """The checkpoint's ``VecNormalize`` file, after checking what a resume cannot change.
+
+    A resumed model keeps its checkpoint's network and optimizer (SB3 rebuilds them from the
     saved ``policy_kwargs``) and observation statistics: a ``fused_adam``, ``net_arch``,
     ``log_std_init``, ``policy_arch`` or ``gain_init`` that disagrees with them, or missing
     statistics, would be silently ignored, so it is an error, raised from the checkpoint's
@@ -153,12 +155,6 @@ def _check_resume(cfg: TrainConfig) -> None:
         saved["log_std_init"] = float(kw["log_std_init"])
     if "g0" in kw:  # FF1GainPolicy: the gains it started from are zero unless gain_init="ff1"
         saved["gain_init"] = "zero" if tuple(kw["g0"]) == (0.0, 0.0) else "ff1"
-    if cfg.normalize_obs and model_vecnormalize(cfg.resume) is None:
-        raise _err(
-            "resume",
-            f"the checkpoint {cfg.resume!r} has no VecNormalize file beside it, so the run "
-            f"would restart its observation statistics under normalize_obs=true",
-        )
     for name, value in saved.items():
         asked = getattr(cfg, name)
         if asked != value:
@@ -169,6 +165,14 @@ def _check_resume(cfg: TrainConfig) -> None:
                 f"the checkpoint {cfg.resume!r} was trained with {name}={shown}; resume it "
                 f"with the same setting (got {got})",
             )
+    norm_file = model_vecnormalize(cfg.resume)
+    if cfg.normalize_obs and norm_file is None:
+        raise _err(
+            "resume",
+            f"the checkpoint {cfg.resume!r} has no VecNormalize file beside it, so the run "
+            f"would restart its observation statistics under normalize_obs=true",
+        )
+    return norm_file
 
 
 def hyperparameters(cfg: TrainConfig) -> dict[str, Any]:
@@ -248,11 +252,9 @@ def main(cfg: TrainConfig) -> RunResult:
 
     torch.set_num_threads(cfg.torch_threads)
     set_random_seed(cfg.seed)
-    if cfg.resume:
-        _check_resume(cfg)
+    norm_file = _check_resume(cfg) if cfg.resume else None
     run_dir = make_run_dir(cfg)
     cfg.save(run_dir)
-    norm_file = model_vecnormalize(cfg.resume) if cfg.resume else None
     from .joint import is_joint, make_joint_train_env
 
     make_env = make_joint_train_env if is_joint(cfg) else make_train_env
