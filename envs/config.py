@@ -293,6 +293,12 @@ class FormationManeuverConfig:
     start_spread: float | None = None
     """passage only: half-range of the random lateral offsets of start, gap and goal; default
     R / 2; at most :data:`MAGNITUDE` R."""
+    goal_offset: tuple[float, float] | None = None
+    """passage only: draw the goal's lateral offset from the gap uniform in ``[lo, hi]``
+    (scenario units, y_goal = gap_y + offset) instead of the goal's own offset in
+    ``[-start_spread, start_spread]``; a curriculum knob for goals to one side. The start,
+    gap and window draws are unchanged for a seed. ``lo <= hi``, each at most
+    :data:`MAGNITUDE` R in size."""
     observation_noise: float = 0.0
     """Std of Gaussian noise on measured observation entries (positions, relative positions);
     at most :data:`MAGNITUDE` R."""
@@ -502,13 +508,21 @@ class FormationManeuverConfig:
                 "window_height",
                 f"is a 'passage' argument; task='track' has no wall (got {self.window_height!r})",
             )
+        if self.goal_offset is not None:
+            g = self.goal_offset
+            if not isinstance(g, list | tuple) or len(g) != 2:
+                raise _err("goal_offset", f"must be None or a pair [lo, hi], got {g!r}")
+            lo, hi = _number("goal_offset[0]", g[0]), _number("goal_offset[1]", g[1])
+            if lo > hi:
+                raise _err("goal_offset", f"needs lo <= hi, got [{lo:g}, {hi:g}]")
+            s(self, "goal_offset", (lo, hi))
         if self.task == "track":
-            for name in ("gap_width", "start_spread"):
-                if getattr(self, name) is not None:
+            for name in ("gap_width", "start_spread", "goal_offset"):
+                v = getattr(self, name)
+                if v is not None:
+                    shown = f"[{v[0]:g}, {v[1]:g}]" if isinstance(v, tuple) else f"{v:g}"
                     raise _err(
-                        name,
-                        "is a 'passage' argument; task='track' has no gap (got "
-                        f"{getattr(self, name):g})",
+                        name, f"is a 'passage' argument; task='track' has no gap (got {shown})"
                     )
         if self.max_shape_rate > 0 and self.leader_action != "maneuver":
             raise _err(

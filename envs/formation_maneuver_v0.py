@@ -257,9 +257,11 @@ All keyword arguments are fields of :class:`~cplx_marl.envs.config.FormationMane
 ``max_scale_rate`` (0.5 1/s),
 ``max_rotation_rate`` (0.5 rad/s), ``max_shape_rate`` (0: no shape actions),
 ``scale_bounds`` ((0.2, 3)), ``initial_noise`` (0.1: std of the Gaussian perturbation of
-each initial coordinate), ``start_spread`` (R / 2), ``observation_noise`` (0: std on the
-measured blocks), ``safety_radius`` (1/4 of the nominal minimum distance; in track at most
-half the closest approach of the maneuver's targets), ``gap_width``, ``window_height``
+each initial coordinate), ``start_spread`` (R / 2), ``goal_offset`` (None: the goal's y
+drawn on its own; a range ``(lo, hi)``: gap_y + U(lo, hi), passage only),
+``observation_noise`` (0: std on the measured blocks), ``safety_radius`` (1/4 of the
+nominal minimum distance; in track at most half the closest approach of the maneuver's
+targets), ``gap_width``, ``window_height``
 (None: walls infinite along z; a height > 0 or "auto" = max(0.6 x the nominal z extent,
 the height the gap's shrink needs); 3-D passage only), ``terminate_on_collision`` (False),
 ``reward_weights`` (mapping term -> weight),
@@ -345,8 +347,9 @@ Version history
   configurations only); ``observation_layout="general"`` and ``max_readers`` (the default
   layout and spaces are unchanged); ``window_height`` (3-D passage; default None keeps the
   walls infinite along z, and with a window the observation spaces keep their sizes: the
-  gap centre's z carries the window's centre height); the perturbation arguments
-  ``delay_steps``, ``message_dropout``, ``max_accel``, ``dynamics``, ``velocity_gain``
+  gap centre's z carries the window's centre height); ``goal_offset`` (passage; default None
+  keeps every draw); the perturbation arguments ``delay_steps``, ``message_dropout``,
+  ``max_accel``, ``dynamics``, ``velocity_gain``
   (defaults: the unperturbed env); the failure arguments ``failures``, ``failure_window``,
   ``repair`` (default: no failures, the env unchanged); ``follower_sensing`` and
   ``follower_sensing_radius`` (default 0: the general layout unchanged); ``link_age``

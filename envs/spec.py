@@ -339,6 +339,7 @@ def resolve(config: FormationManeuverConfig) -> ResolvedConfig:
             ch,
             gap_width=cfg.gap_width,
             start_spread=cfg.start_spread,
+            goal_offset=cfg.goal_offset,
             agent_radius=agent_radius,
             leader_speed=max_leader_speed,
             window_height=cfg.window_height,
@@ -532,6 +533,13 @@ def _check_magnitudes(cfg: FormationManeuverConfig, size: float, dt: float) -> N
     ]
     if isinstance(cfg.window_height, float):
         checks.append(("window_height", length, "the scenario's size R"))
+    if cfg.goal_offset is not None and max(map(abs, cfg.goal_offset)) > length:
+        raise _err(
+            "goal_offset",
+            f"[{cfg.goal_offset[0]:g}, {cfg.goal_offset[1]:g}] has an end beyond +-{MAGNITUDE:g}"
+            f" x the scenario's size R = {length:g} (R = {size:g}): observations and rewards "
+            "would overflow",
+        )
     for name, bound, unit in checks:
         value = getattr(cfg, name)
         if value is not None and value > bound:

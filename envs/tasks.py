@@ -258,6 +258,9 @@ class PassageTask:
     ``gap_y``, uniform in ``[-start_spread, start_spread]`` around the start's height, so the
     formation must also climb or descend to it; the scripted plan shrinks to fit the gap in y
     and the window in z at once (h scales z too, eq. ti1).
+
+    ``goal_offset = (lo, hi)`` draws the goal's y as ``gap_y + U(lo, hi)`` instead of on its
+    own, after the other draws (a curriculum on goals to one side of the gap).
     """
 
     name = "passage"
@@ -270,6 +273,7 @@ class PassageTask:
         gap_width: float | None,
         start_spread: float | None,
         agent_radius: float,
+        goal_offset: tuple[float, float] | None = None,
         leader_speed: float,
         window_height: float | str | None = None,
     ) -> None:
@@ -305,6 +309,7 @@ class PassageTask:
             )
         self.window_height = self._window(window_height, d_min)
         self.spread = 0.5 * self.R if start_spread is None else float(start_spread)
+        self.goal_offset = goal_offset
         self.leader_speed = float(leader_speed)
         self.plan_speed = 0.5 * self.leader_speed
         self.geometry = self._geometry(0.0, 0.0, 0.0)
@@ -363,6 +368,9 @@ class PassageTask:
         ys, yg, yt = rng.uniform(-self.spread, self.spread, size=3)
         # the window's height is a fourth draw, so configurations without one keep their stream
         zg = 0.0 if self.window_height is None else rng.uniform(-self.spread, self.spread)
+        if self.goal_offset is not None:
+            # a last draw, so the start, gap and window of a seed stay those of the default
+            yt = yg + rng.uniform(*self.goal_offset)
         self.geometry = self._geometry(float(ys), float(yg), float(yt), float(zg))
         self._plan = self.plan(self.geometry)
         self._memo.clear()
