@@ -20,7 +20,7 @@ from typing import Any
 
 from .arguments import ArgumentError, input_file, model_zip, output_dir, output_file
 
-_TRAIN_FIELDS_SKIPPED = ("env", "runtime_env")
+_TRAIN_FIELDS_SKIPPED = ("env", "train_env", "runtime_env")
 
 
 def _base_type(kind) -> type:
@@ -37,13 +37,13 @@ def _parse_value(text: str) -> Any:
         return text
 
 
-def _parse_sets(items: Sequence[str] | None) -> dict[str, Any]:
+def _parse_sets(items: Sequence[str] | None, flag: str = "--set") -> dict[str, Any]:
     """``["dt=0.1", "reward_weights.collision=5"]`` to nested env kwargs."""
     out: dict[str, Any] = {}
     for item in items or []:
         key, sep, value = item.partition("=")
         if not sep or not key:
-            raise ArgumentError(f"--set expects key=value, got {item!r}")
+            raise ArgumentError(f"{flag} expects key=value, got {item!r}")
         head, _, sub = key.partition(".")
         if sub:
             out.setdefault(head, {})[sub] = _parse_value(value)
@@ -99,6 +99,14 @@ def add_train_parser(sub) -> argparse.ArgumentParser:
         dest="env_set",
         help="formation_maneuver_v0 argument, e.g. --set dt=0.1 --set "
         "reward_weights.collision=5 (repeatable)",
+    )
+    p.add_argument(
+        "--train-set",
+        action="append",
+        metavar="ENV_ARG=VALUE",
+        dest="train_env_set",
+        help="env argument for the training envs only, on top of --set (repeatable), e.g. "
+        "--train-set goal_offset=[-4.5,4.5]; evaluations use the --set env",
     )
     base = {f.name for f in dataclasses.fields(TrainConfig)}
     helps = {
@@ -160,6 +168,10 @@ def config_from_args(args: argparse.Namespace):
     for k, v in _parse_sets(args.env_set).items():
         env[k] = {**env.get(k, {}), **v} if isinstance(v, dict) else v
     data["env"] = env
+    train_env = dict(data.get("train_env", {}))
+    for k, v in _parse_sets(args.train_env_set, "--train-set").items():
+        train_env[k] = {**train_env.get(k, {}), **v} if isinstance(v, dict) else v
+    data["train_env"] = train_env
     return cls.from_dict(data)
 
 

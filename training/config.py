@@ -102,6 +102,12 @@ class TrainConfig:
     env: dict[str, Any] = field(default_factory=dict)
     """Extra ``formation_maneuver_v0`` arguments (e.g. ``dt``, ``follower_law``,
     ``reward_weights``, ``observation_noise``); validated by the env's config."""
+    train_env: dict[str, Any] = field(default_factory=dict)
+    """Env arguments for the training envs only, on top of ``env`` (``--train-set``; TOML
+    ``[train_env]``): a training distribution that differs from the task's, e.g. a wider
+    ``goal_offset`` as a curriculum. The training evaluations, ``cplx-marl evaluate`` and
+    the studies use ``env`` alone, so the run is scored on the task it is meant for. They
+    must not change the spaces (an error naming the argument when training starts)."""
     learning_rate: float = 3e-4
     """Adam step size (the initial one with ``lr_schedule="linear"``)."""
     lr_schedule: str = "constant"
@@ -342,36 +348,43 @@ class TrainConfig:
         self._validate_env()
 
     def _validate_env(self) -> None:
-        if not isinstance(self.env, dict):
-            raise _err(
-                "env",
-                f"must be a table of formation_maneuver_v0 arguments, got "
-                f"{type(self.env).__name__}",
-            )
-        group_env = _env_lists()[2][self.group]
-        clash = sorted(k for k in group_env if k in self.env and self.env[k] != group_env[k])
-        if clash or "task" in self.env:
-            key = clash[0] if clash else "task"
-            raise _err(
-                "env",
-                f"{key!r} is set by TrainConfig.{'group' if clash else 'task'}"
-                f" (group={self.group!r}); remove it from env",
-            )
-        if "render_mode" in self.env:
-            raise _err("env", "'render_mode' is not a training argument")
+        for name in ("env", "train_env"):
+            table = getattr(self, name)
+            if not isinstance(table, dict):
+                raise _err(
+                    name,
+                    f"must be a table of formation_maneuver_v0 arguments, got "
+                    f"{type(table).__name__}",
+                )
+            group_env = _env_lists()[2][self.group]
+            clash = sorted(k for k in group_env if k in table and table[k] != group_env[k])
+            if clash or "task" in table:
+                key = clash[0] if clash else "task"
+                raise _err(
+                    name,
+                    f"{key!r} is set by TrainConfig.{'group' if clash else 'task'}"
+                    f" (group={self.group!r}); remove it from {name}",
+                )
+            if "render_mode" in table:
+                raise _err(name, "'render_mode' is not a training argument")
+        self._validate_env_kwargs("env", self.env_kwargs())
+        if self.train_env:
+            self._validate_env_kwargs("train_env", self.train_env_kwargs())
+
+    def _validate_env_kwargs(self, name: str, kwargs: dict[str, Any]) -> None:
         from cplx_marl.envs.config import FormationManeuverConfig
         from cplx_marl.envs.cooperation import CooperationConfig, split_v1_kwargs
 
-        v0, v1 = split_v1_kwargs(self.env_kwargs())
+        v0, v1 = split_v1_kwargs(kwargs)
         if v1 and self.env_version != 1:
             raise _err(
-                "env", f"{sorted(v1)[0]!r} is a formation_maneuver_v1 argument; set env_version = 1"
+                name, f"{sorted(v1)[0]!r} is a formation_maneuver_v1 argument; set env_version = 1"
             )
         try:
             FormationManeuverConfig.from_kwargs(**v0)
             CooperationConfig.from_kwargs(**v1).check_task(self.task)
         except FormationError as exc:
-            raise _err("env", str(exc)) from None
+            raise _err(name, str(exc)) from None
 
     # ------------------------------------------------------------------ derived
     def env_kwargs(self) -> dict[str, Any]:
@@ -380,6 +393,16 @@ class TrainConfig:
         kw = {"task": self.task, **_env_lists()[2][self.group], **self.env}
         if self.env_version == 1:
             kw.setdefault("reward_sharing", "individual")
+        return kw
+
+    def train_env_kwargs(self) -> dict[str, Any]:
+        """:meth:`env_kwargs` with :attr:`train_env` on top (a table such as
+        ``reward_weights`` is merged key by key): the arguments of the training envs."""
+        kw = self.env_kwargs()
+        for k, v in self.train_env.items():
+            if isinstance(v, dict):
+                v = {**(kw[k] if isinstance(kw.get(k), dict) else {}), **v}
+            kw[k] = v
         return kw
 
     @property

@@ -48,7 +48,7 @@ def make_vec_env(
     cfg: TrainConfig, num_envs: int, seed: int, env_overrides: dict[str, Any] | None = None
 ) -> VecEnv:
     """The raw SB3 ``VecEnv`` of ``num_envs`` formations for ``cfg`` (no monitor/normalise)."""
-    kw = {**cfg.env_kwargs(), **(env_overrides or {})}
+    kw = {**cfg.train_env_kwargs(), **(env_overrides or {})}
     if uses_leader_group_env(cfg):
         venv = DummyVecEnv([functools.partial(_leader_group_env, kw) for _ in range(num_envs)])
         venv.seed(seed)

@@ -91,7 +91,7 @@ class GainScorer:
     def __init__(self, cfg: TrainConfig, model) -> None:
         from .evaluate import make_env
 
-        self.env = make_env(cfg.env_kwargs()).unwrapped
+        self.env = make_env(cfg.train_env_kwargs()).unwrapped
         self.policy = model.policy
         self.g0 = model.policy.mlp_extractor.g0
         self.steps = int(model.num_timesteps)  # a resumed run continues its count

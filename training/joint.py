@@ -147,7 +147,7 @@ def make_joint_train_env(cfg: TrainConfig, run_dir: Path, vecnormalize: str | Pa
 
     from .envs import wrap_train_env
 
-    raw = make_joint_vec_env(cfg.num_envs, seed=cfg.seed, infos="episode", **cfg.env_kwargs())
+    raw = make_joint_vec_env(cfg.num_envs, seed=cfg.seed, infos="episode", **cfg.train_env_kwargs())
     return wrap_train_env(raw, cfg, run_dir, vecnormalize)
 
 

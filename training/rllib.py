@@ -44,6 +44,7 @@ import numpy as np
 
 from .rllib_config import MAPPINGS, RLlibConfig
 from .rllib_runs import RLlibPolicy, _rllib_run_class, is_rllib_run, load_rllib_run
+from .train_env import check_train_env
 
 __all__ = [
     "MAPPINGS",
@@ -159,7 +160,7 @@ def build_algorithm_config(cfg: RLlibConfig):
 
     from cplx_marl.envs.rllib import FormationManeuverRLlibEnv, mapping_fn, policy_ids
 
-    env_config = cfg.env_kwargs()
+    env_config = cfg.train_env_kwargs()
     return (
         PPOConfig()
         .environment(FormationManeuverRLlibEnv, env_config=env_config)
@@ -248,6 +249,7 @@ def train_rllib(cfg: RLlibConfig) -> RLlibResult:
     import torch
 
     torch.set_num_threads(cfg.torch_threads)
+    check_train_env(cfg)
     run_dir = _make_run_dir(cfg)
     _save_config(cfg, run_dir)
     with tempfile.TemporaryDirectory() as build_dir:

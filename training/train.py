@@ -46,6 +46,7 @@ from .callbacks import SeededEvalCallback
 from .config import TrainConfig
 from .envs import make_train_env
 from .policies import model_vecnormalize
+from .train_env import check_train_env
 
 #: SB3 algorithm classes by ``TrainConfig.algo``.
 
@@ -253,6 +254,7 @@ def main(cfg: TrainConfig) -> RunResult:
     torch.set_num_threads(cfg.torch_threads)
     set_random_seed(cfg.seed)
     norm_file = _check_resume(cfg) if cfg.resume else None
+    check_train_env(cfg)
     run_dir = make_run_dir(cfg)
     cfg.save(run_dir)
     from .joint import is_joint, make_joint_train_env
