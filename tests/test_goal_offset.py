@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 
 from cplx_marl.training.evaluate import EpisodeMetrics
-from cplx_marl.training.goal_offset import EDGES, goal_offsets, offset_table, success_by_offset
+from cplx_marl.training.goal_offset import (
+    EDGES,
+    SIGNED_EDGES,
+    goal_offsets,
+    offset_table,
+    success_by_offset,
+)
 from cplx_marl.training.study1 import _geometry
 
 ENV = {"task": "passage", "dt": 0.1, "leaders": "agents", "leader_action": "maneuver"}
@@ -54,3 +60,39 @@ def test_the_table_has_a_row_per_policy_whose_bins_hold_every_episode():
     assert all(
         c.strip(" |").startswith("0 %") or c.strip(" |") == "-" for c in rows["a"].split(" | ")[2:]
     )
+
+
+def test_signed_offsets_keep_the_side_and_split_the_far_goals_by_it():
+    seeds = range(60)
+    signed = goal_offsets(ENV, seeds, signed=True)
+    assert np.allclose(np.abs(signed), goal_offsets(ENV, seeds))
+    assert signed.min() < SIGNED_EDGES[1] and signed.max() >= SIGNED_EDGES[2]  # both sides
+    # a policy that only turns towards +y: success exactly where the goal is not far to -y
+    eps = [_episode(s, o >= SIGNED_EDGES[1]) for s, o in zip(seeds, signed, strict=True)]
+    row = next(ln for ln in offset_table({"a": eps}, {"a": ENV}, signed=True) if "| a |" in ln)
+    cells = row.strip(" |").split(" | ")[1:]
+    assert cells[0].startswith("0 %") and cells[1].startswith("100 %")
+    assert cells[2].startswith("100 %")
+    assert sum(int(c.split("(")[1].rstrip(")")) for c in cells) == 60
+
+
+def test_offsets_of_a_task_without_a_gap_are_an_error_naming_the_task():
+    with pytest.raises(ValueError, match="task='passage'"):
+        goal_offsets({"task": "track"}, [0])
+
+
+def test_cli_evaluate_by_goal_offset(capsys, tmp_path):
+    import json
+
+    from cplx_marl.studies.cli import main
+
+    out = tmp_path / "rows.json"
+    args = ["evaluate", "scripted", "--task", "passage", "--group", "leader", "--episodes", "6"]
+    assert main([*args, "--set", "dt=0.1", "--by-goal-offset", "--json", str(out)]) == 0
+    assert "offset < -0.5 R" in capsys.readouterr().out
+    bins = json.loads(out.read_text())["by_goal_offset"]["scripted"]
+    assert [b["lo"] for b in bins] == [None, -0.5, 0.5] and sum(b["episodes"] for b in bins) == 6
+    track = ["evaluate", "ff1", "--task", "track", "--group", "follower", "--by-goal-offset"]
+    assert main(track) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--by-goal-offset" in err[0] and "track" in err[0]

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import typing
 from collections.abc import Sequence
 from pathlib import Path
@@ -277,6 +278,12 @@ def add_evaluate_parser(sub) -> argparse.ArgumentParser:
         help="filter every follower agent's action by the per-agent CBF-QP on the agents "
         "near it (cplx_marl.baselines.shield; needs daqp: pip install 'cplx-marl[safety]')",
     )
+    p.add_argument(
+        "--by-goal-offset",
+        action="store_true",
+        help="passage: also the success per bin of the goal's signed lateral offset from "
+        "the gap (goal_y - gap_y in formation sizes R: < -0.5 R, within, >= 0.5 R)",
+    )
     p.add_argument("--json", metavar="FILE", help="also write the table as JSON to FILE")
     p.set_defaults(func=_evaluate)
     return p
@@ -284,7 +291,7 @@ def add_evaluate_parser(sub) -> argparse.ArgumentParser:
 
 def _evaluate(args: argparse.Namespace) -> int:
     from .config import GROUP_ENV
-    from .evaluate import evaluate_many, to_json, to_markdown
+    from .evaluate import evaluate_many_episodes, to_json, to_markdown
 
     if args.episodes < 1:
         raise ArgumentError(f"--episodes must be >= 1, got {args.episodes}")
@@ -297,7 +304,9 @@ def _evaluate(args: argparse.Namespace) -> int:
         output_file(args.json, "--json")  # before the evaluation, not after it
     for name in args.policies:
         _check_policy_argument(name, best=not args.final)
-    rows = evaluate_many(
+    if args.by_goal_offset:
+        _check_passage(args, env_kwargs)
+    rows, episodes, kw = evaluate_many_episodes(
         args.policies,
         env_kwargs,
         args.episodes,
@@ -307,6 +316,9 @@ def _evaluate(args: argparse.Namespace) -> int:
         shield=args.cbf_shield,
     )
     print(to_markdown(rows))
+    meta = {}
+    if args.by_goal_offset:
+        meta["by_goal_offset"] = _by_goal_offset(episodes, kw)
     if args.json:
         Path(args.json).write_text(
             to_json(
@@ -315,10 +327,49 @@ def _evaluate(args: argparse.Namespace) -> int:
                 seed=args.seed,
                 overrides=_parse_sets(args.env_set),
                 cbf_shield=args.cbf_shield,
+                **meta,
             )
             + "\n"
         )
     return 0
+
+
+def _check_passage(args: argparse.Namespace, env_kwargs: dict | None) -> None:
+    """``--by-goal-offset`` on an env whose task is ``passage``, before any episode runs: the
+    task of ``--set``, else of ``--task``, else of the first SB3 run given."""
+    from .policies import is_baseline, run_files
+    from .rllib_runs import is_rllib_run
+
+    task = _parse_sets(args.env_set).get("task") or (env_kwargs or {}).get("task")
+    for name in args.policies:
+        if task is not None:
+            break
+        if not is_baseline(name) and not is_rllib_run(Path(name)):
+            task = run_files(name, best=not args.final)[3].get("task")
+    if task != "passage":
+        raise ArgumentError(f"--by-goal-offset needs a passage env, this one has task={task!r}")
+
+
+def _by_goal_offset(episodes: dict, env_kwargs: dict) -> dict[str, list[dict]]:
+    """Print the signed goal-offset table; ``{label: [{lo, hi, episodes, success_rate}]}``
+    (an unbounded edge and the rate of an empty bin as null)."""
+    from .goal_offset import SIGNED_EDGES, goal_offsets, offset_table, success_by_offset
+
+    def finite(v: float) -> float | None:
+        return v if math.isfinite(v) else None
+
+    print("\n".join(offset_table(episodes, dict.fromkeys(episodes, env_kwargs), signed=True)))
+    out = {}
+    for label, eps in episodes.items():
+        offsets = goal_offsets(env_kwargs, (e.seed for e in eps), signed=True)
+        cells = success_by_offset([e.success for e in eps], offsets, SIGNED_EDGES)
+        out[label] = [
+            {"lo": finite(lo), "hi": finite(hi), "episodes": n, "success_rate": finite(rate)}
+            for (lo, hi), (rate, n) in zip(
+                zip(SIGNED_EDGES[:-1], SIGNED_EDGES[1:], strict=True), cells, strict=True
+            )
+        ]
+    return out
 
 
 def _check_policy_argument(name: str, best: bool) -> None:

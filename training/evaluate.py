@@ -252,7 +252,22 @@ def evaluate_many(
     best: bool = True,
     shield: bool = False,
 ) -> dict[str, dict[str, float]]:
-    """Evaluate several runs / baselines on the same env and seeds; ``{label: row}``.
+    """Evaluate several runs / baselines on the same env and seeds; ``{label: row}``
+    (:func:`evaluate_many_episodes` without the episodes)."""
+    return evaluate_many_episodes(names, env_kwargs, episodes, seed, env_overrides, best, shield)[0]
+
+
+def evaluate_many_episodes(
+    names: Sequence[str],
+    env_kwargs: dict[str, Any] | None = None,
+    episodes: int = 100,
+    seed: int = 0,
+    env_overrides: dict[str, Any] | None = None,
+    best: bool = True,
+    shield: bool = False,
+) -> tuple[dict[str, dict[str, float]], dict[str, list[EpisodeMetrics]], dict[str, Any]]:
+    """Evaluate several runs / baselines on the same env and seeds: ``({label: row},
+    {label: episodes}, env arguments evaluated on)``.
 
     The env comes from ``env_kwargs``, else from the first trained run's config (also when
     ``env_kwargs`` only repeats that run's task and group: they name its env); then
@@ -274,10 +289,10 @@ def evaluate_many(
             )
         env_kwargs = keep_action_scale(trained, {**trained, **over}, over)
     kw = {**env_kwargs, **over}
-    return {
-        label: evaluate_source(src, kw, episodes, seed, shield=shield)[0]
-        for label, src in sources.items()
-    }
+    rows, eps = {}, {}
+    for label, src in sources.items():
+        rows[label], eps[label] = evaluate_source(src, kw, episodes, seed, shield=shield)
+    return rows, eps, kw
 
 
 def _fmt(key: str, v: float) -> str:
