@@ -96,3 +96,23 @@ def test_cli_evaluate_by_goal_offset(capsys, tmp_path):
     assert main(track) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--by-goal-offset" in err[0] and "track" in err[0]
+
+
+def test_post_wall_steering_of_the_scripted_leaders_turns_to_the_goal_side():
+    from cplx_marl.training.evaluate import evaluate_source
+    from cplx_marl.training.goal_offset import STEER_EDGES, post_wall_steering, steering_table
+
+    kw = {"task": "passage", "dt": 0.1, "leaders": "agents"}
+    _, eps = evaluate_source("scripted", kw, episodes=8, seed=0)
+    off, vy, vx = post_wall_steering(eps, kw)
+    env = _geometry(kw, 0)
+    past = sum(int((e.positions[:-1, :, 0].min(axis=1) > 0).sum()) for e in eps)
+    assert 0 < len(off) == len(vy) == len(vx) < past  # only the steps past the walls
+    assert (vx > 0).mean() > 0.9  # heading for the goal, away from the wall
+    far = np.abs(off) >= STEER_EDGES[-2]
+    assert far.sum() > 10 and (np.sign(vy[far]) == np.sign(off[far])).mean() > 0.8
+    # on both sides: a policy that drifts one way whatever the goal's side fails this
+    assert vy[off < STEER_EDGES[1]].mean() < 0 < vy[off >= STEER_EDGES[-2]].mean()
+    md = steering_table({"scripted": eps}, {"scripted": kw})
+    assert any(ln.startswith(f"| scripted | {len(off)} |") for ln in md)
+    assert env.task.geometry.wall_x > 0

@@ -282,7 +282,8 @@ def add_evaluate_parser(sub) -> argparse.ArgumentParser:
         "--by-goal-offset",
         action="store_true",
         help="passage: also the success per bin of the goal's signed lateral offset from "
-        "the gap (goal_y - gap_y in formation sizes R: < -0.5 R, within, >= 0.5 R)",
+        "the gap (goal_y - gap_y in formation sizes R: < -0.5 R, within, >= 0.5 R), and "
+        "the centroid's lateral velocity past the walls against the goal's side",
     )
     p.add_argument("--json", metavar="FILE", help="also write the table as JSON to FILE")
     p.set_defaults(func=_evaluate)
@@ -353,12 +354,20 @@ def _check_passage(args: argparse.Namespace, env_kwargs: dict | None) -> None:
 def _by_goal_offset(episodes: dict, env_kwargs: dict) -> dict[str, list[dict]]:
     """Print the signed goal-offset table; ``{label: [{lo, hi, episodes, success_rate}]}``
     (an unbounded edge and the rate of an empty bin as null)."""
-    from .goal_offset import SIGNED_EDGES, goal_offsets, offset_table, success_by_offset
+    from .goal_offset import (
+        SIGNED_EDGES,
+        goal_offsets,
+        offset_table,
+        steering_table,
+        success_by_offset,
+    )
 
     def finite(v: float) -> float | None:
         return v if math.isfinite(v) else None
 
-    print("\n".join(offset_table(episodes, dict.fromkeys(episodes, env_kwargs), signed=True)))
+    envs = dict.fromkeys(episodes, env_kwargs)
+    print("\n".join(offset_table(episodes, envs, signed=True)))
+    print("\n".join(steering_table(episodes, envs)))
     out = {}
     for label, eps in episodes.items():
         offsets = goal_offsets(env_kwargs, (e.seed for e in eps), signed=True)

@@ -8,7 +8,8 @@ groups a row's episodes by ``|goal_y - gap_y|`` in units of the formation size R
 region's radius is R / 2), in the same bins for every row, which evaluates on the same seeds.
 With ``signed=True`` the offset keeps its sign (``goal_y - gap_y``) and the bins split the
 far goals by side, which shows a policy that turns one way only (``cplx-marl evaluate
---by-goal-offset``).
+--by-goal-offset``). :func:`steering_table` asks why: once every agent is past the walls, does
+the centroid move towards the goal's side (``v_y`` of the sign of ``goal_y - y``)?
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ from .evaluate import EpisodeMetrics, make_env
 EDGES = (0.0, 0.25, 0.5, math.inf)
 #: Bin edges of the signed ``(goal_y - gap_y) / R``: far to the -y side, near, far to +y.
 SIGNED_EDGES = (-math.inf, -0.5, 0.5, math.inf)
+#: Bin edges of ``(goal_y - y) / R`` at a step, ``y`` the centroid's (:func:`steering_table`).
+STEER_EDGES = (-math.inf, -0.5, -0.1, 0.1, 0.5, math.inf)
 
 
 def goal_offsets(
@@ -95,4 +98,52 @@ def offset_table(
         cells = success_by_offset([e.success for e in eps], offsets, edges)
         shown = ["-" if n == 0 else f"{100 * rate:.0f} % ({n})" for rate, n in cells]
         lines.append(f"| {label} | " + " | ".join(shown) + " |")
+    return [*lines, ""]
+
+
+def post_wall_steering(
+    eps: Sequence[EpisodeMetrics], env_kwargs: dict[str, Any]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(goal_y - y) / R``, ``v_y`` and ``v_x`` of the centroid at every step at which every
+    agent is past the walls (``x > wall_x + wall_thickness``), over the episodes ``eps``
+    (their recorded positions; the geometry redrawn from their seeds)."""
+    tap = make_env(env_kwargs)
+    dt = float(tap.unwrapped.dt)
+    off, vy, vx = [], [], []
+    for e in eps:
+        tap.reset(seed=int(e.seed))
+        g = tap.unwrapped.task.geometry
+        c = e.positions.mean(axis=1)
+        v = np.diff(c, axis=0) / dt
+        past = e.positions[:-1, :, 0].min(axis=1) > g.wall_x + g.wall_thickness
+        off.append((float(g.goal[1]) - c[:-1, 1][past]) / (2.0 * float(g.goal_radius)))
+        vy.append(v[past, 1])
+        vx.append(v[past, 0])
+    tap.close()
+    return np.concatenate(off), np.concatenate(vy), np.concatenate(vx)
+
+
+def steering_table(
+    rows: dict[str, list[EpisodeMetrics]], envs: dict[str, dict[str, Any]]
+) -> list[str]:
+    """Markdown lines: per row, the centroid's mean ``v_y`` past the walls in bins of the goal's
+    lateral offset from it at that step, with the mean ``v_x`` beside it. A policy that steers
+    for the goal has ``v_y`` of the bin's sign, rising with the offset."""
+    heads = [_head(lo, hi) for lo, hi in zip(STEER_EDGES[:-1], STEER_EDGES[1:], strict=True)]
+    lines = [
+        "Past the walls: the centroid's mean v_y (v_x in brackets) by the goal's lateral offset "
+        "from it at that step (`goal_y - y`, R the formation size):",
+        "",
+        "| policy | steps | " + " | ".join(heads) + " |",
+        "|---|---:|" + "---:|" * len(heads),
+    ]
+    for label, eps in rows.items():
+        off, vy, vx = post_wall_steering(eps, envs[label])
+        cells = []
+        for lo, hi in zip(STEER_EDGES[:-1], STEER_EDGES[1:], strict=True):
+            inside = (off >= lo) & (off < hi)
+            cells.append(
+                f"{vy[inside].mean():+.2f} ({vx[inside].mean():.2f})" if inside.any() else "-"
+            )
+        lines.append(f"| {label} | {len(off)} | " + " | ".join(cells) + " |")
     return [*lines, ""]
