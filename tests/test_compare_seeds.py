@@ -338,9 +338,11 @@ def test_the_3d_section_has_its_own_seed_rows_and_curves(tmp_path):
     succ = [live["MAPPO leaders (3-D)"]["success_rate"], 0.5, 1.0]
     cell = seed_groups.fmt_pm(*seed_groups.mean_std(succ), percent=True)
     rows = [ln for ln in md.splitlines() if ln.startswith("| MAPPO leaders (3-D) |")]
-    assert len(rows) == 3  # the live table, the goal-offset breakdown and the seed table
+    # the live table, the goal-offset breakdowns (by size, by side), the steering, the seeds
+    assert len(rows) == 5
     assert "Success by the goal's lateral offset from the gap" in md
-    rows = [rows[0], rows[2]]
+    assert "(`goal_y - gap_y`" in md and "Past the walls: the centroid's mean v_y" in md
+    rows = [rows[0], rows[4]]
     shipped = seed_groups.training_seed(models / "passage_leaders_mappo_3d")
     assert f"(n = 3) | seed {shipped} |" in rows[1] and f"| {cell} |" in rows[1]
     assert "Across training seeds (3-D), followers ff3" in md

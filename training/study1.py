@@ -24,7 +24,7 @@ from cplx_marl.errors import FormationError
 
 from . import plots, seed_groups
 from .evaluate import EpisodeMetrics, evaluate_source, make_env, to_json, to_markdown
-from .goal_offset import offset_table
+from .goal_offset import offset_table, steering_table
 from .policies import LoadedRun, load_run
 from .study_rows import Row, load_model, run_rows
 
@@ -415,6 +415,9 @@ def study1_3d(
         to_markdown(table, STUDY1_COLUMNS),
         "",
         *offset_table(eps, {r.label: r.env for r in rows}),
+        # the 3-D model's far goals fail on one side: the signed bins and the steering show it
+        *offset_table(eps, {r.label: r.env for r in rows}, signed=True),
+        *steering_table(eps, {r.label: r.env for r in rows}),
     ]
     groups = seed_groups.load_manifest(models) if groups is None else groups
     grouped = {k: v for k, v in learned.items() if folders[k] in groups}
