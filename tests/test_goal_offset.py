@@ -116,3 +116,11 @@ def test_post_wall_steering_of_the_scripted_leaders_turns_to_the_goal_side():
     md = steering_table({"scripted": eps}, {"scripted": kw})
     assert any(ln.startswith(f"| scripted | {len(off)} |") for ln in md)
     assert env.task.geometry.wall_x > 0
+
+
+def test_cli_evaluate_of_baselines_alone_needs_their_env(capsys):
+    from cplx_marl.studies.cli import main
+
+    assert main(["evaluate", "scripted", "ff1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--task and --group" in err[0]

@@ -305,6 +305,13 @@ def _evaluate(args: argparse.Namespace) -> int:
         output_file(args.json, "--json")  # before the evaluation, not after it
     for name in args.policies:
         _check_policy_argument(name, best=not args.final)
+    from .policies import is_baseline
+
+    if env_kwargs is None and all(is_baseline(n) for n in args.policies):
+        raise ArgumentError(
+            "only baselines given: name their env with --task and --group "
+            "(e.g. --task passage --group leader)"
+        )
     if args.by_goal_offset:
         _check_passage(args, env_kwargs)
     rows, episodes, kw = evaluate_many_episodes(
@@ -347,7 +354,7 @@ def _check_passage(args: argparse.Namespace, env_kwargs: dict | None) -> None:
             break
         if not is_baseline(name) and not is_rllib_run(Path(name)):
             task = run_files(name, best=not args.final)[3].get("task")
-    if task != "passage":
+    if task is not None and task != "passage":  # None: baselines alone, which need --task
         raise ArgumentError(f"--by-goal-offset needs a passage env, this one has task={task!r}")
 
 
