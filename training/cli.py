@@ -170,7 +170,7 @@ def config_from_args(args: argparse.Namespace):
         env[k] = {**env.get(k, {}), **v} if isinstance(v, dict) else v
     data["env"] = env
     train_env = dict(data.get("train_env", {}))
-    for k, v in _parse_sets(args.train_env_set, "--train-set").items():
+    for k, v in _parse_sets(getattr(args, "train_env_set", None), "--train-set").items():
         train_env[k] = {**train_env.get(k, {}), **v} if isinstance(v, dict) else v
     data["train_env"] = train_env
     return cls.from_dict(data)
