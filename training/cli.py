@@ -354,7 +354,7 @@ def _check_passage(args: argparse.Namespace, env_kwargs: dict | None) -> None:
             break
         if not is_baseline(name) and not is_rllib_run(Path(name)):
             task = run_files(name, best=not args.final)[3].get("task")
-    if task is not None and task != "passage":  # None: baselines alone, which need --task
+    if task is not None and task != "passage":  # None (RLlib runs): _by_goal_offset checks
         raise ArgumentError(f"--by-goal-offset needs a passage env, this one has task={task!r}")
 
 
@@ -368,6 +368,11 @@ def _by_goal_offset(episodes: dict, env_kwargs: dict) -> dict[str, list[dict]]:
         steering_table,
         success_by_offset,
     )
+
+    if env_kwargs.get("task") != "passage":
+        raise ArgumentError(
+            f"--by-goal-offset needs a passage env, this one has task={env_kwargs.get('task')!r}"
+        )
 
     def finite(v: float) -> float | None:
         return v if math.isfinite(v) else None
