@@ -142,7 +142,7 @@ def add_train_parser(sub) -> argparse.ArgumentParser:
 def config_from_args(args: argparse.Namespace):
     """The :class:`TrainConfig` (``--backend rllib``: :class:`RLlibConfig`) of parsed
     ``train`` arguments (TOML, then options)."""
-    from .config import TrainConfig
+    from .config import TrainConfig, merge_env
     from .joint import JOINT_GROUP, config_class
     from .rllib_config import RLlibConfig
 
@@ -165,14 +165,9 @@ def config_from_args(args: argparse.Namespace):
         value = getattr(args, f.name, None)
         if value is not None:
             data[f.name] = value
-    env = dict(data.get("env", {}))
-    for k, v in _parse_sets(args.env_set).items():
-        env[k] = {**env.get(k, {}), **v} if isinstance(v, dict) else v
-    data["env"] = env
-    train_env = dict(data.get("train_env", {}))
-    for k, v in _parse_sets(getattr(args, "train_env_set", None), "--train-set").items():
-        train_env[k] = {**train_env.get(k, {}), **v} if isinstance(v, dict) else v
-    data["train_env"] = train_env
+    data["env"] = merge_env(data.get("env", {}), _parse_sets(args.env_set))
+    train_sets = _parse_sets(getattr(args, "train_env_set", None), "--train-set")
+    data["train_env"] = merge_env(data.get("train_env", {}), train_sets)
     return cls.from_dict(data)
 
 
@@ -359,15 +354,9 @@ def _check_passage(args: argparse.Namespace, env_kwargs: dict | None) -> None:
 
 
 def _by_goal_offset(episodes: dict, env_kwargs: dict) -> dict[str, list[dict]]:
-    """Print the signed goal-offset table; ``{label: [{lo, hi, episodes, success_rate}]}``
-    (an unbounded edge and the rate of an empty bin as null)."""
-    from .goal_offset import (
-        SIGNED_EDGES,
-        goal_offsets,
-        offset_table,
-        steering_table,
-        success_by_offset,
-    )
+    """Print the signed goal-offset and steering tables; ``{label: [{lo, hi, episodes,
+    success_rate}]}`` (an unbounded edge and the rate of an empty bin as null)."""
+    from .goal_offset import SIGNED_EDGES, offset_cells, offset_table, steering_table
 
     if env_kwargs.get("task") != "passage":
         raise ArgumentError(
@@ -378,19 +367,17 @@ def _by_goal_offset(episodes: dict, env_kwargs: dict) -> dict[str, list[dict]]:
         return v if math.isfinite(v) else None
 
     envs = dict.fromkeys(episodes, env_kwargs)
-    print("\n".join(offset_table(episodes, envs, signed=True)))
+    cells = offset_cells(episodes, envs, signed=True)
+    print("\n".join(offset_table(episodes, envs, signed=True, cells=cells)))
     print("\n".join(steering_table(episodes, envs)))
-    out = {}
-    for label, eps in episodes.items():
-        offsets = goal_offsets(env_kwargs, (e.seed for e in eps), signed=True)
-        cells = success_by_offset([e.success for e in eps], offsets, SIGNED_EDGES)
-        out[label] = [
+    bins = list(zip(SIGNED_EDGES[:-1], SIGNED_EDGES[1:], strict=True))
+    return {
+        label: [
             {"lo": finite(lo), "hi": finite(hi), "episodes": n, "success_rate": finite(rate)}
-            for (lo, hi), (rate, n) in zip(
-                zip(SIGNED_EDGES[:-1], SIGNED_EDGES[1:], strict=True), cells, strict=True
-            )
+            for (lo, hi), (rate, n) in zip(bins, row, strict=True)
         ]
-    return out
+        for label, row in cells.items()
+    }
 
 
 def _check_policy_argument(name: str, best: bool) -> None:

@@ -67,6 +67,17 @@ def _err(name: str, message: str) -> TrainConfigError:
     return TrainConfigError(f"TrainConfig.{name}: {message}")
 
 
+def merge_env(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """Env arguments ``over`` on top of ``base``; a table such as ``reward_weights`` is merged
+    key by key, so ``reward_weights.success`` keeps the other weights."""
+    out = dict(base)
+    for k, v in over.items():
+        if isinstance(v, dict):
+            v = {**(out[k] if isinstance(out.get(k), dict) else {}), **v}
+        out[k] = v
+    return out
+
+
 @dataclass
 class TrainConfig:
     """Arguments of one training run (``cplx-marl train``); defaults train study 1's commander."""
@@ -348,6 +359,7 @@ class TrainConfig:
         self._validate_env()
 
     def _validate_env(self) -> None:
+        group_env = _env_lists()[2][self.group]
         for name in ("env", "train_env"):
             table = getattr(self, name)
             if not isinstance(table, dict):
@@ -356,7 +368,6 @@ class TrainConfig:
                     f"must be a table of formation_maneuver_v0 arguments, got "
                     f"{type(table).__name__}",
                 )
-            group_env = _env_lists()[2][self.group]
             clash = sorted(k for k in group_env if k in table and table[k] != group_env[k])
             if clash or "task" in table:
                 key = clash[0] if clash else "task"
@@ -398,12 +409,7 @@ class TrainConfig:
     def train_env_kwargs(self) -> dict[str, Any]:
         """:meth:`env_kwargs` with :attr:`train_env` on top (a table such as
         ``reward_weights`` is merged key by key): the arguments of the training envs."""
-        kw = self.env_kwargs()
-        for k, v in self.train_env.items():
-            if isinstance(v, dict):
-                v = {**(kw[k] if isinstance(kw.get(k), dict) else {}), **v}
-            kw[k] = v
-        return kw
+        return merge_env(self.env_kwargs(), self.train_env)
 
     @property
     def label(self) -> str:

@@ -243,18 +243,10 @@ def keep_action_scale(
     return {**kw, "max_follower_speed": speed}
 
 
-def evaluate_many(
-    names: Sequence[str],
-    env_kwargs: dict[str, Any] | None = None,
-    episodes: int = 100,
-    seed: int = 0,
-    env_overrides: dict[str, Any] | None = None,
-    best: bool = True,
-    shield: bool = False,
-) -> dict[str, dict[str, float]]:
+def evaluate_many(*args: Any, **kwargs: Any) -> dict[str, dict[str, float]]:
     """Evaluate several runs / baselines on the same env and seeds; ``{label: row}``
-    (:func:`evaluate_many_episodes` without the episodes)."""
-    return evaluate_many_episodes(names, env_kwargs, episodes, seed, env_overrides, best, shield)[0]
+    (:func:`evaluate_many_episodes`, same arguments, without the episodes)."""
+    return evaluate_many_episodes(*args, **kwargs)[0]
 
 
 def evaluate_many_episodes(

@@ -75,15 +75,32 @@ def _head(lo: float, hi: float) -> str:
     return f"{lo:g} R <= offset < {hi:g} R"
 
 
+def offset_cells(
+    rows: dict[str, list[EpisodeMetrics]],
+    envs: dict[str, dict[str, Any]],
+    signed: bool = False,
+) -> dict[str, list[tuple[float, int]]]:
+    """Each row's ``(success rate, episodes)`` per offset bin (``envs``: each row's env
+    arguments, from which the episodes' geometry is redrawn; ``signed``: the bins of
+    :data:`SIGNED_EDGES` on ``goal_y - gap_y``, else :data:`EDGES` on its size)."""
+    edges = SIGNED_EDGES if signed else EDGES
+    out = {}
+    for label, eps in rows.items():
+        offsets = goal_offsets(envs[label], (e.seed for e in eps), signed)
+        out[label] = success_by_offset([e.success for e in eps], offsets, edges)
+    return out
+
+
 def offset_table(
     rows: dict[str, list[EpisodeMetrics]],
     envs: dict[str, dict[str, Any]],
     signed: bool = False,
+    cells: dict[str, list[tuple[float, int]]] | None = None,
 ) -> list[str]:
-    """Markdown lines: each row's success per offset bin (``envs``: each row's env arguments,
-    from which the episodes' geometry is redrawn; ``signed``: the bins of
-    :data:`SIGNED_EDGES` on ``goal_y - gap_y``)."""
+    """Markdown lines: each row's success per offset bin (:func:`offset_cells`, or the
+    ``cells`` it already gave)."""
     edges = SIGNED_EDGES if signed else EDGES
+    cells = offset_cells(rows, envs, signed) if cells is None else cells
     heads = [_head(lo, hi) for lo, hi in zip(edges[:-1], edges[1:], strict=True)]
     what = "`goal_y - gap_y`" if signed else "`|goal_y - gap_y|`"
     lines = [
@@ -93,10 +110,8 @@ def offset_table(
         "| policy | " + " | ".join(heads) + " |",
         "|---|" + "---:|" * len(heads),
     ]
-    for label, eps in rows.items():
-        offsets = goal_offsets(envs[label], (e.seed for e in eps), signed)
-        cells = success_by_offset([e.success for e in eps], offsets, edges)
-        shown = ["-" if n == 0 else f"{100 * rate:.0f} % ({n})" for rate, n in cells]
+    for label in rows:
+        shown = ["-" if n == 0 else f"{100 * rate:.0f} % ({n})" for rate, n in cells[label]]
         lines.append(f"| {label} | " + " | ".join(shown) + " |")
     return [*lines, ""]
 

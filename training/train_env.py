@@ -20,25 +20,7 @@ def check_train_env(cfg: TrainConfig) -> None:
 
     envs = [make_env(kw).unwrapped for kw in (cfg.env_kwargs(), cfg.train_env_kwargs())]
     try:
-        ref, train = envs
-        if ref.possible_agents != train.possible_agents:
-            detail = f"agents {train.possible_agents} against {ref.possible_agents}"
-        else:
-            detail = next(
-                (
-                    f"the {kind} space of {a!r}: {space(train, a)} against {space(ref, a)}"
-                    for a in ref.possible_agents
-                    for kind, space in (
-                        ("observation", lambda e, a: e.observation_space(a)),
-                        ("action", lambda e, a: e.action_space(a)),
-                    )
-                    if space(train, a) != space(ref, a)
-                ),
-                None,
-            )
-        state = [getattr(e, "state_space", None) for e in envs]
-        if detail is None and state[0] != state[1]:
-            detail = f"the state space: {train.state_space} against {ref.state_space}"
+        detail = _first_difference(*envs)
     finally:
         for e in envs:
             e.close()
@@ -48,3 +30,18 @@ def check_train_env(cfg: TrainConfig) -> None:
             f"TrainConfig.train_env: ({keys}) changes {detail} of the env; the training "
             "envs must keep the evaluation envs' spaces"
         )
+
+
+def _first_difference(ref, train) -> str | None:
+    """The first agent list, agent space or state space in which ``train`` differs from
+    ``ref``, in words; None if they agree."""
+    if ref.possible_agents != train.possible_agents:
+        return f"agents {train.possible_agents} against {ref.possible_agents}"
+    for a in ref.possible_agents:
+        for kind in ("observation", "action"):
+            got, want = (getattr(e, f"{kind}_space")(a) for e in (train, ref))
+            if got != want:
+                return f"the {kind} space of {a!r}: {got} against {want}"
+    if getattr(ref, "state_space", None) != getattr(train, "state_space", None):
+        return f"the state space: {train.state_space} against {ref.state_space}"
+    return None
