@@ -53,6 +53,17 @@ one run can ask for both: the formation to open up after the gap (``clearance_re
 leaders (models/README.md, study 1c), without the pairwise margin, which must shrink in the squeeze,
 counting before the gap. Its key is in the infos only with ``wall_clearance_weight > 0``.
 
+``heading_weight`` (>= 0, default 0: off; ``passage`` only) adds the team term
+``reward_heading``, ``-heading_weight * (1 - cos theta) / 2`` per step, where theta is the
+rotation of the leaders' best similar copy ``a s_L + b`` of their nominal shape in the complex
+(x-y) plane, ``theta = arg a`` (:func:`leader_heading_penalty`). The passage mission is a
+target formation of eq. (pro) with theta = 0 (translation and scale only), and its formation
+term (``leader_shape_residual``) is blind to theta: any rotated copy is "in formation". The
+3-D passage leaders learned to turn the whole formation about 180 degrees before the window
+and to fly it backwards (docs/passage.md, "Heading"); this term prices that turn, 0 when the
+formation keeps its heading and the full weight when it is reversed. Its key is in the infos
+only with ``heading_weight > 0``.
+
 The v1 arguments (each range-checked, the error naming it):
 
 * ``reward_sharing`` -- ``"individual"`` (default), ``"team"`` or a mix weight in [0, 1];
@@ -67,7 +78,9 @@ The v1 arguments (each range-checked, the error naming it):
 * ``wall_clearance_weight`` -- weight of ``reward_wall_clearance``, finite >= 0 (default 0:
   off; > 0 needs ``passage``);
 * ``wall_clearance_distance`` -- wall margin below which ``reward_wall_clearance`` is
-  nonzero, finite > 0 (default 0.15).
+  nonzero, finite > 0 (default 0.15);
+* ``heading_weight`` -- weight of ``reward_heading``, finite >= 0 (default 0: off; > 0 needs
+  ``passage``).
 
 Everything here is a pure function of arrays (batch axis first) plus
 :class:`CooperativeBatch`, the batched engine with these blocks and rewards and a cheap
@@ -100,6 +113,7 @@ V1_ARGUMENTS = (
     "wall_clearance_weight",
     "wall_clearance_distance",
     "progress_potential",
+    "heading_weight",
 )
 COMM_GRAPHS = ("complete", "ring", "none")
 #: Where ``reward_clearance`` counts: at every step, or only once the whole formation is past
@@ -226,6 +240,8 @@ class CooperationConfig:
     progress_potential: str = "centroid"
     """``"centroid"`` or ``"agents"`` (:data:`PROGRESS_POTENTIALS`; the latter ``passage``
     only): the potential whose increase is the ``progress`` reward."""
+    heading_weight: float = 0.0
+    """Weight of the team term ``reward_heading`` (>= 0, finite; 0: off; ``passage`` only)."""
 
     def __post_init__(self) -> None:
         reward_sharing_weight(self.reward_sharing)
@@ -260,6 +276,7 @@ class CooperationConfig:
                 f"must be one of {', '.join(map(repr, PROGRESS_POTENTIALS))}, "
                 f"got {self.progress_potential!r}",
             )
+        _finite_number("heading_weight", self.heading_weight, positive=False)
 
     @property
     def team_weight(self) -> float:
@@ -284,6 +301,13 @@ class CooperationConfig:
             raise _err(
                 "progress_potential",
                 f"'agents' needs task='passage' (walls and a gap), got task={task!r}",
+            )
+        if self.heading_weight > 0:
+            # track's target formation rotates with the maneuver's theta(t): heading 0 is
+            # the passage mission's target only
+            raise _err(
+                "heading_weight",
+                f"> 0 needs task='passage' (a mission without rotation), got task={task!r}",
             )
 
     @classmethod
@@ -557,6 +581,27 @@ def clearance_penalty(
     return -float(weight) * np.clip(1.0 - c / float(distance), 0.0, 1.0) + 0.0
 
 
+def leader_heading(x: np.ndarray, shape: np.ndarray, m: int) -> np.ndarray:
+    """The leaders' heading theta ``(...)`` in (-pi, pi] of positions ``x`` ``(..., n, d)``
+    against the nominal ``shape`` ``(n, d)``: the angle of ``a`` in the least-squares fit
+    ``p_L ~ a s_L + b`` over the m leaders in the complex x-y plane (eq. pro with beta = b and
+    h e^{i theta} = a). A degenerate fit (a = 0: every leader at one point) has theta = 0."""
+    s = shape[:m, 0] + 1j * shape[:m, 1]
+    s = s - s.mean()
+    p = x[..., :m, 0] + 1j * x[..., :m, 1]
+    p = p - p.mean(axis=-1, keepdims=True)
+    a = p @ np.conj(s)  # the fit's a times |s|^2 > 0: the same angle
+    return np.angle(a)
+
+
+def leader_heading_penalty(x: np.ndarray, shape: np.ndarray, m: int, weight: float) -> np.ndarray:
+    """The weighted team heading term ``(B,)`` (module docstring): ``-weight * (1 - cos
+    theta) / 2`` with theta :func:`leader_heading` of ``x`` ``(B, n, d)``; 0 at the mission's
+    heading theta = 0, ``-weight`` with the formation reversed."""
+    theta = leader_heading(x, shape, m)
+    return -float(weight) * 0.5 * (1.0 - np.cos(theta)) + 0.0
+
+
 # ---------------------------------------------------------------------- the engine
 class CooperativeBatch(FormationBatch):
     """:class:`FormationBatch` with v1's leader blocks and reward sharing (``coop`` given) and
@@ -593,6 +638,7 @@ class CooperativeBatch(FormationBatch):
         self.wall_clearance_weight = float(coop.wall_clearance_weight)
         self.wall_clearance_distance = float(coop.wall_clearance_distance)
         self.agent_progress = coop.progress_potential == "agents"
+        self.heading_weight = float(coop.heading_weight)
         coop.check_task(self.config.task)
         self.coop_layout = cooperation_layout(
             self.m, self.dim, self.k_nearest, self.config.task == "passage"
@@ -642,6 +688,8 @@ class CooperativeBatch(FormationBatch):
             extra += ("reward_clearance",)
         if self.wall_clearance_weight > 0:
             extra += ("reward_wall_clearance",)
+        if self.heading_weight > 0:
+            extra += ("reward_heading",)
         return keys[:i] + extra + keys[i:]
 
     agent_progress = False
@@ -687,6 +735,10 @@ class CooperativeBatch(FormationBatch):
                 self.agent_radius,
                 self.wall_clearance_weight,
                 self.wall_clearance_distance,
+            )[:, None]
+        if self.heading_weight > 0:
+            shaping["reward_heading"] = leader_heading_penalty(
+                self.x, self.nominal, self.m, self.heading_weight
             )[:, None]
         for kind in self.kinds:
             if kind == "commander":  # already counts every agent's collision

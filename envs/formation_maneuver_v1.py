@@ -29,6 +29,11 @@ tasks, follower and commander observations, ``state()``), with these changes:
   agents of each agent's own path through the part of the gap (and window) its centre can
   use (:meth:`~cplx_marl.envs.tasks.MissionArrays.agent_potential`), so that an agent
   heading for the wall beside the gap gains less than one heading into it;
+* with ``heading_weight > 0`` (``passage`` only) every leader and follower agent also gets
+  ``reward_heading``: ``-heading_weight (1 - cos theta) / 2`` with theta the rotation of the
+  leaders' best similar copy of their nominal shape in the x-y plane
+  (:func:`~cplx_marl.envs.cooperation.leader_heading_penalty`), the mission's target being
+  theta = 0 (eq. pro);
 * with ``reward_sharing`` other than "individual", every leader and follower agent has the
   info key ``reward_team_collision`` (the weighted team collision term) beside its weighted
   individual ``reward_collision``.
@@ -51,6 +56,7 @@ Version history
 * v1 (later, same version, default unchanged): ``progress_potential``.
 * v1 (later, same version, default off): ``wall_clearance_weight`` /
   ``wall_clearance_distance``, the ``reward_wall_clearance`` term.
+* v1 (later, same version, default off): ``heading_weight``, the ``reward_heading`` term.
 """
 
 from __future__ import annotations

@@ -70,6 +70,7 @@ def _cases(f: dict[str, Path]) -> list[tuple[list[str], str]]:
         (["evaluate", "ff1-age", *track, *ep, "--set", "observation_layout=general"], "link_age"),
         (["evaluate", "ff1", *track, *ep, "--set", "link_age=1"], "link_age"),
         ([*train_v1, "--set", "progress_potential=nearest"], "progress_potential"),
+        ([*train_v1, "--set", "heading_weight=-1"], "heading_weight"),
         (["evaluate", str(f["corrupt"]), *ep], "corrupt.zip"),
         (["evaluate", str(f["truncated"]), *ep], "truncated.zip"),
         (["evaluate", str(f["not_model"]), *ep], "not_model.zip"),

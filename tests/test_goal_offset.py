@@ -89,9 +89,13 @@ def test_cli_evaluate_by_goal_offset(capsys, tmp_path):
     out = tmp_path / "rows.json"
     args = ["evaluate", "scripted", "--task", "passage", "--group", "leader", "--episodes", "6"]
     assert main([*args, "--set", "dt=0.1", "--by-goal-offset", "--json", str(out)]) == 0
-    assert "offset < -0.5 R" in capsys.readouterr().out
-    bins = json.loads(out.read_text())["by_goal_offset"]["scripted"]
+    printed = capsys.readouterr().out
+    assert "offset < -0.5 R" in printed and "| scripted | 0 of 6 |" in printed
+    data = json.loads(out.read_text())
+    bins = data["by_goal_offset"]["scripted"]
     assert [b["lo"] for b in bins] == [None, -0.5, 0.5] and sum(b["episodes"] for b in bins) == 6
+    assert data["heading"]["scripted"]["episodes"] == 6  # the scripted plan keeps theta = 0
+    assert data["heading"]["scripted"]["turned"] == 0
     track = ["evaluate", "ff1", "--task", "track", "--group", "follower", "--by-goal-offset"]
     assert main(track) == 2
     err = capsys.readouterr().err.strip().splitlines()

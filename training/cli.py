@@ -278,7 +278,8 @@ def add_evaluate_parser(sub) -> argparse.ArgumentParser:
         action="store_true",
         help="passage: also the success per bin of the goal's signed lateral offset from "
         "the gap (goal_y - gap_y in formation sizes R: < -0.5 R, within, >= 0.5 R), and "
-        "the centroid's lateral velocity past the walls against the goal's side",
+        "the centroid's lateral velocity past the walls against the goal's side, and the "
+        "leaders' heading (does the formation turn itself around?)",
     )
     p.add_argument("--json", metavar="FILE", help="also write the table as JSON to FILE")
     p.set_defaults(func=_evaluate)
@@ -322,6 +323,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     meta = {}
     if args.by_goal_offset:
         meta["by_goal_offset"] = _by_goal_offset(episodes, kw)
+        meta["heading"] = _heading(episodes, kw)
     if args.json:
         Path(args.json).write_text(
             to_json(
@@ -351,6 +353,15 @@ def _check_passage(args: argparse.Namespace, env_kwargs: dict | None) -> None:
             task = run_files(name, best=not args.final)[3].get("task")
     if task is not None and task != "passage":  # None (RLlib runs): _by_goal_offset checks
         raise ArgumentError(f"--by-goal-offset needs a passage env, this one has task={task!r}")
+
+
+def _heading(episodes: dict, env_kwargs: dict) -> dict[str, dict]:
+    """Print the leaders' heading table (after the goal-offset tables); ``{label: summary}``."""
+    from .passage_heading import heading_summary, heading_table
+
+    summaries = {label: heading_summary(eps, env_kwargs) for label, eps in episodes.items()}
+    print("\n".join(heading_table(summaries)))
+    return summaries
 
 
 def _by_goal_offset(episodes: dict, env_kwargs: dict) -> dict[str, list[dict]]:
