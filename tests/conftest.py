@@ -40,6 +40,20 @@ def paper_3d():
 
 
 @pytest.fixture
+def passage_leaders() -> dict:
+    """Env arguments of the learned passage leaders (velocity actions, team rewards), as the
+    MAPPO studies set them."""
+    return {
+        "task": "passage",
+        "leaders": "agents",
+        "leader_action": "velocity",
+        "dt": 0.1,
+        "max_leader_speed": 4.0,
+        "reward_sharing": "team",
+    }
+
+
+@pytest.fixture
 def tiny_mappo(tmp_path):
     """A factory of tiny MAPPO ``TrainConfig`` objects (passage leaders, v1, team reward,
     a few hundred timesteps, output in ``tmp_path``); keyword arguments override fields."""

@@ -14,15 +14,6 @@ from cplx_marl.envs import formation_maneuver_v1
 from cplx_marl.envs.config import ConfigError
 from cplx_marl.envs.cooperation import V1_ARGUMENTS, CooperationConfig, clearance_penalty
 
-LEADERS = {
-    "task": "passage",
-    "leaders": "agents",
-    "leader_action": "velocity",
-    "dt": 0.1,
-    "max_leader_speed": 4.0,
-    "reward_sharing": "team",
-}
-
 
 def _wall_distance(p: np.ndarray, rects: np.ndarray) -> np.ndarray:
     """Distance of points ``(n, 2)`` to the nearest rectangle ``(k, 4)`` (x0, x1, y0, y1)."""
@@ -69,9 +60,9 @@ def test_clearance_arguments_are_v1_arguments():
         ({"wall_clearance_distance": False}, "wall_clearance_distance"),
     ],
 )
-def test_clearance_arguments_are_range_checked_by_name(kw, name):
+def test_clearance_arguments_are_range_checked_by_name(kw, name, passage_leaders):
     with pytest.raises(ConfigError, match=f"argument '{name}'"):
-        formation_maneuver_v1.parallel_env(**LEADERS, **kw)
+        formation_maneuver_v1.parallel_env(**passage_leaders, **kw)
 
 
 def test_clearance_penalty_is_a_linear_ramp_on_the_smaller_margin():
@@ -95,11 +86,13 @@ def test_clearance_penalty_is_a_linear_ramp_on_the_smaller_margin():
         ),
     ],
 )
-def test_clearance_reward_matches_the_distances_and_infos_sum_to_the_reward(key, args, pairs):
+def test_clearance_reward_matches_the_distances_and_infos_sum_to_the_reward(
+    key, args, pairs, passage_leaders
+):
     # reward_clearance ramps on min(pair margin, wall margin), reward_wall_clearance on the
     # wall margin alone; each the only shaping term on, the other's key absent
     (weight, distance) = args.values()
-    env = formation_maneuver_v1.parallel_env(**LEADERS, gap_width=2.4, **args)
+    env = formation_maneuver_v1.parallel_env(**passage_leaders, gap_width=2.4, **args)
     env.reset(seed=0)
     eng = env.engine
     other = "reward_wall_clearance" if pairs else "reward_clearance"
@@ -122,9 +115,9 @@ def test_clearance_reward_matches_the_distances_and_infos_sum_to_the_reward(key,
     assert seen[0] == 0.0 and min(seen) == -weight  # far at first, full weight at contact
 
 
-def test_clearance_off_by_default_leaves_the_rewards_unchanged():
-    env0 = formation_maneuver_v1.parallel_env(**LEADERS)
-    env1 = formation_maneuver_v1.parallel_env(**LEADERS, clearance_weight=1.0)
+def test_clearance_off_by_default_leaves_the_rewards_unchanged(passage_leaders):
+    env0 = formation_maneuver_v1.parallel_env(**passage_leaders)
+    env1 = formation_maneuver_v1.parallel_env(**passage_leaders, clearance_weight=1.0)
     env0.reset(seed=4)
     env1.reset(seed=4)
     shaped = False
@@ -139,10 +132,10 @@ def test_clearance_off_by_default_leaves_the_rewards_unchanged():
     assert shaped
 
 
-def test_clearance_after_gap_counts_only_once_every_agent_is_past_the_walls():
+def test_clearance_after_gap_counts_only_once_every_agent_is_past_the_walls(passage_leaders):
     from cplx_marl.baselines import make_baseline_policies
 
-    kw = {**LEADERS, "clearance_weight": 1.0, "clearance_distance": 2.0}
+    kw = {**passage_leaders, "clearance_weight": 1.0, "clearance_distance": 2.0}
     everywhere = formation_maneuver_v1.parallel_env(**kw)
     after = formation_maneuver_v1.parallel_env(**kw, clearance_region="after_gap")
     pol = make_baseline_policies(everywhere)  # the scripted passage: through the gap
@@ -163,10 +156,10 @@ def test_clearance_after_gap_counts_only_once_every_agent_is_past_the_walls():
     assert counted and zeroed  # both branches were exercised
 
 
-def test_clearance_after_gap_is_gated_per_formation_in_the_batched_engine():
+def test_clearance_after_gap_is_gated_per_formation_in_the_batched_engine(passage_leaders):
     from cplx_marl.envs.cooperation import CooperativeBatch
 
-    kw = {**LEADERS, "clearance_weight": 1.0, "clearance_distance": 50.0}  # always shaped
+    kw = {**passage_leaders, "clearance_weight": 1.0, "clearance_distance": 50.0}  # always shaped
     env = formation_maneuver_v1.parallel_env(**kw, clearance_region="after_gap")
     cfg, coop = env.unwrapped.config, env.unwrapped.coop
     B = 3
@@ -211,11 +204,11 @@ def test_clearance_argument_errors_reach_train_config(tmp_path):
         _v1_train_config(tmp_path, "passage", "leader", "mappo", clearance_distance=-0.5)
 
 
-def test_wall_clearance_ignores_the_pairwise_margin_and_adds_to_the_clearance_term():
+def test_wall_clearance_ignores_the_pairwise_margin_and_adds_to_the_clearance_term(passage_leaders):
     from cplx_marl.envs.cooperation import CooperativeBatch
 
     kw = {
-        **LEADERS,
+        **passage_leaders,
         "clearance_weight": 1.0,
         "clearance_distance": 50.0,
         "wall_clearance_weight": 1.0,

@@ -21,15 +21,6 @@ from cplx_marl.envs.cooperation import (
     leader_heading_penalty,
 )
 
-LEADERS = {
-    "task": "passage",
-    "leaders": "agents",
-    "leader_action": "velocity",
-    "dt": 0.1,
-    "max_leader_speed": 4.0,
-    "reward_sharing": "team",
-}
-
 
 def _rotate(shape: np.ndarray, theta: float, scale: float, shift) -> np.ndarray:
     """``beta + h e^{i theta} s`` of eq. (pro) applied to every x-y point; z scaled only."""
@@ -74,9 +65,9 @@ def test_heading_weight_is_a_v1_argument_off_by_default():
 
 
 @pytest.mark.parametrize("value", [-0.5, float("nan"), float("inf"), "1", True, None])
-def test_heading_weight_is_range_checked_by_name(value):
+def test_heading_weight_is_range_checked_by_name(value, passage_leaders):
     with pytest.raises(ConfigError, match="argument 'heading_weight'"):
-        formation_maneuver_v1.parallel_env(**LEADERS, heading_weight=value)
+        formation_maneuver_v1.parallel_env(**passage_leaders, heading_weight=value)
 
 
 def test_heading_weight_needs_the_passage_task():
@@ -85,9 +76,9 @@ def test_heading_weight_needs_the_passage_task():
 
 
 @pytest.mark.parametrize("scenario", ["paper_2d", "paper_3d"])
-def test_heading_reward_matches_the_heading_and_adds_to_the_rewards(scenario):
+def test_heading_reward_matches_the_heading_and_adds_to_the_rewards(scenario, passage_leaders):
     extra = {"window_height": "auto"} if scenario == "paper_3d" else {}
-    kw = {**LEADERS, "scenario": scenario, **extra}
+    kw = {**passage_leaders, "scenario": scenario, **extra}
     env0 = formation_maneuver_v1.parallel_env(**kw)
     env1 = formation_maneuver_v1.parallel_env(**kw, heading_weight=2.0)
     env0.reset(seed=3)

@@ -12,14 +12,6 @@ from cplx_marl.envs.config import ConfigError
 from cplx_marl.envs.cooperation import CooperativeBatch
 from cplx_marl.envs.tasks import MissionArrays, PassageGeometry
 
-LEADERS = {
-    "task": "passage",
-    "leaders": "agents",
-    "leader_action": "velocity",
-    "dt": 0.1,
-    "max_leader_speed": 4.0,
-    "reward_sharing": "team",
-}
 # A wall from x = 10 to 12, a gap of width 2 centred at y = 1, the goal at (20, 1).
 GEO = PassageGeometry(np.zeros(2), 1.0, 2.0, 10.0, 2.0, 5.0, np.array([20.0, 1.0]), 1.0)
 MARGIN = 0.25
@@ -71,9 +63,9 @@ def test_window_limits_the_opening_in_z():
     np.testing.assert_allclose(_phi([[6.0, 1.0, 2.0]], geo, 3), [-want])
 
 
-def test_the_progress_reward_is_the_change_of_the_mean_agent_potential():
-    env = formation_maneuver_v1.parallel_env(**LEADERS, progress_potential="agents")
-    base = formation_maneuver_v1.parallel_env(**LEADERS)
+def test_the_progress_reward_is_the_change_of_the_mean_agent_potential(passage_leaders):
+    env = formation_maneuver_v1.parallel_env(**passage_leaders, progress_potential="agents")
+    base = formation_maneuver_v1.parallel_env(**passage_leaders)
     env.reset(seed=2)
     base.reset(seed=2)
     eng = env.unwrapped.engine
@@ -93,8 +85,8 @@ def test_the_progress_reward_is_the_change_of_the_mean_agent_potential():
     assert got != pytest.approx(centroid)
 
 
-def test_batched_engine_gives_each_formation_its_own_potential():
-    env = formation_maneuver_v1.parallel_env(**LEADERS, progress_potential="agents")
+def test_batched_engine_gives_each_formation_its_own_potential(passage_leaders):
+    env = formation_maneuver_v1.parallel_env(**passage_leaders, progress_potential="agents")
     cfg, coop = env.unwrapped.config, env.unwrapped.coop
     eng = CooperativeBatch(cfg, 3, coop)
     eng.reset(None, [0, 1, 2])
@@ -111,9 +103,9 @@ def test_batched_engine_gives_each_formation_its_own_potential():
 
 
 @pytest.mark.parametrize("value", ["formation", None, 1])
-def test_progress_potential_is_checked_by_name(value):
+def test_progress_potential_is_checked_by_name(value, passage_leaders):
     with pytest.raises(ConfigError, match="argument 'progress_potential'"):
-        formation_maneuver_v1.parallel_env(**LEADERS, progress_potential=value)
+        formation_maneuver_v1.parallel_env(**passage_leaders, progress_potential=value)
 
 
 def test_agents_potential_needs_the_passage_task():
