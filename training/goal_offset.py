@@ -122,20 +122,33 @@ def post_wall_steering(
     """``(goal_y - y) / R``, ``v_y`` and ``v_x`` of the centroid at every step at which every
     agent is past the walls (``x > wall_x + wall_thickness``), over the episodes ``eps``
     (their recorded positions; the geometry redrawn from their seeds)."""
-    tap = make_env(env_kwargs)
-    dt = float(tap.unwrapped.dt)
     off, vy, vx = [], [], []
-    for e in eps:
-        tap.reset(seed=int(e.seed))
-        g = tap.unwrapped.task.geometry
+    for e, g, env in episode_geometries(eps, env_kwargs):
         c = e.positions.mean(axis=1)
-        v = np.diff(c, axis=0) / dt
-        past = e.positions[:-1, :, 0].min(axis=1) > g.wall_x + g.wall_thickness
+        v = np.diff(c, axis=0) / float(env.dt)
+        past = past_walls(e.positions[:-1], g)
         off.append((float(g.goal[1]) - c[:-1, 1][past]) / (2.0 * float(g.goal_radius)))
         vy.append(v[past, 1])
         vx.append(v[past, 0])
-    tap.close()
     return np.concatenate(off), np.concatenate(vy), np.concatenate(vx)
+
+
+def episode_geometries(eps: Sequence[EpisodeMetrics], env_kwargs: dict[str, Any]):
+    """``(episode, its PassageGeometry, the env)`` for each of ``eps``: one env of
+    ``env_kwargs``, reset to each episode's seed (the geometry is redrawn, not recorded)."""
+    tap = make_env(env_kwargs)
+    try:
+        for e in eps:
+            tap.reset(seed=int(e.seed))
+            yield e, tap.unwrapped.task.geometry, tap.unwrapped
+    finally:
+        tap.close()
+
+
+def past_walls(positions: np.ndarray, g) -> np.ndarray:
+    """``(steps,)``: every agent of the recorded ``positions`` ``(steps, n, d)`` is beyond the
+    walls' far face."""
+    return positions[:, :, 0].min(axis=1) > g.wall_x + g.wall_thickness
 
 
 def steering_table(

@@ -17,9 +17,11 @@ from typing import Any
 
 import numpy as np
 
+from cplx_marl.envs.config import FormationManeuverConfig
 from cplx_marl.envs.cooperation import leader_heading
 
-from .evaluate import EpisodeMetrics, make_env
+from .evaluate import EpisodeMetrics
+from .goal_offset import episode_geometries, past_walls
 
 #: An episode whose |theta| exceeds this (degrees) at some step has turned the formation
 #: more than a quarter turn: its front leader is no longer in front.
@@ -30,20 +32,14 @@ def heading_summary(eps: Sequence[EpisodeMetrics], env_kwargs: dict[str, Any]) -
     """``{episodes, turned (episodes with max |theta| > TURNED_DEG), median_max_deg,
     past_walls_mean_deg (None if no step has every agent past the walls)}`` over ``eps``
     (their recorded positions; the walls redrawn from their seeds)."""
-    tap = make_env(env_kwargs)
-    env = tap.unwrapped
-    if env.config.task != "passage":
-        tap.close()
-        raise ValueError(f"the heading summary needs task='passage', got {env.config.task!r}")
+    task = env_kwargs.get("task", FormationManeuverConfig.task)
+    if task != "passage":
+        raise ValueError(f"the heading summary needs task='passage', got {task!r}")
     peaks, past = [], []
-    for e in eps:
-        tap.reset(seed=int(e.seed))
-        g = env.task.geometry
+    for e, g, env in episode_geometries(eps, env_kwargs):
         theta = np.degrees(np.abs(leader_heading(e.positions, env.nominal, env.m)))
         peaks.append(float(theta.max()))
-        beyond = e.positions[:, :, 0].min(axis=1) > g.wall_x + g.wall_thickness
-        past.append(theta[beyond])
-    tap.close()
+        past.append(theta[past_walls(e.positions, g)])
     after = np.concatenate(past) if past else np.zeros(0)
     return {
         "episodes": len(peaks),
