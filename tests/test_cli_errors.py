@@ -71,6 +71,8 @@ def _cases(f: dict[str, Path]) -> list[tuple[list[str], str]]:
         (["evaluate", "ff1", *track, *ep, "--set", "link_age=1"], "link_age"),
         ([*train_v1, "--set", "progress_potential=nearest"], "progress_potential"),
         ([*train_v1, "--set", "heading_weight=-1"], "heading_weight"),
+        ([*train_v1, "--warm-start", "scripted", "--task", "track"], "warm_start"),
+        ([*train_v1, "--warm-start-steps", "0"], "warm_start_steps"),
         (["evaluate", str(f["corrupt"]), *ep], "corrupt.zip"),
         (["evaluate", str(f["truncated"]), *ep], "truncated.zip"),
         (["evaluate", str(f["not_model"]), *ep], "not_model.zip"),

@@ -190,6 +190,23 @@ class TrainConfig:
     Its rounding differs, so a run is deterministic for its seed but not equal to the
     unfused run; SB3 trainers only (not ``algo="es"``); a resumed run keeps its
     checkpoint's setting, and giving the other one is an error."""
+    warm_start: str | None = None
+    """``"scripted"``: before PPO, behaviour-clone the actor on the scripted leaders and fit
+    the critic to their returns (:mod:`cplx_marl.training.warm_start`); task ``passage``,
+    group ``leader``, algo ``ppo`` or ``mappo`` with ``sharing="shared"``, not with
+    ``resume``. None: PPO from its random initialisation."""
+    warm_start_steps: int = 6_000
+    """``warm_start``: env steps of the demonstration rollout (each gives one row per
+    sub-env; they do not count in ``total_timesteps``, their time counts in the wall time)."""
+    warm_start_rounds: int = 3
+    """``warm_start``: DAgger rounds. Round 1 is driven by the scripted leaders, each later
+    one by the policy fitted so far, every state labelled with the scripted action; the fit
+    after each round uses all rows so far."""
+    warm_start_epochs: int = 5
+    """``warm_start``: passes over the rows after each round."""
+    warm_start_log_std: float = -1.0
+    """``warm_start``: log standard deviation of the actions after the fit (the clone's
+    exploration noise when PPO starts)."""
     device: str = "cpu"
     """Torch device (``"cpu"``, ``"cuda"``, ``"auto"``)."""
     verbose: int = 0
@@ -356,7 +373,37 @@ class TrainConfig:
             raise _err("fused_adam", "algo 'es' has no gradient optimizer to fuse")
         if self.resume is not None and not Path(self.resume).is_file():
             raise _err("resume", f"checkpoint {self.resume!r} does not exist")
+        self._validate_warm_start()
         self._validate_env()
+
+    def _validate_warm_start(self) -> None:
+        for name, low, high in (
+            ("warm_start_steps", 1, 100_000),
+            ("warm_start_rounds", 1, 100),
+            ("warm_start_epochs", 1, 1_000),
+        ):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= high:
+                raise _err(name, f"must be an integer in [{low}, {high}], got {v!r}")
+        lsd = self.warm_start_log_std
+        if isinstance(lsd, bool) or not isinstance(lsd, int | float) or not -10 <= lsd <= 2:
+            raise _err("warm_start_log_std", f"must be a number in [-10, 2], got {lsd!r}")
+        if self.warm_start is None:
+            return
+        if self.warm_start != "scripted":
+            raise _err("warm_start", f"must be 'scripted' or unset, got {self.warm_start!r}")
+        if (self.task, self.group, self.sharing) != ("passage", "leader", "shared") or (
+            self.algo not in ("ppo", "mappo") or self.policy_arch != "mlp"
+        ):
+            raise _err(
+                "warm_start",
+                "'scripted' imitates the scripted passage leaders: it needs task 'passage', "
+                "group 'leader', algo 'ppo' or 'mappo', sharing 'shared' and policy_arch "
+                f"'mlp', got task {self.task!r}, group {self.group!r}, algo {self.algo!r}, "
+                f"sharing {self.sharing!r}, policy_arch {self.policy_arch!r}",
+            )
+        if self.resume is not None:
+            raise _err("warm_start", "a resumed run continues its checkpoint; drop warm_start")
 
     def _validate_env(self) -> None:
         group_env = _env_lists()[2][self.group]

@@ -45,9 +45,14 @@ def uses_leader_group_env(cfg: TrainConfig) -> bool:
 
 
 def make_vec_env(
-    cfg: TrainConfig, num_envs: int, seed: int, env_overrides: dict[str, Any] | None = None
+    cfg: TrainConfig,
+    num_envs: int,
+    seed: int,
+    env_overrides: dict[str, Any] | None = None,
+    infos: str = "episode",
 ) -> VecEnv:
-    """The raw SB3 ``VecEnv`` of ``num_envs`` formations for ``cfg`` (no monitor/normalise)."""
+    """The raw SB3 ``VecEnv`` of ``num_envs`` formations for ``cfg`` (no monitor/normalise);
+    ``infos="full"``: every step's infos (success, collisions, reward terms)."""
     kw = {**cfg.train_env_kwargs(), **(env_overrides or {})}
     if uses_leader_group_env(cfg):
         venv = DummyVecEnv([functools.partial(_leader_group_env, kw) for _ in range(num_envs)])
@@ -57,17 +62,17 @@ def make_vec_env(
         from .mappo import make_mappo_vec_env
 
         return make_mappo_vec_env(
-            cfg.group, num_envs, seed=seed, infos="episode", env_version=cfg.env_version, **kw
+            cfg.group, num_envs, seed=seed, infos=infos, env_version=cfg.env_version, **kw
         )
     if cfg.env_version == 1:
         from .mappo import make_v1_vec_env
 
-        return make_v1_vec_env(cfg.group, num_envs, seed=seed, infos="episode", **kw)
+        return make_v1_vec_env(cfg.group, num_envs, seed=seed, infos=infos, **kw)
     # agents of the other group (e.g. scripted leaders beside learned followers) run the
     # analytical baselines while this group trains
     from cplx_marl.baselines.vector import make_sb3_vec_env
 
-    return make_sb3_vec_env(cfg.group, num_envs, seed=seed, infos="episode", **kw)
+    return make_sb3_vec_env(cfg.group, num_envs, seed=seed, infos=infos, **kw)
 
 
 def make_train_env(

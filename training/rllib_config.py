@@ -89,6 +89,8 @@ class RLlibConfig(TrainConfig):
         for name in ("normalize_obs", "normalize_reward"):
             if getattr(self, name):
                 raise _err(name, "not supported by the rllib backend; set it to false")
+        if self.warm_start is not None:
+            raise _err("warm_start", "not supported by the rllib backend (SB3 only)")
         for name, low in (("num_env_runners", 0), ("num_learners", 0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:

@@ -275,7 +275,16 @@ def main(cfg: TrainConfig) -> RunResult:
     start_steps = model.num_timesteps
     remaining = max(cfg.total_timesteps - start_steps, 0)
 
-    t0 = time.time()
+    t0 = time.time()  # the warm start's time counts in the run's wall time
+    if cfg.warm_start:
+        from .warm_start import warm_start
+
+        done = warm_start(cfg, model, venv)
+        (run_dir / "warm_start.json").write_text(json.dumps(done, indent=2) + "\n")
+        # the clone itself, loadable like a checkpoint (cplx-marl evaluate RUN/warm_start.zip)
+        model.save(run_dir / "warm_start.zip")
+        if hasattr(venv, "obs_rms"):
+            venv.save(str(run_dir / "warm_start_vecnormalize.pkl"))
     callbacks = []
     if cfg.checkpoint_freq:
         callbacks.append(
@@ -289,6 +298,10 @@ def main(cfg: TrainConfig) -> RunResult:
     evaluator = SeededEvalCallback(cfg, run_dir, t0, verbose=cfg.verbose)
     if cfg.eval_freq:
         callbacks.append(evaluator)
+        if cfg.warm_start and remaining:
+            # the clone before any PPO step: the first point of the learning curve
+            evaluator.init_callback(model)
+            evaluator.evaluate_now()
     if remaining and cfg.algo == "es":
         from .es import train_es
 
