@@ -125,3 +125,21 @@ def test_warm_start_with_resume_is_an_error(tmp_path, tiny_mappo):
     ckpt.write_bytes(b"")
     with pytest.raises(TrainConfigError, match="warm_start"):
         tiny_mappo(warm_start="scripted", resume=str(ckpt))
+
+
+@pytest.mark.parametrize("env_version", [0, 1])
+def test_warm_start_serves_ippo_on_v0_and_v1(tmp_path, tiny_mappo, env_version):
+    """algo 'ppo' (one shared actor and critic on the local observation) takes it too."""
+    cfg = tiny_mappo(
+        algo="ppo",
+        env_version=env_version,
+        run_name=f"p{env_version}",
+        eval_freq=0,
+        env={"dt": 0.1, "max_cycles": 20},
+        warm_start="scripted",
+        warm_start_steps=30,
+        warm_start_rounds=2,
+    )
+    main(cfg)
+    done = json.loads((tmp_path / f"p{env_version}" / "warm_start.json").read_text())
+    assert [r["rows"] for r in done["rounds"]] == [180, 360]  # 30 steps x 2 x 3 leaders
