@@ -9,20 +9,24 @@ their actions are a demonstration a leader's actor can imitate from its own loca
 observation, the standard remedy for such a start (behaviour-cloning pretraining followed by
 policy-gradient fine-tuning).
 
-:func:`warm_start` does it in three steps, on demonstration episodes of a separate env (seed
-``cfg.seed + DEMO_SEED_OFFSET``, so the training env's episodes are those of a run without
-it):
+:func:`warm_start` runs ``warm_start_rounds`` DAgger rounds on demonstration episodes of a
+separate env (seed ``cfg.seed + DEMO_SEED_OFFSET``, so the training env's episodes are those
+of a run without it). Each round:
 
-1. roll out ``warm_start_steps`` steps of the scripted leaders on ``cfg.num_envs``
-   formations, recording each leader's training observation (for MAPPO the full
-   ``[local | one-hot | state]`` row), its action and its reward;
-2. feed the observations and the discounted rewards to the training ``VecNormalize``'s
-   running statistics, as its own ``step`` would have, so that PPO starts on the same
-   normalisation the demonstrations were fitted on;
-3. fit, on the normalised rows, the actor's mean action to the scripted action (mean squared
-   error) and the critic to the demonstrations' discounted normalised return (the value of
-   the demonstrated policy, so that PPO's first advantages are not those of a random
-   critic), then set the actions' log standard deviation to ``warm_start_log_std``.
+1. rolls out ``warm_start_steps`` steps on ``cfg.num_envs`` formations, driven by the
+   scripted leaders in round 1 and by the clone fitted so far in later rounds, recording each
+   leader's training observation (for MAPPO the full ``[local | one-hot | state]`` row), the
+   scripted action there (the label) and the reward; the scripted law is a feedback law on
+   the plan, so every state the clone reaches has a label;
+2. feeds the observations and the discounted rewards to the training ``VecNormalize``'s
+   running statistics, as its own ``step`` would have, so that PPO starts on the
+   normalisation the clone was fitted on;
+3. fits, on all rows so far (normalised), the actor's mean action to the label (mean squared
+   error) and the critic to the discounted normalised return (so that PPO's first
+   advantages are not those of a random critic).
+
+Then the actions' log standard deviation is set to ``warm_start_log_std``. Measured effects
+(the clone alone, what PPO does with it): docs/warm-start.md.
 
 The actor still reads only the local observation; nothing of the scripted policy is kept.
 """
