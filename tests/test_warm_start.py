@@ -16,13 +16,14 @@ import pytest
 pytest.importorskip("stable_baselines3")
 torch = pytest.importorskip("torch")
 
+from stable_baselines3.common.vec_env import unwrap_vec_normalize  # noqa: E402
+
 from cplx_marl.training.config import TrainConfigError  # noqa: E402
 from cplx_marl.training.envs import make_train_env, make_vec_env  # noqa: E402
 from cplx_marl.training.train import build_model, main  # noqa: E402
 from cplx_marl.training.warm_start import (  # noqa: E402
     _discounted,
     _scripted_leaders,
-    _unwrap,
     collect_demonstrations,
     warm_start,
 )
@@ -33,7 +34,7 @@ torch.set_num_threads(1)
 def _gap_to_scripted(model, venv, cfg, seed: int, steps: int = 150) -> float:
     """Mean |model action - scripted action| on the scripted leaders' own states of a fresh
     env (seed not used by the warm start)."""
-    vn = _unwrap(venv, "VecNormalize")
+    vn = unwrap_vec_normalize(venv)
     ev = make_vec_env(cfg, cfg.num_envs, seed)
     demo = collect_demonstrations(ev, steps)
     size = demo["obs"].shape[-1]
@@ -57,7 +58,7 @@ def test_warm_start_moves_the_actor_to_the_scripted_leaders(tmp_path, tiny_mappo
     torch.manual_seed(0)
     venv = make_train_env(cfg, tmp_path)
     model = build_model(cfg, venv, tmp_path)
-    vn = _unwrap(venv, "VecNormalize")
+    vn = unwrap_vec_normalize(venv)
     count0 = vn.obs_rms.count
     before = _gap_to_scripted(model, venv, cfg, seed=777)
     done = warm_start(cfg, model, venv)

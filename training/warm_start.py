@@ -37,23 +37,18 @@ import time
 from typing import Any
 
 import numpy as np
+from stable_baselines3.common.vec_env import unwrap_vec_normalize
 
 #: The demonstration env's seed is the run's seed plus this.
 DEMO_SEED_OFFSET = 1_000_003
-
-
-def _unwrap(venv, cls_name: str):
-    inner = venv
-    while inner is not None and type(inner).__name__ != cls_name:
-        inner = getattr(inner, "venv", None)
-    return inner
 
 
 def _scripted_leaders(raw_venv) -> tuple[list, int, int]:
     """The scripted policy of each leader slot, the group size and the local length."""
     from cplx_marl.baselines import make_baseline_policies
 
-    inner = _unwrap(raw_venv, "FormationVecEnv") or raw_venv
+    # the FormationVecEnv itself (IPPO) or under MAPPO's CriticStateVecEnv
+    inner = getattr(raw_venv, "venv", raw_venv)
     policies = make_baseline_policies(inner.engine)
     k = int(inner.k)
     leaders = [policies[f"leader_{i}"] for i in range(k)]
@@ -166,7 +161,7 @@ def warm_start(cfg, model, venv) -> dict[str, Any]:
     from .envs import make_vec_env
 
     t0 = time.time()
-    vn = _unwrap(venv, "VecNormalize")
+    vn = unwrap_vec_normalize(venv)
     norm = vn.normalize_obs if vn is not None and vn.norm_obs else (lambda o: o)
     raw = make_vec_env(cfg, cfg.num_envs, cfg.seed + DEMO_SEED_OFFSET, infos="full")
     # rows whose return is cut at a round's end by more than 1 % are left out of the
