@@ -23,8 +23,8 @@ from cplx_marl.training.envs import make_train_env, make_vec_env  # noqa: E402
 from cplx_marl.training.train import build_model, main  # noqa: E402
 from cplx_marl.training.warm_start import (  # noqa: E402
     _discounted,
-    _scripted_leaders,
     collect_demonstrations,
+    scripted_leaders,
     warm_start,
 )
 
@@ -84,7 +84,7 @@ def test_scripted_demonstrations_pass_the_gap(tiny_mappo):
     scripted leaders' episodes all succeed."""
     cfg = tiny_mappo(num_envs=4, env={"dt": 0.1, "reward_sharing": "team"})
     venv = make_vec_env(cfg, 4, seed=11, infos="full")
-    _, k, local_dim = _scripted_leaders(venv)
+    _, k, local_dim = scripted_leaders(venv)
     assert (k, local_dim) == (3, venv.local_dim)
     demo = collect_demonstrations(venv, 340)
     assert len(demo["success"]) >= 4 and demo["success"].all()

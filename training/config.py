@@ -207,6 +207,12 @@ class TrainConfig:
     warm_start_log_std: float = -1.0
     """``warm_start``: log standard deviation of the actions after the fit (the clone's
     exploration noise when PPO starts)."""
+    kickstart_timesteps: int = 0
+    """With ``warm_start``: the scripted leaders stay a teacher for PPO's first this many
+    timesteps, with a pull that falls linearly to 0 (:mod:`cplx_marl.training.kickstart`);
+    0: PPO alone after the warm start."""
+    kickstart_epochs: int = 1
+    """``kickstart_timesteps``: passes of the teacher's fit over each rollout."""
     device: str = "cpu"
     """Torch device (``"cpu"``, ``"cuda"``, ``"auto"``)."""
     verbose: int = 0
@@ -381,6 +387,8 @@ class TrainConfig:
             ("warm_start_steps", 1, 100_000),
             ("warm_start_rounds", 1, 100),
             ("warm_start_epochs", 1, 1_000),
+            ("kickstart_timesteps", 0, 10**12),
+            ("kickstart_epochs", 1, 1_000),
         ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= high:
@@ -389,6 +397,8 @@ class TrainConfig:
         if isinstance(lsd, bool) or not isinstance(lsd, int | float) or not -10 <= lsd <= 2:
             raise _err("warm_start_log_std", f"must be a number in [-10, 2], got {lsd!r}")
         if self.warm_start is None:
+            if self.kickstart_timesteps:
+                raise _err("kickstart_timesteps", "the teacher is the warm start's: set warm_start")
             return
         if self.warm_start != "scripted":
             raise _err("warm_start", f"must be 'scripted' or unset, got {self.warm_start!r}")

@@ -295,6 +295,10 @@ def main(cfg: TrainConfig) -> RunResult:
                 save_vecnormalize=True,
             )
         )
+    if cfg.kickstart_timesteps:
+        from .kickstart import KickstartCallback
+
+        callbacks.append(KickstartCallback(cfg))
     evaluator = SeededEvalCallback(cfg, run_dir, t0, verbose=cfg.verbose)
     if cfg.eval_freq:
         callbacks.append(evaluator)

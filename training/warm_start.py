@@ -43,7 +43,7 @@ from stable_baselines3.common.vec_env import unwrap_vec_normalize
 DEMO_SEED_OFFSET = 1_000_003
 
 
-def _scripted_leaders(raw_venv) -> tuple[list, int, int]:
+def scripted_leaders(raw_venv) -> tuple[list, int, int]:
     """The scripted policy of each leader slot, the group size and the local length."""
     from cplx_marl.baselines import make_baseline_policies
 
@@ -62,7 +62,7 @@ def collect_demonstrations(raw_venv, steps: int, actor=None) -> dict[str, np.nda
     num_envs, .)`` of observations, labels, rewards and dones, and the episodes' success
     flags. The env is driven by the scripted leaders, or by ``actor`` (raw observations ->
     actions) if given, which is how DAgger visits the states its own policy reaches."""
-    leaders, k, local_dim = _scripted_leaders(raw_venv)
+    leaders, k, local_dim = scripted_leaders(raw_venv)
     n = raw_venv.num_envs
     obs = raw_venv.reset()
     obs_rows = np.empty((steps, n, obs.shape[1]), np.float32)
