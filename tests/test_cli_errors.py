@@ -73,6 +73,7 @@ def _cases(f: dict[str, Path]) -> list[tuple[list[str], str]]:
         ([*train_v1, "--set", "heading_weight=-1"], "heading_weight"),
         ([*train_v1, "--warm-start", "scripted", "--task", "track"], "warm_start"),
         ([*train_v1, "--warm-start-steps", "0"], "warm_start_steps"),
+        ([*train_v1, "--kickstart-timesteps", "1000"], "kickstart_timesteps"),
         (["evaluate", str(f["corrupt"]), *ep], "corrupt.zip"),
         (["evaluate", str(f["truncated"]), *ep], "truncated.zip"),
         (["evaluate", str(f["not_model"]), *ep], "not_model.zip"),

@@ -30,9 +30,13 @@ class _Recorder(KickstartCallback):
         super()._phase(obs, labels)
 
 
-def test_each_rollout_row_is_labelled_with_the_scripted_action_on_it(tmp_path, tiny_mappo):
+@pytest.mark.parametrize("normalize_reward", [True, False])  # with and without VecNormalize
+def test_each_rollout_row_is_labelled_with_the_scripted_action_on_it(
+    tmp_path, tiny_mappo, normalize_reward
+):
     cfg = tiny_mappo(
         normalize_obs=False,  # the buffer then holds the raw observations the teacher reads
+        normalize_reward=normalize_reward,
         warm_start="scripted",
         warm_start_steps=1,
         warm_start_rounds=1,

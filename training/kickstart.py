@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+from stable_baselines3.common.vec_env import VecMonitor, VecNormalize, unwrap_vec_normalize
 
 from .warm_start import scripted_leaders
 
@@ -57,7 +57,9 @@ class KickstartCallback(BaseCallback):
     def _init_callback(self) -> None:
         import torch as th
 
-        self._raw_obs = self.training_env.get_original_obs  # VecNormalize's raw observation
+        # the raw observation the teacher reads: VecNormalize keeps it; without that layer
+        # the policy's own observation is the raw one
+        self._vn = unwrap_vec_normalize(self.training_env)
         self.leaders, self.k, self.local_dim = scripted_leaders(_raw_layer(self.training_env))
         n = self.training_env.num_envs
         self._rows = [np.arange(i, n, self.k) for i in range(self.k)]
@@ -82,14 +84,16 @@ class KickstartCallback(BaseCallback):
             self._labels = np.empty(
                 (buf.buffer_size, buf.n_envs, self.model.action_space.shape[0]), np.float32
             )
-            self._labels[0] = self._label(self._raw_obs())
+            raw = self.model._last_obs if self._vn is None else self._vn.get_original_obs()
+            self._labels[0] = self._label(raw)
 
     def _on_step(self) -> bool:
         # called after env.step and before the rollout buffer stores step t's observation,
         # so the raw observation now is row t + 1's
         t = self.locals["n_steps"] + 1
         if self._labels is not None and t < len(self._labels):
-            self._labels[t] = self._label(self._raw_obs())
+            raw = self.locals["new_obs"] if self._vn is None else self._vn.get_original_obs()
+            self._labels[t] = self._label(raw)
         return True
 
     def _on_rollout_end(self) -> None:
