@@ -1,4 +1,5 @@
-"""The shipped MAPPO leaders (models/passage_leaders_mappo, _ent01 and _fast) on passage episodes
+"""The shipped MAPPO leaders (models/passage_leaders_mappo, _ent01, _fast, _kickstart and the 3-D
+models/passage_leaders_mappo_3d) on passage episodes
 they never saw: training evaluated on seeds 100000.., the study reports seeds 1000..1099 and
 2000..2099; here seeds 3000.. under both analytical follower laws."""
 
@@ -23,6 +24,10 @@ SHIPPED = [
     ("passage_leaders_mappo_ent01", 0.0, 0.8),
     # 98 % / 97 % with 2 % / 3 % collision episodes over 100: at most one collision episode
     ("passage_leaders_mappo_fast", 0.1, 0.8),
+    # kickstarted on the scripted leaders: 100 % and no collision over 200 held-out episodes
+    # per law, as for every training seed of the recipe
+    ("passage_leaders_mappo_kickstart", 0.0, 0.9),
+    ("passage_leaders_mappo_3d", 0.0, 0.9),
 ]
 
 

@@ -41,6 +41,7 @@ STUDY1_ROWS = (
     ("MAPPO leaders, entropy 0.01", "passage_leaders_mappo_ent01", "leaders"),
     ("MAPPO leaders, entropy 0.01, fused Adam", "passage_leaders_mappo_fast", "leaders"),
     ("MAPPO leaders, round 8 (wall term from the start)", "passage_leaders_mappo_wall", "leaders"),
+    ("MAPPO leaders, round 10 (kickstarted)", "passage_leaders_mappo_kickstart", "leaders"),
     ("MAPPO leaders + learned followers", "passage_leaders_mappo_joint", "leaders"),
 )
 #: The 3-D rows (``paper_3d``; the window height comes from the model's env).
