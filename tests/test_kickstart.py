@@ -131,3 +131,27 @@ def test_the_teacher_phase_stops_at_kickstart_timesteps(tmp_path, tiny_mappo):
 def test_bad_kickstart_options_are_errors_naming_them(tiny_mappo, kw, name):
     with pytest.raises(TrainConfigError, match=name):
         tiny_mappo(**kw)
+
+
+@pytest.mark.parametrize("env_version", [0, 1])
+def test_kickstart_serves_ippo_on_v0_and_v1(tmp_path, tiny_mappo, env_version):
+    """algo 'ppo' (one shared actor and critic on the local observation) takes it too: its
+    training env has no critic-state layer, and the phase runs and is logged."""
+    from cplx_marl.training.train import main
+
+    cfg = tiny_mappo(
+        algo="ppo",
+        env_version=env_version,
+        run_name=f"k{env_version}",
+        total_timesteps=768,
+        eval_freq=0,
+        env={"dt": 0.1, "max_cycles": 20},  # v0 has no team reward
+        warm_start="scripted",
+        warm_start_steps=5,
+        warm_start_rounds=1,
+        kickstart_timesteps=10**6,
+    )
+    main(cfg)
+    text = (tmp_path / f"k{env_version}" / "progress.csv").read_text().splitlines()
+    col = text[0].split(",").index("kickstart/lr")
+    assert any(line.split(",")[col] for line in text[1:])
