@@ -21,6 +21,11 @@ from cplx_marl.training.train import build_model  # noqa: E402
 
 torch.set_num_threads(1)
 
+#: The shortest warm start (one step, one round): the teacher, with almost no clone.
+TEACHER_ONLY = dict(
+    warm_start="scripted", warm_start_steps=1, warm_start_rounds=1, warm_start_epochs=1
+)
+
 
 class _Recorder(KickstartCallback):
     """Keeps each rollout's observations and labels as the phase receives them."""
@@ -37,10 +42,7 @@ def test_each_rollout_row_is_labelled_with_the_scripted_action_on_it(
     cfg = tiny_mappo(
         normalize_obs=False,  # the buffer then holds the raw observations the teacher reads
         normalize_reward=normalize_reward,
-        warm_start="scripted",
-        warm_start_steps=1,
-        warm_start_rounds=1,
-        warm_start_epochs=1,
+        **TEACHER_ONLY,
         kickstart_timesteps=10**6,
         eval_freq=0,
     )
@@ -86,10 +88,7 @@ def _taught(tmp_path, tiny_mappo, kickstart_timesteps: int) -> _Measured:
     cfg = tiny_mappo(
         num_envs=4,
         net_arch=[32, 32],
-        warm_start="scripted",
-        warm_start_steps=1,
-        warm_start_rounds=1,
-        warm_start_epochs=1,
+        **TEACHER_ONLY,
         kickstart_timesteps=kickstart_timesteps,
         kickstart_epochs=20,
         eval_freq=0,
