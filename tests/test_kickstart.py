@@ -69,9 +69,7 @@ class _Measured(KickstartCallback):
     def _mse(self, obs, labels) -> float:
         policy = self.model.policy
         with torch.no_grad():
-            x = torch.as_tensor(obs)
-            feats = policy.extract_features(x, policy.pi_features_extractor)
-            mean = policy.action_net(policy.mlp_extractor.forward_actor(feats))
+            mean = policy.get_distribution(torch.as_tensor(obs)).distribution.mean
         return float(((mean - torch.as_tensor(labels)) ** 2).mean())
 
     def _phase(self, obs, labels):

@@ -30,7 +30,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize, unwrap_vec_normalize
 
-from .warm_start import scripted_leaders
+from .warm_start import scripted_actions, scripted_leaders
 
 
 def _raw_layer(venv):
@@ -70,10 +70,7 @@ class KickstartCallback(BaseCallback):
         return self.num_timesteps < self.until
 
     def _label(self, raw: np.ndarray) -> np.ndarray:
-        out = np.empty((len(raw), self.model.action_space.shape[0]), np.float32)
-        for i, r in enumerate(self._rows):
-            out[r] = self.leaders[i].predict(raw[r, : self.local_dim])[0]
-        return out
+        return scripted_actions(self.leaders, self._rows, self.local_dim, raw)
 
     def _on_rollout_start(self) -> None:
         if self._last is not None:
@@ -125,8 +122,7 @@ class KickstartCallback(BaseCallback):
             perm = th.randperm(len(x), generator=self.gen)
             for j in range(0, len(x), self.batch_size):
                 idx = perm[j : j + self.batch_size]
-                feats = policy.extract_features(x[idx], policy.pi_features_extractor)
-                mean = policy.action_net(policy.mlp_extractor.forward_actor(feats))
+                mean = policy.get_distribution(x[idx]).distribution.mean
                 loss = ((mean - a[idx]) ** 2).mean()
                 self.optimizer.zero_grad()
                 loss.backward()

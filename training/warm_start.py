@@ -56,6 +56,16 @@ def scripted_leaders(raw_venv) -> tuple[list, int, int]:
     return leaders, k, local_dim
 
 
+def scripted_actions(leaders: list, rows: list[np.ndarray], local_dim: int, obs) -> np.ndarray:
+    """The scripted action of every row of ``obs`` (one row per sub-env, the leader slot of
+    each row given by ``rows``): each leader's policy reads its local columns."""
+    acts = [leaders[i].predict(obs[r, :local_dim])[0] for i, r in enumerate(rows)]
+    out = np.empty((len(obs), acts[0].shape[-1]), np.float32)
+    for r, act in zip(rows, acts, strict=True):
+        out[r] = act
+    return out
+
+
 def collect_demonstrations(raw_venv, steps: int, actor=None) -> dict[str, np.ndarray]:
     """``steps`` steps on ``raw_venv`` (a raw training VecEnv of the leader group, no monitor
     or normalisation), every row labelled with the scripted leader's action: rows ``(steps,
@@ -73,8 +83,7 @@ def collect_demonstrations(raw_venv, steps: int, actor=None) -> dict[str, np.nda
     successes: list[bool] = []
     for t in range(steps):
         obs_rows[t] = obs
-        for i, r in enumerate(rows):
-            labels[t, r] = leaders[i].predict(obs[r, :local_dim])[0]
+        labels[t] = scripted_actions(leaders, rows, local_dim, obs)
         act = labels[t] if actor is None else actor(obs)
         obs, rewards[t], dones[t], infos = raw_venv.step(act)
         successes += [
@@ -139,10 +148,9 @@ def fit_policy(
         sums, count = np.zeros(2), 0
         for j in range(0, len(x), batch):
             idx = perm[j : j + batch]
-            feats = policy.extract_features(x[idx], policy.pi_features_extractor)
-            lat_pi, lat_vf = policy.mlp_extractor(feats)
-            bc = ((policy.action_net(lat_pi) - a[idx]) ** 2).mean()
-            err = (policy.value_net(lat_vf).squeeze(-1) - g[idx]) ** 2
+            mean = policy.get_distribution(x[idx]).distribution.mean
+            bc = ((mean - a[idx]) ** 2).mean()
+            err = (policy.predict_values(x[idx]).squeeze(-1) - g[idx]) ** 2
             vf = (err * w[idx]).sum() / w[idx].sum().clamp(min=1.0)
             opt.zero_grad()
             (bc + vf).backward()
