@@ -28,6 +28,7 @@ def make_baseline_policies(
     boundary_layer: float = 0.0,
     delay_compensation: int = 0,
     age_compensation: bool = False,
+    plan_speed: float | None = None,
 ) -> dict[str, object]:
     """One analytical policy per agent of a ``formation_maneuver_v0`` configuration.
 
@@ -45,6 +46,12 @@ def make_baseline_policies(
     packet delay of k steps (:class:`FollowerFF1Policy`, ``delay_steps``);
     ``age_compensation`` (ff1 only, an env with ``link_age``): over each held packet's age.
 
+    ``plan_speed`` (task ``passage``): the scripted leaders' plan moves with this peak
+    target speed, as a fraction of ``max_leader_speed`` in (0, 1] (None: the env's own plan,
+    :attr:`~cplx_marl.envs.tasks.PassageTask.plan_speed`, half the leader speed). The
+    leaders then plan on a copy of the env's task: the env's own plan, time limit and
+    rewards are unchanged.
+
     Stateless policies (leaders in ``track``, followers) are one object shared by the agents
     of a kind, so a vector env evaluates the whole group in one vectorised ``predict``.
     """
@@ -52,7 +59,7 @@ def make_baseline_policies(
     law = follower_law or rc.follower_law
     om, ch, cfg = rc.obs_model, rc.ch, rc.config
     out: dict[str, object] = {}
-    shared = PlanCache(rc.task) if cfg.task == "passage" else None
+    shared = PlanCache(_planner(rc, plan_speed)) if cfg.task == "passage" else None
     if (
         rc.follower_agents
         and (rc.real_law is not None or law in REAL_LAPLACIAN_LAWS)
@@ -75,7 +82,7 @@ def make_baseline_policies(
                 out[a] = group[kind]
             else:
                 out[a] = PassageLeaderPolicy(
-                    rc.task,
+                    shared.planner,
                     int(idx),
                     om.layout("leader"),
                     rc.max_leader_speed,
@@ -89,7 +96,7 @@ def make_baseline_policies(
                 om.layout("commander"),
                 (rc.max_leader_speed, cfg.max_scale_rate, cfg.max_rotation_rate),
                 n_shape=rc.action_sizes["commander"] - ch.dim - 2,
-                planner=rc.task if cfg.task == "passage" else None,
+                planner=shared.planner if shared is not None else None,
             )
         else:
             if kind not in group:
@@ -98,6 +105,22 @@ def make_baseline_policies(
                 )
             out[a] = group[kind]
     return out
+
+
+def _planner(rc: ResolvedConfig, plan_speed: float | None):
+    """The env's passage task, or a copy of it whose plan moves at ``plan_speed`` (a
+    fraction of the leader speed)."""
+    if plan_speed is None:
+        return rc.task
+    v = plan_speed
+    if isinstance(v, bool) or not isinstance(v, int | float) or not 0 < v <= 1:
+        raise ValueError(
+            f"make_baseline_policies: plan_speed must be a fraction of max_leader_speed in "
+            f"(0, 1], got {v!r}"
+        )
+    planner = rc.task.spawn()
+    planner.plan_speed = float(v) * planner.leader_speed
+    return planner
 
 
 def resolved_config(env) -> ResolvedConfig:

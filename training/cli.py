@@ -231,9 +231,9 @@ def add_evaluate_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "evaluate",
         help="evaluate runs, models or baselines on fixed seeds",
-        description="Evaluate trained runs (folders or .zip files) and "
-        "baselines (scripted, ff1, ff1-dc, ff1-age, ff3, ff3-bl) on the same env and seeds; "
-        "prints a Markdown table and writes JSON with --json.",
+        description="Evaluate trained runs (folders or .zip files) and baselines "
+        "(scripted, scripted-fast, ff1, ff1-dc, ff1-age, ff3, ff3-bl) on the same env and "
+        "seeds; prints a Markdown table and writes JSON with --json.",
     )
     p.add_argument(
         "policies",

@@ -213,6 +213,11 @@ class TrainConfig:
     0: PPO alone after the warm start."""
     kickstart_epochs: int = 1
     """``kickstart_timesteps``: passes of the teacher's fit over each rollout."""
+    teacher_plan_speed: float | None = None
+    """``warm_start`` (and ``kickstart_timesteps``): the scripted teacher's plan moves with
+    this peak target speed, a fraction of ``max_leader_speed`` in (0, 1]; None: the env's
+    own plan (half the leader speed). The env, its time limit and its rewards are those of
+    the run either way; only the demonstrations and the teacher's labels change."""
     device: str = "cpu"
     """Torch device (``"cpu"``, ``"cuda"``, ``"auto"``)."""
     verbose: int = 0
@@ -396,9 +401,17 @@ class TrainConfig:
         lsd = self.warm_start_log_std
         if isinstance(lsd, bool) or not isinstance(lsd, int | float) or not -10 <= lsd <= 2:
             raise _err("warm_start_log_std", f"must be a number in [-10, 2], got {lsd!r}")
+        v = self.teacher_plan_speed
+        if v is not None and (
+            isinstance(v, bool) or not isinstance(v, int | float) or not 0 < v <= 1
+        ):
+            raise _err(
+                "teacher_plan_speed", f"must be a fraction of max_leader_speed in (0, 1], got {v!r}"
+            )
         if self.warm_start is None:
-            if self.kickstart_timesteps:
-                raise _err("kickstart_timesteps", "the teacher is the warm start's: set warm_start")
+            for name in ("kickstart_timesteps", "teacher_plan_speed"):
+                if getattr(self, name):
+                    raise _err(name, "the teacher is the warm start's: set warm_start")
             return
         if self.warm_start != "scripted":
             raise _err("warm_start", f"must be 'scripted' or unset, got {self.warm_start!r}")

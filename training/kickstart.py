@@ -50,6 +50,7 @@ class KickstartCallback(BaseCallback):
         self.epochs = int(cfg.kickstart_epochs)
         self.batch_size = int(cfg.batch_size)
         self.seed = int(cfg.seed)
+        self.plan_speed = cfg.teacher_plan_speed
         self.phases = 0
         self._labels: np.ndarray | None = None
         self._last: tuple[np.ndarray, np.ndarray] | None = None
@@ -60,7 +61,9 @@ class KickstartCallback(BaseCallback):
         # the raw observation the teacher reads: VecNormalize keeps it; without that layer
         # the policy's own observation is the raw one
         self._vn = unwrap_vec_normalize(self.training_env)
-        self.leaders, self.k, self.local_dim = scripted_leaders(_raw_layer(self.training_env))
+        self.leaders, self.k, self.local_dim = scripted_leaders(
+            _raw_layer(self.training_env), self.plan_speed
+        )
         n = self.training_env.num_envs
         self._rows = [np.arange(i, n, self.k) for i in range(self.k)]
         self.optimizer = th.optim.Adam(self.model.policy.parameters(), lr=1.0)

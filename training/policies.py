@@ -9,7 +9,9 @@ trained model and an analytical baseline go through the same episode loop
 * :class:`JointMember` -- one leader's slice of a joint-group policy; the joint action is
   computed once per step from all leaders' observations (read from :class:`ObservationTap`).
 * baselines by name (:data:`BASELINES`): ``"scripted"`` (the paper's leader law on the task's
-  plan, or the reference-tracking commander) and ``"ff1"`` / ``"ff3"`` / ``"ff3-bl"``
+  plan, or the reference-tracking commander), ``"scripted-fast"`` (the same on the passage
+  plan moving at the full leader speed instead of half of it: the fast teacher of
+  ``TrainConfig.teacher_plan_speed = 1``) and ``"ff1"`` / ``"ff3"`` / ``"ff3-bl"``
   (per-agent follower laws eq. ff1 / ff3; ``ff3-bl`` with the boundary layer
   ``eps = alpha_2 dt lambda_max(D_ff)`` of :func:`cplx_marl.perturb.boundary_layer_width`);
   ``ff1-dc``: eq. ff1 with the env's packet delay ``delay_steps`` compensated (each
@@ -36,7 +38,7 @@ from cplx_marl.errors import FormationError
 from .config import TrainConfig
 
 #: Baseline policies by name (see module docstring).
-BASELINES = ("scripted", "ff1", "ff1-dc", "ff1-age", "ff3", "ff3-bl")
+BASELINES = ("scripted", "scripted-fast", "ff1", "ff1-dc", "ff1-age", "ff3", "ff3-bl")
 
 
 class ModelEnvMismatchError(FormationError):
@@ -435,13 +437,20 @@ def _baselines_of(name: str, rc) -> dict[str, object]:
     from cplx_marl.baselines import make_baseline_policies
     from cplx_marl.baselines.evaluate import complex_gain
 
-    if name == "scripted":
+    if name.startswith("scripted"):
         if rc.follower_agents:
-            raise ValueError(
-                "baseline 'scripted' drives leaders; this env's agents are "
+            raise FormationError(
+                f"baseline {name!r} drives leaders; this env's agents are "
                 "followers: use 'ff1', 'ff1-dc', 'ff1-age', 'ff3' or 'ff3-bl'"
             )
-        return make_baseline_policies(rc)
+        if name == "scripted":
+            return make_baseline_policies(rc)
+        if rc.config.task != "passage":
+            raise FormationError(
+                f"baseline {name!r} is the passage plan at the full leader speed; this env's "
+                f"task is {rc.config.task!r}: use 'scripted'"
+            )
+        return make_baseline_policies(rc, plan_speed=1.0)
     if name not in BASELINES:
         raise ValueError(f"unknown baseline {name!r}; baselines are {', '.join(BASELINES)}")
     law = "ff3" if name.startswith("ff3") else "ff1"

@@ -43,13 +43,15 @@ from stable_baselines3.common.vec_env import unwrap_vec_normalize
 DEMO_SEED_OFFSET = 1_000_003
 
 
-def scripted_leaders(raw_venv) -> tuple[list, int, int]:
-    """The scripted policy of each leader slot, the group size and the local length."""
+def scripted_leaders(raw_venv, plan_speed: float | None = None) -> tuple[list, int, int]:
+    """The scripted policy of each leader slot, the group size and the local length;
+    ``plan_speed`` (``TrainConfig.teacher_plan_speed``): their plan's peak speed as a
+    fraction of the leader speed (None: the env's plan)."""
     from cplx_marl.baselines import make_baseline_policies
 
     # the FormationVecEnv itself (IPPO) or under MAPPO's CriticStateVecEnv
     inner = getattr(raw_venv, "venv", raw_venv)
-    policies = make_baseline_policies(inner.engine)
+    policies = make_baseline_policies(inner.engine, plan_speed=plan_speed)
     k = int(inner.k)
     leaders = [policies[f"leader_{i}"] for i in range(k)]
     local_dim = int(getattr(raw_venv, "local_dim", raw_venv.observation_space.shape[0]))
@@ -66,13 +68,15 @@ def scripted_actions(leaders: list, rows: list[np.ndarray], local_dim: int, obs)
     return out
 
 
-def collect_demonstrations(raw_venv, steps: int, actor=None) -> dict[str, np.ndarray]:
+def collect_demonstrations(
+    raw_venv, steps: int, actor=None, plan_speed: float | None = None
+) -> dict[str, np.ndarray]:
     """``steps`` steps on ``raw_venv`` (a raw training VecEnv of the leader group, no monitor
     or normalisation), every row labelled with the scripted leader's action: rows ``(steps,
     num_envs, .)`` of observations, labels, rewards and dones, and the episodes' success
     flags. The env is driven by the scripted leaders, or by ``actor`` (raw observations ->
     actions) if given, which is how DAgger visits the states its own policy reaches."""
-    leaders, k, local_dim = scripted_leaders(raw_venv)
+    leaders, k, local_dim = scripted_leaders(raw_venv, plan_speed)
     n = raw_venv.num_envs
     obs = raw_venv.reset()
     obs_rows = np.empty((steps, n, obs.shape[1]), np.float32)
@@ -181,7 +185,9 @@ def warm_start(cfg, model, venv) -> dict[str, Any]:
         return model.predict(norm(obs), deterministic=True)[0]
 
     for r in range(cfg.warm_start_rounds):
-        demo = collect_demonstrations(raw, cfg.warm_start_steps, None if r == 0 else actor)
+        demo = collect_demonstrations(
+            raw, cfg.warm_start_steps, None if r == 0 else actor, cfg.teacher_plan_speed
+        )
         if vn is not None:
             _update_normalizer(vn, demo, cfg.gamma)
         rewards = vn.normalize_reward(demo["rewards"]) if vn is not None else demo["rewards"]
@@ -220,6 +226,7 @@ def warm_start(cfg, model, venv) -> dict[str, Any]:
         "steps_per_round": cfg.warm_start_steps,
         "epochs": cfg.warm_start_epochs,
         "log_std": cfg.warm_start_log_std,
+        "teacher_plan_speed": cfg.teacher_plan_speed,
         "rounds": rounds,
         "wall_time": time.time() - t0,
     }
