@@ -1,7 +1,7 @@
-"""The shipped MAPPO leaders (models/passage_leaders_mappo, _ent01, _fast, _kickstart and the 3-D
-models/passage_leaders_mappo_3d) on passage episodes
-they never saw: training evaluated on seeds 100000.., the study reports seeds 1000..1099 and
-2000..2099; here seeds 3000.. under both analytical follower laws."""
+"""The shipped MAPPO leaders (models/passage_leaders_mappo, _round7, _ent01, _fast,
+_kickstart and the 3-D models/passage_leaders_mappo_3d) on passage episodes they never saw:
+training evaluated on seeds 100000.., the study reports seeds 1000..1099 and 2000..2099;
+here seeds 3000.. under both analytical follower laws."""
 
 from __future__ import annotations
 
@@ -18,8 +18,11 @@ MODELS = Path(__file__).resolve().parents[1] / "models"
 #: (model folder, most episodes with a collision, least success) on 10 episodes. All 10 were
 #: measured to pass for each model; the bounds leave each model the tail its study rate allows.
 SHIPPED = [
-    # the named model: 100 % and no collision over the study's 200 held-out episodes per law
+    # the named model (kickstarted on the fast teacher): 100 % and no collision over the
+    # study's 200 held-out episodes per law, as for each of its recipe's three seeds
     ("passage_leaders_mappo", 0.0, 0.9),
+    # round 7, shipped before it: 100 % and no collision over 200 held-out episodes per law
+    ("passage_leaders_mappo_round7", 0.0, 0.9),
     # 95-96 % and no collision over 200 held-out episodes per law: a 1 % tail at that rate
     ("passage_leaders_mappo_ent01", 0.0, 0.8),
     # 98 % / 97 % with 2 % / 3 % collision episodes over 100: at most one collision episode

@@ -37,6 +37,11 @@ STUDY1_ROWS = (
     ("IPPO leaders, v0 obs (PPO, shared)", "passage_leader", "leaders"),
     ("IPPO leaders, v1 obs + team reward (PPO, shared)", "passage_leader_v1", "leaders"),
     ("MAPPO leaders", "passage_leaders_mappo", "leaders"),
+    (
+        "MAPPO leaders, round 7 (two stages, clearance terms)",
+        "passage_leaders_mappo_round7",
+        "leaders",
+    ),
     ("MAPPO leaders, round 4 (after-gap clearance)", "passage_leaders_mappo_round4", "leaders"),
     ("MAPPO leaders, entropy 0.01", "passage_leaders_mappo_ent01", "leaders"),
     ("MAPPO leaders, entropy 0.01, fused Adam", "passage_leaders_mappo_fast", "leaders"),
