@@ -59,6 +59,11 @@ def make_baseline_policies(
     law = follower_law or rc.follower_law
     om, ch, cfg = rc.obs_model, rc.ch, rc.config
     out: dict[str, object] = {}
+    if plan_speed is not None and cfg.task != "passage":
+        raise ValueError(
+            f"make_baseline_policies: plan_speed is the passage plan's speed; this env's task "
+            f"is {cfg.task!r}, which has no plan (leave plan_speed unset)"
+        )
     shared = PlanCache(_planner(rc, plan_speed)) if cfg.task == "passage" else None
     if (
         rc.follower_agents

@@ -50,6 +50,12 @@ def test_a_bad_plan_speed_is_an_error_naming_it(bad):
         make_baseline_policies(env, plan_speed=bad)
 
 
+def test_a_plan_speed_without_a_plan_is_an_error_naming_it():
+    env = formation_maneuver_v1.parallel_env(task="track")
+    with pytest.raises(ValueError, match="plan_speed"):
+        make_baseline_policies(env, plan_speed=1.0)
+
+
 pytest.importorskip("stable_baselines3")
 torch = pytest.importorskip("torch")
 
