@@ -8,8 +8,10 @@ excluded), agent-steps/s (B x 3 leader sub-envs stepped per call):
 * ``v0`` -- ``make_sb3_vec_env("leader", B)`` (v0 observations and rewards);
 * ``v1`` -- ``make_v1_vec_env("leader", B)`` with ``reward_sharing="team"`` (the v1 blocks);
 * ``v1 mappo`` -- ``make_mappo_vec_env`` (the v1 VecEnv under ``CriticStateVecEnv``: the
-  one-hot and the global critic state appended), with ``reward_sharing="team"`` and the
-  clearance term on, as Study 1c trains it.
+  one-hot and the global critic state appended), with ``reward_sharing="team"``, as the
+  shipped 2-D MAPPO leaders train it (study 1c round 11);
+* ``v1 + clearance`` and ``v1 mappo + clearance`` -- the same two with the clearance term
+  on, as study 1c's earlier rounds trained them.
 
 The three are measured in turns (``--rounds`` rounds, best of each), so a load change on a
 shared machine touches them alike; rates are per CPU-second of this process
@@ -39,9 +41,9 @@ MAPPO = {**V1, "clearance_weight": 1.0, "clearance_distance": 0.25}
 def make(kind: str, B: int):
     if kind == "v0":
         return make_sb3_vec_env("leader", B, seed=0, infos="episode", **ENV)
-    if kind == "v1":
-        return make_v1_vec_env("leader", B, seed=0, infos="episode", **ENV, **V1)
-    return make_mappo_vec_env("leader", B, seed=0, infos="episode", **ENV, **MAPPO)
+    make_v = make_mappo_vec_env if kind.startswith("v1 mappo") else make_v1_vec_env
+    reward = MAPPO if kind.endswith("clearance") else V1
+    return make_v("leader", B, seed=0, infos="episode", **ENV, **reward)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -51,7 +53,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args(argv)
     B = args.formations
-    kinds = ("v0", "v1", "v1 mappo")
+    kinds = ("v0", "v1", "v1 mappo", "v1 + clearance", "v1 mappo + clearance")
     envs = {k: make(k, B) for k in kinds}
     steps = {k: stepper(v) for k, v in envs.items()}
     best = dict.fromkeys(kinds, 0.0)
