@@ -59,12 +59,7 @@ def make_baseline_policies(
     law = follower_law or rc.follower_law
     om, ch, cfg = rc.obs_model, rc.ch, rc.config
     out: dict[str, object] = {}
-    if plan_speed is not None and cfg.task != "passage":
-        raise ValueError(
-            f"make_baseline_policies: plan_speed is the passage plan's speed; this env's task "
-            f"is {cfg.task!r}, which has no plan (leave plan_speed unset)"
-        )
-    shared = PlanCache(_planner(rc, plan_speed)) if cfg.task == "passage" else None
+    shared = _plan_cache(rc, plan_speed)
     if (
         rc.follower_agents
         and (rc.real_law is not None or law in REAL_LAPLACIAN_LAWS)
@@ -112,11 +107,19 @@ def make_baseline_policies(
     return out
 
 
-def _planner(rc: ResolvedConfig, plan_speed: float | None):
-    """The env's passage task, or a copy of it whose plan moves at ``plan_speed`` (a
-    fraction of the leader speed)."""
+def _plan_cache(rc: ResolvedConfig, plan_speed: float | None) -> PlanCache | None:
+    """The passage plan the scripted leaders share (None for ``track``): on the env's own
+    task, or on a copy of it whose plan moves at ``plan_speed`` (a fraction of the leader
+    speed)."""
+    if rc.config.task != "passage":
+        if plan_speed is not None:
+            raise ValueError(
+                f"make_baseline_policies: plan_speed is the passage plan's speed; this env's "
+                f"task is {rc.config.task!r}, which has no plan (leave plan_speed unset)"
+            )
+        return None
     if plan_speed is None:
-        return rc.task
+        return PlanCache(rc.task)
     v = plan_speed
     if isinstance(v, bool) or not isinstance(v, int | float) or not 0 < v <= 1:
         raise ValueError(
@@ -125,7 +128,7 @@ def _planner(rc: ResolvedConfig, plan_speed: float | None):
         )
     planner = rc.task.spawn()
     planner.plan_speed = float(v) * planner.leader_speed
-    return planner
+    return PlanCache(planner)
 
 
 def resolved_config(env) -> ResolvedConfig:

@@ -38,11 +38,19 @@ V1 = {"reward_sharing": "team"}
 MAPPO = {**V1, "clearance_weight": 1.0, "clearance_distance": 0.25}
 
 
+#: Each measured env after v0: its VecEnv builder and its reward arguments.
+V1_KINDS = {
+    "v1": (make_v1_vec_env, V1),
+    "v1 mappo": (make_mappo_vec_env, V1),
+    "v1 + clearance": (make_v1_vec_env, MAPPO),
+    "v1 mappo + clearance": (make_mappo_vec_env, MAPPO),
+}
+
+
 def make(kind: str, B: int):
     if kind == "v0":
         return make_sb3_vec_env("leader", B, seed=0, infos="episode", **ENV)
-    make_v = make_mappo_vec_env if kind.startswith("v1 mappo") else make_v1_vec_env
-    reward = MAPPO if kind.endswith("clearance") else V1
+    make_v, reward = V1_KINDS[kind]
     return make_v("leader", B, seed=0, infos="episode", **ENV, **reward)
 
 
@@ -53,7 +61,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args(argv)
     B = args.formations
-    kinds = ("v0", "v1", "v1 mappo", "v1 + clearance", "v1 mappo + clearance")
+    kinds = ("v0", *V1_KINDS)
     envs = {k: make(k, B) for k in kinds}
     steps = {k: stepper(v) for k, v in envs.items()}
     best = dict.fromkeys(kinds, 0.0)
