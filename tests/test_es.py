@@ -105,6 +105,8 @@ def test_training_seeds_are_disjoint_from_evaluation_seeds() -> None:
         ({"es_episodes": 0}, "TrainConfig.es_episodes"),
         ({"es_sigma": 0.0}, "TrainConfig.es_sigma"),
         ({"es_sigma": float("inf")}, "TrainConfig.es_sigma"),
+        ({"es_search": "velocity"}, "TrainConfig.es_search: must be one of 'all', 'position'"),
+        ({"es_search": "position"}, "TrainConfig.es_search: 'position' holds the velocity"),
     ],
 )
 def test_bad_es_settings_name_the_field(tmp_path, kw, words) -> None:
@@ -136,3 +138,30 @@ def test_with_link_age_the_search_includes_the_age_gain(tmp_path) -> None:
     last = [float(rows[-1][k]) for k in keys]
     np.testing.assert_allclose(ex.g0.detach().numpy(), last, rtol=1e-6)
     assert abs(last[4]) + abs(last[5]) > 0  # the search moved the age gain off its 0 start
+
+
+def test_holding_the_feed_forward_searches_the_position_gain_only(tmp_path) -> None:
+    """gain_init="feedforward" starts at eq. (ff1)'s velocity gain with no position gain;
+    es_search="position" keeps that velocity gain in every generation and moves g_p, and a
+    resumed run knows its start."""
+    from stable_baselines3 import PPO
+
+    from cplx_marl.baselines.evaluate import complex_gain
+    from cplx_marl.training.evaluate import make_env
+    from cplx_marl.training.gain_policy import ff1_gains
+
+    cfg = _cfg(tmp_path, "ff", eval_freq=0, gain_init="feedforward", es_search="position")
+    res = main(cfg)
+    rows = _generations(tmp_path / "ff" / "es.csv")
+    env = make_env({"task": "track", "leaders": "scripted", "followers": "agents", **ENV})
+    rc = env.unwrapped.resolved
+    a = complex_gain(rc, "ff1")
+    g_v = ff1_gains(a, rc.dt, rc.max_follower_speed, rc.length_scale)[0]
+    for row in rows:
+        assert float(row["g_v_re"]) == pytest.approx(g_v, rel=1e-6)
+        assert float(row["g_v_im"]) == 0.0
+    assert abs(float(rows[-1]["g_p_re"])) + abs(float(rows[-1]["g_p_im"])) > 0.01
+    g0 = PPO.load(res.model_path, device="cpu").policy.mlp_extractor.g0.detach().numpy()
+    np.testing.assert_allclose(g0[:2], [g_v, 0.0], rtol=1e-6)
+    with pytest.raises(TrainConfigError, match="trained with gain_init=feedforward"):
+        main(_cfg(tmp_path, "again", eval_freq=0, total_timesteps=6000, resume=res.model_path))

@@ -24,14 +24,16 @@ MODELS = "models"
 GENERAL = {"dt": 0.05, "observation_layout": "general", "max_readers": 8}
 
 
-def _tiny_gain_run(out, name: str, seed: int = 0, max_cycles: int = 30, **kw) -> None:
+def _tiny_gain_run(
+    out, name: str, seed: int = 0, max_cycles: int = 30, dt: float = 0.05, **kw
+) -> None:
     """A 64-step ff1-initialised gain run (the tests' model: cheap, and ff1 when frozen)."""
     main(
         TrainConfig(
             task="track", group="follower", total_timesteps=64, num_envs=1, n_steps=64,
             batch_size=64, n_epochs=1, eval_freq=0, checkpoint_freq=0, seed=seed,
             progress_bar=False, output_dir=str(out), run_name=name,
-            env={**GENERAL, "max_cycles": max_cycles}, policy_arch="ff1_gains",
+            env={**GENERAL, "max_cycles": max_cycles, "dt": dt}, policy_arch="ff1_gains",
             gain_init="ff1", normalize_obs=False, **kw,
         )
     )  # fmt: skip
@@ -86,6 +88,35 @@ def test_rows_evaluate_every_seed_beside_the_baselines(tmp_path) -> None:
     # the ff1-initialised, unmoved gains are ff1: the ratio column is 1
     line = next(x for x in table.splitlines() if "| gains |" in x)
     assert abs(float(line.split("|")[4]) - 1.0) < 1e-3
+
+
+def test_a_row_at_another_step_is_compared_with_the_baselines_at_its_step(tmp_path) -> None:
+    """A row trained at dt = 0.02 beside one at 0.05: the baselines run at both steps, and
+    each row's "x ff1" is over the ff1 of its own step (both rows are frozen ff1: ratio 1)."""
+    _tiny_gain_run(tmp_path, "a", learning_rate=1e-12)
+    _tiny_gain_run(tmp_path, "b", learning_rate=1e-12, dt=0.02, max_cycles=75)
+    (tmp_path / "seeds.toml").write_text(
+        '[followers.a]\nlabel = "at 0.05"\nruns = ["a"]\n'
+        '[followers.b]\nlabel = "at 0.02"\nruns = ["b"]\n'
+    )
+    rows = load_rows(tmp_path)
+    res = evaluate_rows(tmp_path, rows, {"paper_2d": 1}, 0, formations=[("paper_2d", "paper_2d")])
+    cell = res["paper_2d"]["rows"]
+    fine = "ff1 (per agent) at dt = 0.02"
+    assert {"ff1 (per agent)", fine, "ff3 (core, implicit step) at dt = 0.02"} <= set(cell)
+    ss = {k: cell[k]["seeds"][0]["steady_state_error"] for k in ("ff1 (per agent)", fine)}
+    assert ss["ff1 (per agent)"] != ss[fine]  # the two steps really differ
+    assert cell["at 0.02"]["ff1_row"] == fine and cell["at 0.05"]["ff1_row"] == "ff1 (per agent)"
+    table = "\n".join(markdown(res, 0))
+    for label in ("at 0.05", "at 0.02"):
+        line = next(x for x in table.splitlines() if f"| {label} |" in x)
+        assert abs(float(line.split("|")[4]) - 1.0) < 1e-3
+    # the learning curves keep only the rows evaluated on the first row's env
+    for name in ("a", "b"):
+        (tmp_path / name / "eval.csv").write_text(
+            "timesteps,wall_time,success_rate,tracking_error_mean\n100,1,0,0.5\n"
+        )
+    assert curves_figure(tmp_path, rows, tmp_path) is not None
 
 
 def test_the_sweep_sets_each_level_and_tables_it(tmp_path) -> None:

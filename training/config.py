@@ -35,7 +35,9 @@ from cplx_marl.errors import FormationError
 
 ALGOS = ("ppo", "sac", "td3", "mappo", "es")
 POLICY_ARCHS = ("mlp", "ff1_gains")
-GAIN_INITS = ("ff1", "zero")
+GAIN_INITS = ("ff1", "zero", "feedforward")
+#: What ``algo="es"`` searches (:mod:`cplx_marl.training.es`).
+ES_SEARCHES = ("all", "position")
 SHARINGS = ("shared", "joint")
 LR_SCHEDULES = ("constant", "linear")
 
@@ -148,8 +150,10 @@ class TrainConfig:
     (:mod:`cplx_marl.training.gain_policy`; ``net_arch`` is then its critic; needs
     ``normalize_obs = false``)."""
     gain_init: str = "zero"
-    """``policy_arch="ff1_gains"``: start the gains at 0 (``"zero"``) or at per-agent eq.
-    (ff1)'s (``"ff1"``: a residual policy on the law)."""
+    """``policy_arch="ff1_gains"``: start the gains at 0 (``"zero"``), at per-agent eq.
+    (ff1)'s (``"ff1"``: a residual policy on the law), or with eq. (ff1)'s velocity
+    feed-forward and a zero position gain (``"feedforward"``: the feedback is to be found;
+    :mod:`cplx_marl.training.es`, "Holding the feed-forward")."""
     log_std_init: float = 0.0
     """PPO: initial log standard deviation of the Gaussian actions."""
     es_popsize: int = 8
@@ -159,6 +163,10 @@ class TrainConfig:
     es_sigma: float = 0.2
     """``algo="es"``: initial step size of the search distribution, in gain units (ff1's
     gains are about 0.3 and 0.6 at the study's action scale)."""
+    es_search: str = "all"
+    """``algo="es"``: search every learned constant (``"all"``), or hold the velocity gain
+    ``g_v`` at its start and search the position gain (and the packet-age gain) only
+    (``"position"``, with ``gain_init="feedforward"``: eq. (ff1)'s feed-forward kept)."""
     normalize_obs: bool = True
     """Running mean/std observation normalisation (SB3 ``VecNormalize``, saved with the
     model as ``vecnormalize.pkl`` and applied again at evaluation)."""
@@ -255,6 +263,15 @@ class TrainConfig:
             sig = self.es_sigma
             if isinstance(sig, bool) or not isinstance(sig, int | float) or not 0 < sig <= 10:
                 raise _err("es_sigma", f"must be a number in (0, 10], got {sig!r}")
+            if self.es_search not in ES_SEARCHES:
+                allowed = ", ".join(map(repr, ES_SEARCHES))
+                raise _err("es_search", f"must be one of {allowed}, got {self.es_search!r}")
+            if self.es_search == "position" and self.gain_init == "zero":
+                raise _err(
+                    "es_search",
+                    "'position' holds the velocity gain at its start, which gain_init "
+                    "'zero' sets to 0; use gain_init 'feedforward' or 'ff1'",
+                )
         if self.policy_arch == "mlp":
             return
         if self.algo not in ("ppo", "es") or self.group != "follower":

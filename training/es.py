@@ -23,6 +23,20 @@ v_max``; six with the env's ``link_age`` (the packet-age gain ``g_a`` as well, w
 starts at 0). The policy's MLP correction stays 0 (a law, not a network). ``gain_init``
 sets the start: ``"zero"`` (the search must find the law) or ``"ff1"``.
 
+Holding the feed-forward
+------------------------
+With ``es_search="position"`` the velocity gain ``g_v`` stays at its start and only ``g_p``
+(and ``g_a``) are searched; ``gain_init="feedforward"`` starts ``g_v`` at eq. (ff1)'s
+``1 / sigma`` and ``g_p`` at 0. Why: ``g_v sigma = 1`` makes a follower's velocity the
+weighted combination of its neighbours' that eq. (ff1) prescribes, so a formation that moves
+rigidly is followed with no position error. At ``g_v sigma = c != 1`` the position term must
+make up ``(1 - c)`` of the maneuver velocity, which takes a position error of the order of
+``|1 - c|`` times the speed over the position gain at every follower, amplified along the
+graph by ``-W_ff^-1 W_fl`` (absolute row sums up to 6.6 on a 50-agent draw). On the largest
+formations a few per cent off ``1 / sigma`` cost collisions (docs/learned-followers.md,
+"The largest formations only"); the position gain is what the formation's size and the
+step leave to be found.
+
 The score of a candidate
 ------------------------
 Each generation draws ``es_episodes`` episode seeds (the same for every candidate of the
@@ -95,12 +109,27 @@ class GainScorer:
         self.policy = model.policy
         self.g0 = model.policy.mlp_extractor.g0
         self.steps = int(model.num_timesteps)  # a resumed run continues its count
+        self.held = self.g0.detach().numpy().astype(float).copy()
+        # the searched entries of g0 (module docstring, "Holding the feed-forward")
+        self.searched = np.arange(len(self.held))
+        if cfg.es_search == "position":
+            self.searched = self.searched[2:]
+
+    def start(self) -> np.ndarray:
+        """The searched entries of the model's gains."""
+        return self.held[self.searched].copy()
+
+    def full(self, theta: np.ndarray) -> np.ndarray:
+        """All of g0 for the searched entries ``theta`` (the held ones at their start)."""
+        out = self.held.copy()
+        out[self.searched] = np.asarray(theta, dtype=float)
+        return out
 
     def set_gains(self, theta: np.ndarray) -> None:
         import torch as th
 
         with th.no_grad():
-            self.g0.copy_(th.as_tensor(np.asarray(theta, dtype=np.float32)))
+            self.g0.copy_(th.as_tensor(self.full(theta).astype(np.float32)))
 
     def episode(self, seed: int) -> float:
         """Return per follower of one episode with the current gains."""
@@ -128,7 +157,7 @@ def train_es(cfg: TrainConfig, run_dir: Path, model, evaluator, t0: float) -> in
     :class:`~cplx_marl.training.callbacks.SeededEvalCallback` (or None)."""
     cma = _cma()
     scorer = GainScorer(cfg, model)
-    x0 = model.policy.mlp_extractor.g0.detach().numpy().astype(float)
+    x0 = scorer.start()
     es = cma.CMAEvolutionStrategy(
         x0.tolist(),
         cfg.es_sigma,
@@ -150,7 +179,7 @@ def train_es(cfg: TrainConfig, run_dir: Path, model, evaluator, t0: float) -> in
             mean = np.asarray(es.result.xfavorite)
             out.writerow(
                 [generation, scorer.steps, time.time() - t0, max(scores), float(np.mean(scores))]
-                + [float(v) for v in mean]
+                + [float(v) for v in scorer.full(mean)]
                 + [float(es.sigma)]
             )
             fh.flush()

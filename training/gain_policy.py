@@ -75,7 +75,7 @@ from cplx_marl.envs.follower_general import SENSED_SIZE
 #: Offsets of the blocks this policy reads in the general follower layout
 #: (cplx_marl.envs.follower_general.general_follower_layout).
 W_J, W_K, V_J, V_K, Z_P = 4, 6, 8, 10, 12
-INITS = ("ff1", "zero")
+INITS = ("ff1", "zero", "feedforward")
 
 
 def _cmul(ar, ai, br, bi):

@@ -18,6 +18,10 @@ Every training seed of a row is evaluated live (the models are small), and a cel
 ± sample std across seeds of the per-seed episode means, with the per-seed values beside it.
 The "x ff1" column is the learned steady-state e_F over ff1's on the same episodes.
 
+Rows trained at another step than the first row (``dt`` of their env) are compared at their
+own step: the baselines are evaluated once more at each such ``dt``, labelled with it
+("ff1 (per agent) at dt = 0.01"), and such a row's "x ff1" is over the ff1 of its step.
+
 Manifest (``models/seeds.toml``)::
 
     [followers.track_follower_general]   # the shipped folder, its label and its seeds
@@ -180,19 +184,23 @@ def evaluate_rows(
     follower agents' links and actuators)."""
     if not rows:
         return {}
-    base = load_run(rows[0].runs[0]).config.env_kwargs()
+    steps = step_groups(rows)
     out: dict[str, dict[str, Any]] = {}
     for label, scenario in formations:
-        kw = {**formation_env(base, scenario, models), **(overrides or {})}
         n_ep = episodes.get(label, 20)
         cell: dict[str, Any] = {}
-        for name, src, *extra in baselines:  # a row's own env arguments: (label, src, kw)
-            kw_b = {**kw, **(extra[0] if extra else {})}
-            cell[name] = {"seeds": [evaluate_source(src, kw_b, n_ep, seed)[0]]}
-        if with_exact and not overrides:
-            for name, law in EXACT_ROWS:
-                ex = exact_env(kw, law)
-                cell[name] = {"seeds": [evaluate_source("scripted", ex, n_ep, seed)[0]]}
+        for suffix, base in steps.values():
+            kw_dt = {**formation_env(base, scenario, models), **(overrides or {})}
+            ref = {"ff1_row": "ff1 (per agent)" + suffix}
+            for name, src, *extra in baselines:  # a row's own env arguments: (label, src, kw)
+                kw_b = {**kw_dt, **(extra[0] if extra else {})}
+                res = evaluate_source(src, kw_b, n_ep, seed)[0]
+                cell[name + suffix] = {"seeds": [res], **ref}
+            if with_exact and not overrides:
+                for name, law in EXACT_ROWS:
+                    ex = exact_env(kw_dt, law)
+                    res = evaluate_source("scripted", ex, n_ep, seed)[0]
+                    cell[name + suffix] = {"seeds": [res], **ref}
         for row in rows:
             per = []
             for folder in row.runs:
@@ -200,8 +208,27 @@ def evaluate_rows(
                 kw_run = {**formation_env(run.config.env_kwargs(), scenario, models)}
                 kw_run.update(overrides or {})
                 per.append(evaluate_source(run, kw_run, n_ep, seed)[0])
-            cell[row.label] = {"seeds": per}
+            suffix = steps[_step(row)][0]
+            cell[row.label] = {"seeds": per, "ff1_row": "ff1 (per agent)" + suffix}
         out[label] = {"episodes": n_ep, "rows": cell}
+    return out
+
+
+def _step(row: FollowerRow) -> Any:
+    """The ``dt`` of a row's env (its first run's; None: the scenario's own step)."""
+    return load_run(row.runs[0]).config.env_kwargs().get("dt")
+
+
+def step_groups(rows: Sequence[FollowerRow]) -> dict[Any, tuple[str, dict[str, Any]]]:
+    """``{dt: (label suffix, env)}`` of the rows' steps in row order: the first row's step
+    has no suffix, every other one ``" at dt = X"`` (module docstring); ``env`` is the first
+    such row's, on which the baselines of that step run."""
+    out: dict[Any, tuple[str, dict[str, Any]]] = {}
+    for row in rows:
+        dt = _step(row)
+        if dt not in out:
+            suffix = "" if not out else f" at dt = {'its scenario' if dt is None else dt}"
+            out[dt] = (suffix, load_run(row.runs[0]).config.env_kwargs())
     return out
 
 
@@ -213,8 +240,9 @@ def markdown(results: dict[str, dict[str, Any]], seed: int) -> list[str]:
         "|---|---|---|---:|---|---:|",
     ]
     for label, res in results.items():
-        ff1 = res["rows"]["ff1 (per agent)"]["seeds"][0]["steady_state_error"]
         for name, cell in res["rows"].items():
+            ref = res["rows"][cell.get("ff1_row", "ff1 (per agent)")]
+            ff1 = ref["seeds"][0]["steady_state_error"]
             ss = [s["steady_state_error"] for s in cell["seeds"]]
             col = [s["collision_episodes"] for s in cell["seeds"]]
             me = [s["tracking_error_mean"] for s in cell["seeds"]]
@@ -339,12 +367,22 @@ def sweep_figures(results: dict[str, dict[str, Any]], out: Path) -> list[Path]:
 
 def curves_figure(models: Path, rows: Sequence[FollowerRow], out: Path) -> Path | None:
     """Learning curves of the rows (``eval.csv``: mean e_F on the training-eval episodes)
-    beside per-agent ff1 on the same episodes (the first run's env and eval seeds)."""
+    beside per-agent ff1 on the same episodes (the first run's env and eval seeds). A row
+    whose training evaluations ran on another env (another step or formation range) is left
+    out: its curve would not be on the same episodes."""
     from .plots import follower_learning_curves
     from .seed_groups import read_csv
 
+    def evals(row: FollowerRow) -> tuple:  # the rewards do not change e_F
+        cfg = load_run(row.runs[0]).config
+        kw = {k: v for k, v in cfg.env_kwargs().items() if k != "reward_weights"}
+        return kw, cfg.eval_episodes, cfg.eval_seed
+
     curves = {}
+    first = evals(rows[0]) if rows else None
     for row in rows:
+        if evals(row) != first:
+            continue
         cs = []
         for folder in row.runs:
             if (folder / "eval.csv").is_file():

@@ -94,7 +94,8 @@ def learning_rate(cfg: TrainConfig):
 
 def gain_policy_kwargs(cfg: TrainConfig, venv) -> dict:
     """``policy_kwargs`` of :class:`~cplx_marl.training.gain_policy.FF1GainPolicy`; with
-    ``gain_init="ff1"`` its gains start at eq. (ff1)'s for the train env's first formation
+    ``gain_init="ff1"`` its gains start at eq. (ff1)'s (``"feedforward"``: its velocity gain
+    only) for the train env's first formation
     (alpha_1, dt, max_follower_speed / R are the same for every draw of a random family
     that sets ``follower_speed_per_size``)."""
     from cplx_marl.baselines.evaluate import complex_gain
@@ -102,13 +103,15 @@ def gain_policy_kwargs(cfg: TrainConfig, venv) -> dict:
     from .gain_policy import ff1_gains
 
     g0 = (0.0, 0.0)
-    if cfg.gain_init == "ff1":
+    if cfg.gain_init in ("ff1", "feedforward"):
         inner = venv
         while not hasattr(inner, "engine") and not hasattr(inner, "engines"):
             inner = inner.venv
         eng = inner.engine if hasattr(inner, "engine") else inner.engines[0]
         rc = eng.resolved
         g0 = ff1_gains(complex_gain(rc, "ff1"), rc.dt, rc.max_follower_speed, rc.length_scale)
+        if cfg.gain_init == "feedforward":  # eq. (ff1)'s velocity gain, no position gain
+            g0 = (g0[0], 0.0)
     sensing = int(cfg.env.get("follower_sensing", 0) or 0)
     return {
         "net_arch": list(cfg.net_arch),
@@ -154,8 +157,9 @@ def _check_resume(cfg: TrainConfig) -> Path | None:
         saved["net_arch"] = list(kw["net_arch"])
     if "log_std_init" in kw:
         saved["log_std_init"] = float(kw["log_std_init"])
-    if "g0" in kw:  # FF1GainPolicy: the gains it started from are zero unless gain_init="ff1"
-        saved["gain_init"] = "zero" if tuple(kw["g0"]) == (0.0, 0.0) else "ff1"
+    if "g0" in kw:  # FF1GainPolicy: the gains it started from tell its gain_init
+        g_v, g_p = (float(v) for v in kw["g0"])
+        saved["gain_init"] = "zero" if g_v == g_p == 0 else "feedforward" if g_p == 0 else "ff1"
     for name, value in saved.items():
         asked = getattr(cfg, name)
         if asked != value:
