@@ -1,8 +1,9 @@
 """The shipped learned follower (models/track_follower_general) on formations it never saw.
 
-It was trained across random formations (models/random_formations.toml) and evaluated during
-training on seeds 100000..; here it runs on the held-out formations models/unseen_random_n*.toml
-on other seeds, beside per-agent ff1 on the same episodes."""
+It was trained on the largest random formations (models/random_formations_n40.toml, n = 40 to
+50, at dt = 0.01) and evaluated during training on seeds 100000..; here it runs on the held-out
+formations models/unseen_random_n*.toml, smaller ones included, on other seeds, beside
+per-agent ff1 on the same episodes."""
 
 from __future__ import annotations
 
@@ -19,12 +20,17 @@ MODELS = Path(__file__).resolve().parents[1] / "models"
 RUN = MODELS / "track_follower_general"
 
 
-@pytest.mark.parametrize("formation", ["unseen_random_n6.toml", "unseen_random_n12.toml"])
-def test_the_shipped_follower_converges_on_an_unseen_formation(formation, monkeypatch) -> None:
+@pytest.mark.parametrize(
+    "formation, episodes",
+    [("unseen_random_n6.toml", 3), ("unseen_random_n12.toml", 3), ("unseen_random_n50.toml", 2)],
+)
+def test_the_shipped_follower_converges_on_an_unseen_formation(
+    formation, episodes, monkeypatch
+) -> None:
     monkeypatch.chdir(MODELS.parent)  # the run's config names its scenario from the repo root
     flags = {"task": "track", **GROUP_ENV["follower"]}
     over = {"scenario": str(MODELS / formation)}
-    rows = evaluate_many([str(RUN), "ff1"], flags, episodes=3, seed=500, env_overrides=over)
+    rows = evaluate_many([str(RUN), "ff1"], flags, episodes, seed=500, env_overrides=over)
     learned, ff1 = rows[str(RUN)], rows["ff1"]
     assert learned["collision_episodes"] == 0
     assert learned["steady_state_error"] <= 2 * ff1["steady_state_error"]
