@@ -240,7 +240,12 @@ class TrainConfig:
 
     # ------------------------------------------------------------------ validation
     def _validate_policy_arch(self) -> None:
-        for name, allowed in (("policy_arch", POLICY_ARCHS), ("gain_init", GAIN_INITS)):
+        choices = (
+            ("policy_arch", POLICY_ARCHS),
+            ("gain_init", GAIN_INITS),
+            ("es_search", ES_SEARCHES),
+        )
+        for name, allowed in choices:
             if getattr(self, name) not in allowed:
                 raise _err(
                     name,
@@ -263,9 +268,6 @@ class TrainConfig:
             sig = self.es_sigma
             if isinstance(sig, bool) or not isinstance(sig, int | float) or not 0 < sig <= 10:
                 raise _err("es_sigma", f"must be a number in (0, 10], got {sig!r}")
-            if self.es_search not in ES_SEARCHES:
-                allowed = ", ".join(map(repr, ES_SEARCHES))
-                raise _err("es_search", f"must be one of {allowed}, got {self.es_search!r}")
             if self.es_search == "position" and self.gain_init == "zero":
                 raise _err(
                     "es_search",

@@ -185,6 +185,7 @@ def evaluate_rows(
     if not rows:
         return {}
     steps = step_groups(rows)
+    suffix_of = {row.label: steps[_step(row)][0] for row in rows}  # read each config once
     out: dict[str, dict[str, Any]] = {}
     for label, scenario in formations:
         n_ep = episodes.get(label, 20)
@@ -208,8 +209,7 @@ def evaluate_rows(
                 kw_run = {**formation_env(run.config.env_kwargs(), scenario, models)}
                 kw_run.update(overrides or {})
                 per.append(evaluate_source(run, kw_run, n_ep, seed)[0])
-            suffix = steps[_step(row)][0]
-            cell[row.label] = {"seeds": per, "ff1_row": "ff1 (per agent)" + suffix}
+            cell[row.label] = {"seeds": per, "ff1_row": "ff1 (per agent)" + suffix_of[row.label]}
         out[label] = {"episodes": n_ep, "rows": cell}
     return out
 
@@ -225,10 +225,11 @@ def step_groups(rows: Sequence[FollowerRow]) -> dict[Any, tuple[str, dict[str, A
     such row's, on which the baselines of that step run."""
     out: dict[Any, tuple[str, dict[str, Any]]] = {}
     for row in rows:
-        dt = _step(row)
+        env = load_run(row.runs[0]).config.env_kwargs()
+        dt = env.get("dt")
         if dt not in out:
             suffix = "" if not out else f" at dt = {'its scenario' if dt is None else dt}"
-            out[dt] = (suffix, load_run(row.runs[0]).config.env_kwargs())
+            out[dt] = (suffix, env)
     return out
 
 
