@@ -107,6 +107,8 @@ def test_training_seeds_are_disjoint_from_evaluation_seeds() -> None:
         ({"es_sigma": float("inf")}, "TrainConfig.es_sigma"),
         ({"es_search": "velocity"}, "TrainConfig.es_search: must be one of 'all', 'position'"),
         ({"es_search": "position"}, "TrainConfig.es_search: 'position' holds the velocity"),
+        ({"es_collision_penalty": -1.0}, "TrainConfig.es_collision_penalty: must be a number"),
+        ({"es_collision_penalty": "big"}, "TrainConfig.es_collision_penalty: must be a number"),
     ],
 )
 def test_bad_es_settings_name_the_field(tmp_path, kw, words) -> None:
@@ -165,3 +167,59 @@ def test_holding_the_feed_forward_searches_the_position_gain_only(tmp_path) -> N
     np.testing.assert_allclose(g0[:2], [g_v, 0.0], rtol=1e-6)
     with pytest.raises(TrainConfigError, match="trained with gain_init=feedforward"):
         main(_cfg(tmp_path, "again", eval_freq=0, total_timesteps=6000, resume=res.model_path))
+
+
+def test_the_collision_penalty_is_charged_once_per_episode_with_a_collision(tmp_path) -> None:
+    """es_collision_penalty = P: an episode in which two agents collide scores P less than its
+    return per follower; an episode without a collision is unchanged."""
+    from stable_baselines3 import PPO
+
+    from cplx_marl.training.es import GainScorer
+
+    res = main(_cfg(tmp_path, "pen", eval_freq=0))
+    model = PPO.load(res.model_path, device="cpu")
+    # a safety radius wider than the formation: every step of every episode is a collision
+    touching = {**ENV, "safety_radius": 50.0}
+    for env, collides in ((ENV, False), (touching, True)):
+        plain = GainScorer(_cfg(tmp_path, "x", env=env), model)
+        charged = GainScorer(_cfg(tmp_path, "y", env=env, es_collision_penalty=500.0), model)
+        theta = plain.start()
+        a, b = plain.score(theta, [3, 4]), charged.score(theta, [3, 4])
+        assert b == pytest.approx(a - (500.0 if collides else 0.0), rel=1e-9)
+        assert charged.collided == (2 if collides else 0)
+
+
+def test_with_gain_saturation_the_search_includes_log_zsat(tmp_path) -> None:
+    """gain_saturation adds the policy's log z_s to the searched vector (also with the
+    feed-forward held); es.csv reports z_s and the model keeps the CMA mean's."""
+    from stable_baselines3 import PPO
+
+    cfg = _cfg(
+        tmp_path,
+        "sat",
+        eval_freq=0,
+        gain_init="feedforward",
+        es_search="position",
+        gain_saturation=0.05,
+        es_collision_penalty=100.0,
+    )
+    res = main(cfg)
+    rows = _generations(tmp_path / "sat" / "es.csv")
+    assert "z_sat" in rows[0] and "collision_episodes" in rows[0]
+    zs = [float(r["z_sat"]) for r in rows]
+    assert all(z > 0 for z in zs) and max(abs(z - 0.05) for z in zs) > 1e-4  # it moved
+    ex = PPO.load(res.model_path, device="cpu").policy.mlp_extractor
+    assert float(torch.exp(ex.log_zsat.detach())) == pytest.approx(zs[-1], rel=1e-5)
+    assert all(0.0 <= float(r["collision_episodes"]) <= 1.0 for r in rows)
+    with pytest.raises(TrainConfigError, match="trained with gain_saturation=0.05"):
+        main(
+            _cfg(
+                tmp_path,
+                "again",
+                eval_freq=0,
+                gain_init="feedforward",
+                es_search="position",
+                total_timesteps=6000,
+                resume=res.model_path,
+            )
+        )

@@ -164,3 +164,69 @@ def test_avoidance_term_rotates_with_the_formation_and_acts_only_on_approach() -
     # with every agent at rest nobody approaches anyone: the term is exactly 0
     still = ex.avoidance(torch.as_tensor(_sensed_rows(20, 5, v_scale=0.0))).detach().numpy()
     assert np.abs(still).max() == 0.0
+
+
+def test_saturated_position_term_is_linear_near_the_targets_and_bounded_far_away() -> None:
+    """gain_saturation: g_p z_p / (1 + |z_p| / z_s). Small residuals see the linear law (so
+    the steady state and the fixed point are the linear one's), large ones at most |g_p| z_s,
+    and the action still rotates with the formation."""
+    g0 = (0.0, 2.0)  # position term only, so the action is that term
+    lin = GainExtractor(16 + 3 * 8, [16], g0=g0, feature_scale=10.0)
+    sat = GainExtractor(16 + 3 * 8, [16], g0=g0, feature_scale=10.0, saturation=0.01)
+    rows = torch.as_tensor(_obs_rows(12, 3))
+    zp = rows[:, 12].numpy() + 1j * rows[:, 13].numpy()
+    a_lin = lin.forward_actor(rows).detach().numpy()
+    a_sat = sat.forward_actor(rows).detach().numpy()
+    za, zs = a_lin[:, 0] + 1j * a_lin[:, 1], a_sat[:, 0] + 1j * a_sat[:, 1]
+    np.testing.assert_allclose(zs, za / (1 + np.abs(zp) / 0.01), rtol=1e-4)
+    assert np.abs(zs).max() <= 2.0 * 0.01 + 1e-7  # |g_p| z_s
+    assert np.abs(zp).max() > 0.05  # far from the targets: the bound is the one acting
+    small = rows.clone()
+    small[:, 12:14] *= 1e-4  # residuals far below z_s
+    a_small = sat.forward_actor(small).detach().numpy()
+    np.testing.assert_allclose(a_small, 1e-4 * a_lin, rtol=2e-2, atol=1e-9)
+    rot = np.exp(0.7j)
+    b = sat.forward_actor(torch.as_tensor(_obs_rows(12, 3, rot))).detach().numpy()
+    np.testing.assert_allclose(b[:, 0] + 1j * b[:, 1], rot * zs, atol=1e-6)
+
+
+def test_gain_saturation_is_saved_with_the_policy_and_checked(tmp_path) -> None:
+    res = main(
+        TrainConfig(
+            task="track",
+            group="follower",
+            policy_arch="ff1_gains",
+            normalize_obs=False,
+            gain_saturation=0.02,
+            total_timesteps=64,
+            n_steps=32,
+            batch_size=32,
+            n_epochs=1,
+            num_envs=1,
+            eval_freq=0,
+            checkpoint_freq=0,
+            progress_bar=False,
+            output_dir=str(tmp_path),
+            run_name="sat",
+            env={**ENV, "scenario": "paper_2d"},
+        )
+    )
+    ex = PPO.load(res.model_path, device="cpu").policy.mlp_extractor
+    assert ex.log_zsat is not None
+    # PPO moves it a little from its start
+    assert float(torch.exp(ex.log_zsat.detach())) == pytest.approx(0.02, rel=0.2)
+    for bad, words in (
+        (0.0, "TrainConfig.gain_saturation: must be None or a number"),
+        (True, "TrainConfig.gain_saturation: must be None or a number"),
+    ):
+        with pytest.raises(TrainConfigError, match=words):
+            TrainConfig(
+                task="track",
+                group="follower",
+                policy_arch="ff1_gains",
+                normalize_obs=False,
+                gain_saturation=bad,
+                env={"observation_layout": "general"},
+            )
+    with pytest.raises(TrainConfigError, match="gain_saturation: saturates policy_arch"):
+        TrainConfig(task="track", group="follower", gain_saturation=0.01)

@@ -154,6 +154,10 @@ class TrainConfig:
     (ff1)'s (``"ff1"``: a residual policy on the law), or with eq. (ff1)'s velocity
     feed-forward and a zero position gain (``"feedforward"``: the feedback is to be found;
     :mod:`cplx_marl.training.es`, "Holding the feed-forward")."""
+    gain_saturation: float | None = None
+    """``policy_arch="ff1_gains"``: saturate the position term, ``g_p z_p / (1 + |z_p| /
+    z_s)``, with ``z_s`` starting here and learned (``algo="es"`` searches ``log z_s`` with
+    the gains); None: the linear term (:mod:`cplx_marl.training.gain_policy`)."""
     log_std_init: float = 0.0
     """PPO: initial log standard deviation of the Gaussian actions."""
     es_popsize: int = 8
@@ -167,6 +171,10 @@ class TrainConfig:
     """``algo="es"``: search every learned constant (``"all"``), or hold the velocity gain
     ``g_v`` at its start and search the position gain (and the packet-age gain) only
     (``"position"``, with ``gain_init="feedforward"``: eq. (ff1)'s feed-forward kept)."""
+    es_collision_penalty: float = 0.0
+    """``algo="es"``: subtracted from a candidate's score for each of its episodes in which
+    two agents came within ``safety_radius`` (once per episode, not divided by the followers
+    as the env's per-step collision reward is; :mod:`cplx_marl.training.es`)."""
     normalize_obs: bool = True
     """Running mean/std observation normalisation (SB3 ``VecNormalize``, saved with the
     model as ``vecnormalize.pkl`` and applied again at evaluation)."""
@@ -268,13 +276,23 @@ class TrainConfig:
             sig = self.es_sigma
             if isinstance(sig, bool) or not isinstance(sig, int | float) or not 0 < sig <= 10:
                 raise _err("es_sigma", f"must be a number in (0, 10], got {sig!r}")
+            pen = self.es_collision_penalty
+            if isinstance(pen, bool) or not isinstance(pen, int | float) or not 0 <= pen <= 1e6:
+                raise _err("es_collision_penalty", f"must be a number in [0, 1e6], got {pen!r}")
             if self.es_search == "position" and self.gain_init == "zero":
                 raise _err(
                     "es_search",
                     "'position' holds the velocity gain at its start, which gain_init "
                     "'zero' sets to 0; use gain_init 'feedforward' or 'ff1'",
                 )
+        zs = self.gain_saturation
+        if zs is not None and (
+            isinstance(zs, bool) or not isinstance(zs, int | float) or not 1e-6 <= zs <= 10
+        ):
+            raise _err("gain_saturation", f"must be None or a number in [1e-6, 10], got {zs!r}")
         if self.policy_arch == "mlp":
+            if zs is not None:
+                raise _err("gain_saturation", "saturates policy_arch 'ff1_gains'; got 'mlp'")
             return
         if self.algo not in ("ppo", "es") or self.group != "follower":
             raise _err(

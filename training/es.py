@@ -35,7 +35,8 @@ make up ``(1 - c)`` of the maneuver velocity, which takes a position error of th
 graph by ``-W_ff^-1 W_fl`` (absolute row sums up to 6.6 on a 50-agent draw). On the largest
 formations a few per cent off ``1 / sigma`` cost collisions (docs/learned-followers.md,
 "The largest formations only"); the position gain is what the formation's size and the
-step leave to be found.
+step leave to be found. With ``gain_saturation`` the policy's ``log z_s`` (its saturated
+position term) is searched too, whatever ``es_search`` holds.
 
 The score of a candidate
 ------------------------
@@ -44,14 +45,19 @@ generation: common random numbers) and runs the env of the config with the candi
 deterministic actions for every follower; the score is the episodes' mean return per
 follower (the env's rewards, summed over followers and steps, divided by their number).
 With ``reward_weights.tracking = 1`` it is minus the paper's error e_F summed over the
-episode, minus the collision penalty. Training seeds are ``10**7 + 10**6 seed + ...``,
-disjoint from the evaluation seeds (``eval_seed``, 100000 by default) and from the study's
-episodes (0, 1, ...).
+episode, minus the collision penalty. That penalty is per agent and step, so divided by
+the followers a brief brush of two agents costs a 50-agent formation about 0.4, while
+candidates differ by tens in tracking: the score barely sees collisions.
+``es_collision_penalty = P`` subtracts ``P`` once for each episode with a collision (any
+two agents within ``safety_radius``), whatever the formation's size. Training seeds are
+``10**7 + 10**6 seed + ...``, disjoint from the evaluation seeds (``eval_seed``, 100000 by
+default) and from the study's episodes (0, 1, ...).
 
 The run folder is the one :func:`cplx_marl.training.train.main` writes for PPO (an SB3
 ``model.zip`` holding the policy with the CMA mean, ``best_model.zip`` from the seeded
 evaluations, ``eval.csv``, ``result.json``), so ``cplx-marl evaluate`` loads it as any run;
-``es.csv`` adds one row per generation (scores and the mean gains).
+``es.csv`` adds one row per generation (scores, the mean gains and the share of episodes
+with a collision).
 """
 
 from __future__ import annotations
@@ -80,6 +86,10 @@ ES_FIELDS = (
 )
 #: Extra columns of ``es.csv`` when the policy has the packet-age term (``link_age``).
 ES_AGE_FIELDS = ("g_a_re", "g_a_im")
+#: Extra column of ``es.csv`` with ``gain_saturation``: the CMA mean's saturation ``z_s``.
+#: The last column, ``collision_episodes``, is the share of the generation's episodes (all
+#: candidates') that had a collision.
+ES_SAT_FIELDS = ("z_sat",)
 
 
 def _cma():
@@ -108,9 +118,16 @@ class GainScorer:
         self.env = make_env(cfg.train_env_kwargs()).unwrapped
         self.policy = model.policy
         self.g0 = model.policy.mlp_extractor.g0
+        self.log_zsat = model.policy.mlp_extractor.log_zsat  # None: a linear position term
+        self.penalty = float(cfg.es_collision_penalty)
+        self.collided = 0  # episodes with a collision since the last generation's row
         self.steps = int(model.num_timesteps)  # a resumed run continues its count
-        self.held = self.g0.detach().numpy().astype(float).copy()
-        # the searched entries of g0 (module docstring, "Holding the feed-forward")
+        # the searched vector is g0's (then log z_s, last, if the policy has it)
+        held = self.g0.detach().numpy().astype(float)
+        if self.log_zsat is not None:
+            held = np.append(held, float(self.log_zsat.detach()))
+        self.held = held
+        # the searched entries (module docstring, "Holding the feed-forward")
         self.searched = np.arange(len(self.held))
         if cfg.es_search == "position":
             self.searched = self.searched[2:]
@@ -120,7 +137,8 @@ class GainScorer:
         return self.held[self.searched].copy()
 
     def full(self, theta: np.ndarray) -> np.ndarray:
-        """All of g0 for the searched entries ``theta`` (the held ones at their start)."""
+        """All of g0 (then ``log z_s``) for the searched entries ``theta`` (the held ones at
+        their start)."""
         out = self.held.copy()
         out[self.searched] = np.asarray(theta, dtype=float)
         return out
@@ -128,22 +146,28 @@ class GainScorer:
     def set_gains(self, theta: np.ndarray) -> None:
         import torch as th
 
+        full = self.full(theta).astype(np.float32)
         with th.no_grad():
-            self.g0.copy_(th.as_tensor(self.full(theta).astype(np.float32)))
+            self.g0.copy_(th.as_tensor(full[: len(self.g0)]))
+            if self.log_zsat is not None:
+                self.log_zsat.copy_(th.as_tensor(full[-1]))
 
     def episode(self, seed: int) -> float:
-        """Return per follower of one episode with the current gains."""
+        """Return per follower of one episode with the current gains, minus
+        ``es_collision_penalty`` if two agents collided in it."""
         env = self.env
         obs, _ = env.reset(seed=seed)
         followers = len(env.agents)
-        total = 0.0
+        total, collided = 0.0, False
         while env.agents:
             names = list(obs)
             acts, _ = self.policy.predict(np.stack([obs[a] for a in names]), deterministic=True)
-            obs, rewards, *_ = env.step(dict(zip(names, acts, strict=True)))
+            obs, rewards, _, _, infos = env.step(dict(zip(names, acts, strict=True)))
             total += float(sum(rewards.values()))
+            collided = collided or any(i.get("collision", False) for i in infos.values())
             self.steps += len(names)
-        return total / followers
+        self.collided += collided
+        return total / followers - (self.penalty if collided else 0.0)
 
     def score(self, theta: np.ndarray, seeds: list[int]) -> float:
         self.set_gains(theta)
@@ -168,7 +192,8 @@ def train_es(cfg: TrainConfig, run_dir: Path, model, evaluator, t0: float) -> in
     with open(path, "w", newline="") as fh:
         out = csv.writer(fh)
         age = ES_AGE_FIELDS if model.policy.mlp_extractor.age else ()
-        fields = ES_FIELDS[:-1] + age + ES_FIELDS[-1:]
+        sat = ES_SAT_FIELDS if scorer.log_zsat is not None else ()
+        fields = ES_FIELDS[:-1] + age + sat + ES_FIELDS[-1:] + ("collision_episodes",)
         out.writerow(fields)
         generation = 0
         while scorer.steps < cfg.total_timesteps:
@@ -177,11 +202,15 @@ def train_es(cfg: TrainConfig, run_dir: Path, model, evaluator, t0: float) -> in
             scores = [scorer.score(np.asarray(x), seeds) for x in xs]
             es.tell(xs, [-s for s in scores])  # CMA minimises
             mean = np.asarray(es.result.xfavorite)
+            full = scorer.full(mean)
+            if sat:  # z_s itself, not its log
+                full[-1] = math.exp(full[-1])
             out.writerow(
                 [generation, scorer.steps, time.time() - t0, max(scores), float(np.mean(scores))]
-                + [float(v) for v in scorer.full(mean)]
-                + [float(es.sigma)]
+                + [float(v) for v in full]
+                + [float(es.sigma), scorer.collided / (len(xs) * len(seeds))]
             )
+            scorer.collided = 0
             fh.flush()
             generation += 1
             scorer.set_gains(mean)

@@ -56,6 +56,16 @@ neighbour over its packet's age, the ``ff1-dc`` compensation with the age of eac
 place of a known delay. The term is 0 for fresh packets and for a formation at rest, so
 the fixed point and the equivariance stay.
 
+With ``saturation = z_s > 0`` the position term saturates: ``g_p z_p / (1 + |z_p| / z_s)``
+in place of ``g_p z_p``, with ``z_s`` learned (the parameter is ``log z_s``). Near the
+targets (``|z_p| << z_s``) the law is the linear one, so the local gain, the fixed point, the
+steady state and the equivariance are unchanged; far from them the position term's share
+of the speed is at most ``|g_p| z_s`` of the speed bound. Why: on the largest formations the
+start's constraint residuals, driven out at a high position gain, move close pairs into
+each other within the first tenth of a second (docs/learned-followers.md, "Saturating the
+position term"); a saturated term drives them out more slowly while keeping the high gain
+that makes the steady state small.
+
 The critic is SB3's MLP on the whole observation. The policy needs the raw (un-normalised)
 observation, so train it with ``normalize_obs = false`` (the general layout is already scaled
 by R); reward normalisation is unaffected.
@@ -94,6 +104,7 @@ class GainExtractor(nn.Module):
         gain_hidden: int = 32,
         sensing: int = 0,
         age: bool = False,
+        saturation: float | None = None,
     ) -> None:
         super().__init__()
         self.latent_dim_pi = 2
@@ -114,6 +125,12 @@ class GainExtractor(nn.Module):
         # g0 = (g_v, g_p[, g_a]), each complex: (re, im) pairs; g_a starts at 0
         start = [g0[0], 0.0, g0[1], 0.0] + ([0.0, 0.0] if self.age else [])
         self.g0 = nn.Parameter(th.tensor(start, dtype=th.float32))
+        #: ``log z_s`` of the saturated position term (module docstring), or None (linear)
+        self.log_zsat = (
+            None
+            if saturation is None
+            else nn.Parameter(th.tensor(math.log(float(saturation)), dtype=th.float32))
+        )
         self.gain_net = nn.Sequential(
             nn.Linear(4, gain_hidden), nn.Tanh(), nn.Linear(gain_hidden, 4)
         )
@@ -158,6 +175,9 @@ class GainExtractor(nn.Module):
         g = self.g0[:4] + self.gain_net(th.tanh(q))
         ar, ai = _cmul(g[:, 0], g[:, 1], zvr, zvi)
         br, bi = _cmul(g[:, 2], g[:, 3], zpr, zpi)
+        if self.log_zsat is not None:
+            f = 1.0 / (1.0 + th.hypot(zpr, zpi) * th.exp(-self.log_zsat))
+            br, bi = br * f, bi * f
         mean = th.stack([ar + br, ai + bi], dim=1)
         if self.age:
             zar, zai = self.age_term(obs)
@@ -200,7 +220,8 @@ class FF1GainPolicy(ActorCriticPolicy):
     Extra keyword arguments (``policy_kwargs``): ``g0`` (the initial ``(g_v, g_p)``, real),
     ``feature_scale``, ``gain_hidden``, ``sensing`` (k slots of the layout's ``nearby``
     block; 0: no avoidance term), ``age`` (the layout has the ``link_age`` block: the
-    packet-age term).
+    packet-age term), ``saturation`` (the saturated position term's initial ``z_s``; None:
+    linear).
     """
 
     def __init__(
@@ -211,6 +232,7 @@ class FF1GainPolicy(ActorCriticPolicy):
         gain_hidden: int = 32,
         sensing: int = 0,
         age: bool = False,
+        saturation: float | None = None,
         **kwargs: Any,
     ) -> None:
         self._g0 = (float(g0[0]), float(g0[1]))
@@ -218,6 +240,7 @@ class FF1GainPolicy(ActorCriticPolicy):
         self._gain_hidden = int(gain_hidden)
         self._sensing = int(sensing)
         self._age = bool(age)
+        self._saturation = None if saturation is None else float(saturation)
         kwargs.setdefault("ortho_init", False)  # GainExtractor initialises itself
         super().__init__(*args, **kwargs)
 
@@ -232,6 +255,7 @@ class FF1GainPolicy(ActorCriticPolicy):
             self._gain_hidden,
             self._sensing,
             self._age,
+            self._saturation,
         )
 
     def _build(self, lr_schedule) -> None:
@@ -250,6 +274,7 @@ class FF1GainPolicy(ActorCriticPolicy):
             gain_hidden=self._gain_hidden,
             sensing=self._sensing,
             age=self._age,
+            saturation=self._saturation,
         )
         return data
 

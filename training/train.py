@@ -119,6 +119,7 @@ def gain_policy_kwargs(cfg: TrainConfig, venv) -> dict:
         "log_std_init": cfg.log_std_init,
         "sensing": sensing,
         "age": bool(cfg.env.get("link_age", False)),
+        "saturation": cfg.gain_saturation,
     }
 
 
@@ -139,9 +140,9 @@ def _check_resume(cfg: TrainConfig) -> Path | None:
 
     A resumed model keeps its checkpoint's network and optimizer (SB3 rebuilds them from the
     saved ``policy_kwargs``) and observation statistics: a ``fused_adam``, ``net_arch``,
-    ``log_std_init``, ``policy_arch`` or ``gain_init`` that disagrees with them, or missing
-    statistics, would be silently ignored, so it is an error, raised from the checkpoint's
-    files before a run folder or an env is made."""
+    ``log_std_init``, ``policy_arch``, ``gain_init`` or ``gain_saturation`` that disagrees
+    with them, or missing statistics, would be silently ignored, so it is an error, raised
+    from the checkpoint's files before a run folder or an env is made."""
     from stable_baselines3.common.save_util import load_from_zip_file
 
     from .config import _err
@@ -160,6 +161,7 @@ def _check_resume(cfg: TrainConfig) -> Path | None:
     if "g0" in kw:  # FF1GainPolicy: the gains it started from tell its gain_init
         g_v, g_p = (float(v) for v in kw["g0"])
         saved["gain_init"] = "zero" if g_v == g_p == 0 else "feedforward" if g_p == 0 else "ff1"
+        saved["gain_saturation"] = kw.get("saturation")
     for name, value in saved.items():
         asked = getattr(cfg, name)
         if asked != value:
