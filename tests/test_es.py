@@ -109,6 +109,7 @@ def test_training_seeds_are_disjoint_from_evaluation_seeds() -> None:
         ({"es_search": "position"}, "TrainConfig.es_search: 'position' holds the velocity"),
         ({"es_collision_penalty": -1.0}, "TrainConfig.es_collision_penalty: must be a number"),
         ({"es_collision_penalty": "big"}, "TrainConfig.es_collision_penalty: must be a number"),
+        ({"es_clearance": 0.5}, "TrainConfig.es_clearance: must be a number in"),
     ],
 )
 def test_bad_es_settings_name_the_field(tmp_path, kw, words) -> None:
@@ -223,3 +224,35 @@ def test_with_gain_saturation_the_search_includes_log_zsat(tmp_path) -> None:
                 resume=res.model_path,
             )
         )
+
+
+def test_a_clearance_charges_near_misses_in_proportion(tmp_path) -> None:
+    """es_clearance = c: an episode whose smallest distance d stayed in [r, c r] is charged
+    (c r - d) / ((c - 1) r) of the penalty, whatever its collisions flag says otherwise."""
+    from stable_baselines3 import PPO
+
+    from cplx_marl.training.es import GainScorer
+
+    res = main(_cfg(tmp_path, "clr", eval_freq=0))
+    model = PPO.load(res.model_path, device="cpu")
+    plain = GainScorer(_cfg(tmp_path, "x"), model)
+    theta = plain.start()
+    base = plain.score(theta, [5])
+    assert plain.collided == 0
+    # the episode's own smallest distance and safety radius, measured as the scorer sees them
+    env = plain.env
+    obs, _ = env.reset(seed=5)
+    r = float(env.resolved.safety_radius)
+    d = np.inf
+    while env.agents:
+        names = list(obs)
+        acts, _ = plain.policy.predict(np.stack([obs[a] for a in names]), deterministic=True)
+        obs, _, _, _, infos = env.step(dict(zip(names, acts, strict=True)))
+        d = min(d, infos[names[0]]["min_pairwise_distance"])
+    c = 1.5 * d / r  # the clearance asked for lies above the distance kept
+    charged = GainScorer(_cfg(tmp_path, "y", es_collision_penalty=100.0, es_clearance=c), model)
+    expected = (c * r - d) / ((c - 1) * r)
+    assert 0 < expected < 1
+    assert charged.score(theta, [5]) == pytest.approx(base - 100.0 * expected, rel=1e-6)
+    loose = GainScorer(_cfg(tmp_path, "z", es_collision_penalty=100.0, es_clearance=1.0), model)
+    assert loose.score(theta, [5]) == pytest.approx(base, rel=1e-9)

@@ -175,6 +175,11 @@ class TrainConfig:
     """``algo="es"``: subtracted from a candidate's score for each of its episodes in which
     two agents came within ``safety_radius`` (once per episode, not divided by the followers
     as the env's per-step collision reward is; :mod:`cplx_marl.training.es`)."""
+    es_clearance: float = 1.0
+    """``algo="es"``: with ``c > 1`` an episode whose smallest pairwise distance ``d`` stayed
+    below ``c x safety_radius`` is charged part of ``es_collision_penalty`` too, ``(c r - d) /
+    ((c - 1) r)`` of it (all of it at a collision, ``d < r``): a margin the search keeps on
+    its training draws, so that unseen ones keep ``r``. 1: collisions only."""
     normalize_obs: bool = True
     """Running mean/std observation normalisation (SB3 ``VecNormalize``, saved with the
     model as ``vecnormalize.pkl`` and applied again at evaluation)."""
@@ -279,6 +284,9 @@ class TrainConfig:
             pen = self.es_collision_penalty
             if isinstance(pen, bool) or not isinstance(pen, int | float) or not 0 <= pen <= 1e6:
                 raise _err("es_collision_penalty", f"must be a number in [0, 1e6], got {pen!r}")
+            clr = self.es_clearance
+            if isinstance(clr, bool) or not isinstance(clr, int | float) or not 1 <= clr <= 10:
+                raise _err("es_clearance", f"must be a number in [1, 10], got {clr!r}")
             if self.es_search == "position" and self.gain_init == "zero":
                 raise _err(
                     "es_search",

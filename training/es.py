@@ -49,7 +49,12 @@ episode, minus the collision penalty. That penalty is per agent and step, so div
 the followers a brief brush of two agents costs a 50-agent formation about 0.4, while
 candidates differ by tens in tracking: the score barely sees collisions.
 ``es_collision_penalty = P`` subtracts ``P`` once for each episode with a collision (any
-two agents within ``safety_radius``), whatever the formation's size. Training seeds are
+two agents within ``safety_radius``), whatever the formation's size. A penalty on
+collisions alone lets the search settle where its few training draws just miss and unseen
+ones do not (docs/learned-followers.md, "Saturating the position term"); ``es_clearance = c
+> 1`` charges an episode whose smallest distance ``d`` stayed below ``c r`` (``r`` that
+draw's safety radius) the share ``(c r - d) / ((c - 1) r)`` of ``P``, all of it at ``d <=
+r``: the score sees a near miss before it is a collision. Training seeds are
 ``10**7 + 10**6 seed + ...``, disjoint from the evaluation seeds (``eval_seed``, 100000 by
 default) and from the study's episodes (0, 1, ...).
 
@@ -120,6 +125,7 @@ class GainScorer:
         self.g0 = model.policy.mlp_extractor.g0
         self.log_zsat = model.policy.mlp_extractor.log_zsat  # None: a linear position term
         self.penalty = float(cfg.es_collision_penalty)
+        self.clearance = float(cfg.es_clearance)
         self.collided = 0  # episodes with a collision since the last generation's row
         self.steps = int(model.num_timesteps)  # a resumed run continues its count
         # the searched vector is g0's (then log z_s, last, if the policy has it)
@@ -153,21 +159,34 @@ class GainScorer:
                 self.log_zsat.copy_(th.as_tensor(full[-1]))
 
     def episode(self, seed: int) -> float:
-        """Return per follower of one episode with the current gains, minus
-        ``es_collision_penalty`` if two agents collided in it."""
+        """Return per follower of one episode with the current gains, minus the share of
+        ``es_collision_penalty`` its collisions and near misses cost (module docstring)."""
         env = self.env
         obs, _ = env.reset(seed=seed)
         followers = len(env.agents)
-        total, collided = 0.0, False
+        total, collided, dmin = 0.0, False, math.inf
         while env.agents:
             names = list(obs)
             acts, _ = self.policy.predict(np.stack([obs[a] for a in names]), deterministic=True)
             obs, rewards, _, _, infos = env.step(dict(zip(names, acts, strict=True)))
             total += float(sum(rewards.values()))
-            collided = collided or any(i.get("collision", False) for i in infos.values())
+            info = infos[names[0]]  # the formation's diagnostics are in every agent's info
+            collided = collided or bool(info["collision"])
+            dmin = min(dmin, float(info["min_pairwise_distance"]))
             self.steps += len(names)
         self.collided += collided
-        return total / followers - (self.penalty if collided else 0.0)
+        return total / followers - self.penalty * self.charge(collided, dmin)
+
+    def charge(self, collided: bool, dmin: float) -> float:
+        """Share of the penalty for an episode with smallest distance ``dmin``: 1 with a
+        collision, ``(c r - dmin) / ((c - 1) r)`` clipped to [0, 1] with ``es_clearance = c
+        > 1`` (``r`` the draw's safety radius), else 0."""
+        if collided:
+            return 1.0
+        if self.clearance <= 1.0:
+            return 0.0
+        r = float(self.env.resolved.safety_radius)
+        return min(1.0, max(0.0, (self.clearance * r - dmin) / ((self.clearance - 1.0) * r)))
 
     def score(self, theta: np.ndarray, seeds: list[int]) -> float:
         self.set_gains(theta)
