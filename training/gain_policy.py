@@ -64,7 +64,9 @@ of the speed is at most ``|g_p| z_s`` of the speed bound. Why: on the largest fo
 start's constraint residuals, driven out at a high position gain, move close pairs into
 each other within the first tenth of a second (docs/learned-followers.md, "Saturating the
 position term"); a saturated term drives them out more slowly while keeping the high gain
-that makes the steady state small.
+that makes the steady state small. The cap binds on any large residual, not only the start's:
+on a formation whose maneuver the feed-forward does not carry the followers lag (same
+section, measured on ``paper_2d``).
 
 The critic is SB3's MLP on the whole observation. The policy needs the raw (un-normalised)
 observation, so train it with ``normalize_obs = false`` (the general layout is already scaled
