@@ -62,9 +62,9 @@ def test_action_rotates_with_the_formation_and_vanishes_at_the_targets() -> None
     assert np.abs(out).max() < 1e-6
 
 
-def test_ff1_initialised_policy_is_the_per_agent_law(tmp_path) -> None:
-    """gain_init='ff1': before any update, the deterministic action is FollowerFF1Policy's."""
-    cfg = TrainConfig(
+def _one_update(tmp_path, name: str, **kw) -> TrainConfig:
+    """A PPO run of the ff1_gains policy that makes one update (64 steps, one env)."""
+    base = dict(
         task="track",
         group="follower",
         total_timesteps=64,
@@ -76,14 +76,18 @@ def test_ff1_initialised_policy_is_the_per_agent_law(tmp_path) -> None:
         checkpoint_freq=0,
         progress_bar=False,
         output_dir=str(tmp_path),
-        run_name="g",
+        run_name=name,
         env=dict(ENV),
         policy_arch="ff1_gains",
-        gain_init="ff1",
         normalize_obs=False,
-        learning_rate=1e-12,  # one update that moves nothing measurable
     )
-    res = main(cfg)
+    return TrainConfig(**{**base, **kw})
+
+
+def test_ff1_initialised_policy_is_the_per_agent_law(tmp_path) -> None:
+    """gain_init='ff1': before any update, the deterministic action is FollowerFF1Policy's."""
+    # one update at a learning rate that moves nothing measurable
+    res = main(_one_update(tmp_path, "g", gain_init="ff1", learning_rate=1e-12))
     model = PPO.load(res.model_path, device="cpu")
     assert isinstance(model.policy, FF1GainPolicy)
     env = formation_maneuver_v0.parallel_env(
@@ -191,26 +195,7 @@ def test_saturated_position_term_is_linear_near_the_targets_and_bounded_far_away
 
 
 def test_gain_saturation_is_saved_with_the_policy_and_checked(tmp_path) -> None:
-    res = main(
-        TrainConfig(
-            task="track",
-            group="follower",
-            policy_arch="ff1_gains",
-            normalize_obs=False,
-            gain_saturation=0.02,
-            total_timesteps=64,
-            n_steps=32,
-            batch_size=32,
-            n_epochs=1,
-            num_envs=1,
-            eval_freq=0,
-            checkpoint_freq=0,
-            progress_bar=False,
-            output_dir=str(tmp_path),
-            run_name="sat",
-            env={**ENV, "scenario": "paper_2d"},
-        )
-    )
+    res = main(_one_update(tmp_path, "sat", gain_saturation=0.02))
     ex = PPO.load(res.model_path, device="cpu").policy.mlp_extractor
     assert ex.log_zsat is not None
     # PPO moves it a little from its start
