@@ -65,6 +65,14 @@ class TrainConfigError(FormationError):
     """An invalid training argument; the message starts with ``TrainConfig.<field>``."""
 
 
+def _is_number_in(value: Any, low: float, high: float, low_open: bool = False) -> bool:
+    """Whether ``value`` is a real number (not a bool) in ``[low, high]`` (``(low, high]``
+    with ``low_open``)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return False
+    return (low < value if low_open else low <= value) and value <= high
+
+
 def _err(name: str, message: str) -> TrainConfigError:
     return TrainConfigError(f"TrainConfig.{name}: {message}")
 
@@ -265,7 +273,7 @@ class TrainConfig:
                     f"must be one of {', '.join(map(repr, allowed))}, got {getattr(self, name)!r}",
                 )
         lsi = self.log_std_init
-        if isinstance(lsi, bool) or not isinstance(lsi, int | float) or not -10 <= lsi <= 2:
+        if not _is_number_in(lsi, -10, 2):
             raise _err("log_std_init", f"must be a number in [-10, 2], got {lsi!r}")
         if self.algo == "es":
             if self.policy_arch != "ff1_gains":
@@ -279,13 +287,13 @@ class TrainConfig:
                 if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= 10_000:
                     raise _err(name, f"must be an integer in [{low}, 10000], got {v!r}")
             sig = self.es_sigma
-            if isinstance(sig, bool) or not isinstance(sig, int | float) or not 0 < sig <= 10:
+            if not _is_number_in(sig, 0, 10, low_open=True):
                 raise _err("es_sigma", f"must be a number in (0, 10], got {sig!r}")
             pen = self.es_collision_penalty
-            if isinstance(pen, bool) or not isinstance(pen, int | float) or not 0 <= pen <= 1e6:
+            if not _is_number_in(pen, 0, 1e6):
                 raise _err("es_collision_penalty", f"must be a number in [0, 1e6], got {pen!r}")
             clr = self.es_clearance
-            if isinstance(clr, bool) or not isinstance(clr, int | float) or not 1 <= clr <= 10:
+            if not _is_number_in(clr, 1, 10):
                 raise _err("es_clearance", f"must be a number in [1, 10], got {clr!r}")
             if self.es_search == "position" and self.gain_init == "zero":
                 raise _err(
@@ -294,9 +302,7 @@ class TrainConfig:
                     "'zero' sets to 0; use gain_init 'feedforward' or 'ff1'",
                 )
         zs = self.gain_saturation
-        if zs is not None and (
-            isinstance(zs, bool) or not isinstance(zs, int | float) or not 1e-6 <= zs <= 10
-        ):
+        if zs is not None and not _is_number_in(zs, 1e-6, 10):
             raise _err("gain_saturation", f"must be None or a number in [1e-6, 10], got {zs!r}")
         if self.policy_arch == "mlp":
             if zs is not None:
@@ -444,12 +450,10 @@ class TrainConfig:
             if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= high:
                 raise _err(name, f"must be an integer in [{low}, {high}], got {v!r}")
         lsd = self.warm_start_log_std
-        if isinstance(lsd, bool) or not isinstance(lsd, int | float) or not -10 <= lsd <= 2:
+        if not _is_number_in(lsd, -10, 2):
             raise _err("warm_start_log_std", f"must be a number in [-10, 2], got {lsd!r}")
         v = self.teacher_plan_speed
-        if v is not None and (
-            isinstance(v, bool) or not isinstance(v, int | float) or not 0 < v <= 1
-        ):
+        if v is not None and not _is_number_in(v, 0, 1, low_open=True):
             raise _err(
                 "teacher_plan_speed", f"must be a fraction of max_leader_speed in (0, 1], got {v!r}"
             )

@@ -32,6 +32,7 @@ Manifest (``models/seeds.toml``)::
 
 from __future__ import annotations
 
+import functools
 import json
 import tomllib
 from collections.abc import Sequence
@@ -185,7 +186,7 @@ def evaluate_rows(
     if not rows:
         return {}
     steps = step_groups(rows)
-    suffix_of = {row.label: steps[_step(row)][0] for row in rows}  # read each config once
+    suffix_of = {row.label: steps[_step(row)][0] for row in rows}
     out: dict[str, dict[str, Any]] = {}
     for label, scenario in formations:
         n_ep = episodes.get(label, 20)
@@ -214,9 +215,15 @@ def evaluate_rows(
     return out
 
 
+@functools.lru_cache(maxsize=64)
+def _run_env(path: str) -> dict[str, Any]:
+    """The env arguments of the run at ``path`` (its config read once per path)."""
+    return load_run(path).config.env_kwargs()
+
+
 def _step(row: FollowerRow) -> Any:
     """The ``dt`` of a row's env (its first run's; None: the scenario's own step)."""
-    return load_run(row.runs[0]).config.env_kwargs().get("dt")
+    return _run_env(str(row.runs[0])).get("dt")
 
 
 def step_groups(rows: Sequence[FollowerRow]) -> dict[Any, tuple[str, dict[str, Any]]]:
@@ -225,7 +232,7 @@ def step_groups(rows: Sequence[FollowerRow]) -> dict[Any, tuple[str, dict[str, A
     such row's, on which the baselines of that step run."""
     out: dict[Any, tuple[str, dict[str, Any]]] = {}
     for row in rows:
-        env = load_run(row.runs[0]).config.env_kwargs()
+        env = dict(_run_env(str(row.runs[0])))  # a copy: the cached one stays as read
         dt = env.get("dt")
         if dt not in out:
             suffix = "" if not out else f" at dt = {'its scenario' if dt is None else dt}"
